@@ -1,0 +1,38 @@
+# Two-command set-up: `make demo` and `make test` each create .venv when missing.
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+PIP := $(PY) -m pip
+STAMP := $(VENV)/.installed
+# The CPU wheel of torch is installed first and pinned, so that the package's
+# normal range `torch>=2.4` is already satisfied and no CUDA build is pulled.
+TORCH_PIN := torch==2.13.0
+
+.PHONY: install test test-fast demo wheel-check clean
+
+$(PY):
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (set PYTHON=...)"; exit 1; }
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install --quiet --upgrade pip
+
+$(STAMP): $(PY) pyproject.toml
+	$(PIP) install --quiet $(TORCH_PIN)
+	$(PIP) install --quiet -e ".[dev]"
+	@touch $(STAMP)
+
+install: $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -n 2 --dist loadgroup
+
+test-fast: $(STAMP)
+	$(PY) -m pytest -n 2 -m "not slow"
+
+demo: $(STAMP)
+	$(VENV)/bin/ruig-optics water_types=all depth_m=5 range_m=5 plot=true output_dir=demo_out
+
+wheel-check: $(STAMP)
+	$(PY) scripts/check_wheel_install.py
+
+clean:
+	rm -rf $(VENV) build dist *.egg-info demo_out outputs multirun
