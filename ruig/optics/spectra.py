@@ -71,12 +71,17 @@ def _read_table(filename: str) -> tuple[np.ndarray, dict[str, list[str]]]:
 
 def _resample(wl: np.ndarray, values: np.ndarray, labels: list[str]) -> np.ndarray:
     """Linear interpolation onto :data:`SPECTRAL_SHAPE` with colour-science; (len(labels), 61)."""
+    wl = np.asarray(wl, dtype=np.float64)
+    lo, hi = SPECTRAL_SHAPE.start, SPECTRAL_SHAPE.end
+    if not (np.isin(lo, wl) and np.isin(hi, wl)):
+        raise ValueError(f"table {labels} has no samples at {lo:g} and {hi:g} nm")
+    # Rows outside 400..700 nm never enter a linear interpolation on that span; dropping
+    # them also leaves colour-science a uniform table (the IOPs have 300, 310, 350 nm).
+    keep = (wl >= lo) & (wl <= hi)
     msds = colour.MultiSpectralDistributions(
-        dict(zip(wl, values)), labels=labels, interpolator=colour.LinearInterpolator
+        dict(zip(wl[keep], np.asarray(values)[keep])), labels=labels, interpolator=colour.LinearInterpolator
     )
     msds = msds.copy().interpolate(SPECTRAL_SHAPE, interpolator=colour.LinearInterpolator)
-    if msds.shape.start > SPECTRAL_SHAPE.start or msds.shape.end < SPECTRAL_SHAPE.end:
-        raise ValueError(f"table {labels} does not cover {SPECTRAL_SHAPE}")
     return np.ascontiguousarray(msds.values.T, dtype=np.float64)
 
 

@@ -1,0 +1,14 @@
+# ruig-optics: wideband coefficients of the revised model (DESIGN section 1).
+# Example: ruig-optics water_types=[I,III,9C] depth_m=5 range_m=5 plot=true
+defaults:
+  - optics_schema
+  - _self_
+
+water_types: all        # all | ocean | coastal | one type | a list such as [I,III,9C]
+depth_m: 5.0            # vertical depth of the scene below the surface (m)
+range_m: 5.0            # camera-object range along the line of sight (m)
+camera: nikon_d90       # nikon_d90 | canon_5d_mark_ii | nikon_d5100 | nikon_5100_npl
+kd_source: jerlov1976   # jerlov1976 | austin_petzold1986
+plot: false             # also write the Figure-3 style PNG
+output_dir: ${hydra:runtime.output_dir}
+csv_name: wideband.csv

@@ -1,0 +1,29 @@
+"""What every RUIG command-line program shares: config location and user-error handling."""
+
+from __future__ import annotations
+
+import functools
+import sys
+from collections.abc import Callable
+
+from ruig.errors import RUIGError
+
+#: Hydra search path of the configs shipped inside the package (``conf/`` in the source tree).
+CONFIG_PATH = "pkg://ruig.conf"
+
+
+def report_user_errors(prog: str) -> Callable:
+    """Decorate a Hydra task so a :class:`RUIGError` prints one line and exits with status 2."""
+
+    def wrap(task: Callable) -> Callable:
+        @functools.wraps(task)
+        def run(*args, **kwargs):
+            try:
+                return task(*args, **kwargs)
+            except RUIGError as err:
+                print(f"{prog}: error: {err}", file=sys.stderr)
+                sys.exit(2)
+
+        return run
+
+    return wrap
