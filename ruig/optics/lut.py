@@ -29,6 +29,7 @@ from functools import lru_cache
 import numpy as np
 import torch
 
+from ruig.errors import InvalidParameterError
 from ruig.optics.spectra import WATER_TYPES, check_camera, check_water_type, mallett_basis
 from ruig.optics.wideband import SpectralModel, spectral_model
 
@@ -188,7 +189,8 @@ class Optics:
 
     ``transmission`` (B, 3, n_range) is T_c(r; d); ``backscatter_per_m`` is B_c(r; d) / r
     (1/m), so that per pixel ``B = r * interp(backscatter_per_m)``; ``reflectance``
-    (B, 3, 3, n_range) or None; ``range_step_m`` (B,). Past the last node the range tables
+    (B, 3, 3, n_range) or None, with ``reflectance_in_air`` = M(0; 0) (B, 3, 3);
+    ``range_step_m`` (B,). Past the last node the range tables
     hold their last value; :func:`backscatter_at` takes the limit b_inf there.
     """
 
@@ -196,6 +198,7 @@ class Optics:
     backscatter_per_m: torch.Tensor
     b_inf: torch.Tensor
     reflectance: torch.Tensor | None
+    reflectance_in_air: torch.Tensor | None
     range_step_m: torch.Tensor
 
 
@@ -209,9 +212,11 @@ def batch_optics(water: list[str], camera: list[str], depth_m: torch.Tensor, *,
     """
     if not (len(water) == len(camera) == depth_m.shape[0]):
         raise ValueError("water, camera and depth_m must have one entry per sample")
+    if not torch.isfinite(depth_m).all() or (depth_m < 0).any():
+        raise InvalidParameterError(f"depth_m must be finite and >= 0 (metres), got {depth_m.tolist()}")
     luts = [get_lut(w, c, with_mallett) for w, c in zip(water, camera)]
     n = max(lut.n_range for lut in luts)
-    t_rows, b_rows, m_rows, binf_rows = [], [], [], []
+    t_rows, b_rows, m_rows, binf_rows, m_air = [], [], [], [], []
     d64 = depth_m.detach().to("cpu", torch.float64)
     for i, lut in enumerate(luts):
         d = d64[i : i + 1]
@@ -224,6 +229,7 @@ def batch_optics(water: list[str], camera: list[str], depth_m: torch.Tensor, *,
         t_rows.append(torch.nn.functional.pad(t, (0, pad), mode="replicate") if pad else t)
         b_rows.append(torch.nn.functional.pad(bs, (0, pad), mode="replicate") if pad else bs)
         if with_mallett:
+            m_air.append(lut.m_ratio[1, :, :, 0][None].double())  # row 1 is d = 0, where t_vertical = 1
             m = interp_depth(lut.m_ratio, d, lut.depth_step_m) * t_vert[..., None, None]
             m_rows.append(torch.nn.functional.pad(m.flatten(1, 2), (0, pad), mode="replicate").unflatten(1, (3, 3)) if pad else m)
     kw = dict(dtype=dtype, device=device)
@@ -232,6 +238,7 @@ def batch_optics(water: list[str], camera: list[str], depth_m: torch.Tensor, *,
         backscatter_per_m=torch.cat(b_rows).to(**kw),
         b_inf=torch.cat(binf_rows).to(**kw),
         reflectance=torch.cat(m_rows).to(**kw) if with_mallett else None,
+        reflectance_in_air=torch.cat(m_air).to(**kw) if with_mallett else None,
         range_step_m=torch.tensor([lut.range_step_m for lut in luts], **kw),
     )
 

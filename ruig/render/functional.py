@@ -1,0 +1,245 @@
+"""The underwater renderer as pure tensor functions (kornia style).
+
+Pipeline (DESIGN sections 1-2), every stage optional::
+
+    sRGB in-air image --decode--> linear J --physics--> J T(r; d) + k_veil B(r; d)
+        --auto exposure--> --white-balance error--> --Poisson-Gaussian noise-->
+        --encode--> sRGB --8-bit quantisation--> degraded image
+
+All functions take batches (B, 3, H, W) with per-sample parameters (B,), follow the input's
+device and dtype, and are differentiable with respect to the clean image (quantisation
+passes gradients straight through).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from collections.abc import Sequence
+
+import kornia
+import torch
+
+from ruig.errors import InvalidParameterError
+from ruig.optics.lut import Optics, backscatter_at, batch_optics, interp_range, transmission_at
+
+#: NYU Depth v2 colour camera at 640x480: fx, fy, cx, cy (pixels).
+NYU_INTRINSICS = (518.8579, 519.46961, 325.58245, 253.73617)
+
+
+def srgb_to_linear(image: torch.Tensor) -> torch.Tensor:
+    """sRGB-encoded (B, 3, H, W) in [0, 1] -> linear RGB (kornia.color)."""
+    return kornia.color.rgb_to_linear_rgb(image)
+
+
+def linear_to_srgb(image: torch.Tensor) -> torch.Tensor:
+    """Linear RGB -> sRGB-encoded, clipped to [0, 1] (kornia.color)."""
+    return kornia.color.linear_rgb_to_rgb(image.clamp(0.0, 1.0))
+
+
+def depth_to_range(depth_m: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tensor:
+    """z-depth along the optical axis (B, H, W) -> range along each pixel's ray (B, H, W).
+
+    ``intrinsics`` is (B, 4) = fx, fy, cx, cy in pixels of this image. Back-projection by
+    kornia (``depth_to_3d_v2``); the range is the length of the 3-D point,
+    r = Z sqrt(1 + ((u - cx)/fx)^2 + ((v - cy)/fy)^2).
+    """
+    fx, fy, cx, cy = intrinsics.to(depth_m.dtype).unbind(-1)
+    k = torch.zeros(depth_m.shape[0], 3, 3, dtype=depth_m.dtype, device=depth_m.device)
+    k[:, 0, 0], k[:, 1, 1], k[:, 0, 2], k[:, 1, 2], k[:, 2, 2] = fx, fy, cx, cy, 1.0
+    points = kornia.geometry.depth.depth_to_3d_v2(depth_m, k)  # (B, H, W, 3)
+    return torch.linalg.vector_norm(points, dim=-1)
+
+
+def _check_range(range_m: torch.Tensor) -> torch.Tensor:
+    if range_m.dim() == 4:
+        range_m = range_m.squeeze(1)
+    if not torch.isfinite(range_m).all():
+        raise InvalidParameterError("range_m contains NaN or Inf; fill or mask depth holes first")
+    if (range_m < 0).any():
+        raise InvalidParameterError("range_m contains negative values")
+    return range_m
+
+
+def reflectance_direct(linear: torch.Tensor, range_m: torch.Tensor, optics: Optics) -> torch.Tensor:
+    """Reflectance-aware direct signal D = M(r; d) C J (Mallett & Yuksel 2019 basis).
+
+    ``C = M(0; 0)^-1`` turns the in-air camera colour J into basis weights whose spectrum the
+    camera sees as J in air, so r = d = 0 returns J, and a grey J (a flat spectrum, since the
+    basis sums to one) reproduces the grey-reflector path J T exactly. Saturated colours
+    attenuate with their own spectra (a red object in type I water about twice as fast as
+    a white one).
+    """
+    if optics.reflectance is None:
+        raise InvalidParameterError("optics were built without the reflectance matrices (with_mallett=False)")
+    m = optics.reflectance  # (B, 3, 3, n)
+    # In-air matrix of each sample's camera: M(0; 0) = column 0 of the table at d = 0.
+    m0 = optics.reflectance_in_air  # (B, 3, 3)
+    weights = torch.linalg.solve(m0.to(linear.dtype), linear.flatten(2))  # (B, 3, HW)
+    per_pixel = interp_range(m.flatten(1, 2), range_m, optics.range_step_m)  # (B, 9, H, W)
+    per_pixel = per_pixel.unflatten(1, (3, 3)).flatten(3)  # (B, 3, 3, HW)
+    return torch.einsum("bckp,bkp->bcp", per_pixel.to(linear.dtype), weights).reshape(linear.shape)
+
+
+def underwater_linear(linear: torch.Tensor, range_m: torch.Tensor, optics: Optics,
+                      k_veil: torch.Tensor | float = 1.0, reflectance: bool = False) -> torch.Tensor:
+    """Revised model in linear units: ``J T_c(r; d) + k_veil B_c(r; d)``, (B, 3, H, W).
+
+    ``optics`` comes from :func:`ruig.optics.batch_optics` for the batch's water types,
+    cameras and vertical depths; ``range_m`` is (B, H, W) or (B, 1, H, W).
+    """
+    range_m = _check_range(range_m).to(linear.dtype)
+    if reflectance:
+        direct = reflectance_direct(linear, range_m, optics)
+    else:
+        direct = linear * transmission_at(optics, range_m).to(linear.dtype)
+    veil = backscatter_at(optics, range_m).to(linear.dtype)
+    k = torch.as_tensor(k_veil, dtype=linear.dtype, device=linear.device).reshape(-1, 1, 1, 1)
+    return direct + k * veil
+
+
+# ----------------------------------------------------------------------- camera stages
+def auto_exposure(linear: torch.Tensor, target_mean: torch.Tensor, max_gain: float = 64.0) -> torch.Tensor:
+    """Scale each image so its mean linear luminance equals ``target_mean`` (B,).
+
+    A real camera does not record a black frame at 20 m; the gain is capped at ``max_gain``.
+    """
+    lum = kornia.color.rgb_to_grayscale(linear).mean(dim=(1, 2, 3))
+    gain = (target_mean.to(linear.dtype) / lum.clamp_min(1e-8)).clamp(max=max_gain)
+    return linear * gain.reshape(-1, 1, 1, 1)
+
+
+def white_balance_error(linear: torch.Tensor, gains: torch.Tensor) -> torch.Tensor:
+    """Multiply channels by per-sample gains (B, 3) (mis-set white balance)."""
+    return linear * gains.to(linear.dtype).reshape(-1, 3, 1, 1)
+
+
+def sensor_noise(linear: torch.Tensor, shot: torch.Tensor, read: torch.Tensor, seeds: torch.Tensor) -> torch.Tensor:
+    """Poisson-Gaussian noise, as the usual heteroscedastic Gaussian approximation:
+    ``x + sqrt(shot * x + read^2) * n``, n ~ N(0, 1) drawn from a generator seeded per sample."""
+    noise = torch.empty_like(linear)
+    for i, seed in enumerate(seeds.tolist()):
+        gen = torch.Generator(device=linear.device).manual_seed(int(seed))
+        noise[i] = torch.randn(linear.shape[1:], generator=gen, device=linear.device, dtype=linear.dtype)
+    shot = shot.to(linear.dtype).reshape(-1, 1, 1, 1)
+    read = read.to(linear.dtype).reshape(-1, 1, 1, 1)
+    sigma = torch.sqrt(shot * linear.clamp_min(0) + read * read)
+    return linear + sigma * noise
+
+
+def quantize_8bit(image: torch.Tensor) -> torch.Tensor:
+    """Round to 1/255 steps; the gradient passes straight through."""
+    q = torch.round(image.clamp(0, 1) * 255.0) / 255.0
+    return image + (q - image).detach()
+
+
+# ----------------------------------------------------------------------------- pipeline
+@dataclass
+class RenderParams:
+    """Per-sample parameters of one batch (every tensor has length B).
+
+    ``water`` and ``camera`` are lists of names; ``exposure_target`` is the mean linear
+    luminance after auto-exposure; ``wb_gains`` (B, 3); ``noise_shot``/``noise_read`` in
+    linear units; ``noise_seed`` int64.
+    """
+
+    water: list[str]
+    camera: list[str]
+    depth_m: torch.Tensor
+    k_veil: torch.Tensor
+    exposure_target: torch.Tensor
+    wb_gains: torch.Tensor
+    noise_shot: torch.Tensor
+    noise_read: torch.Tensor
+    noise_seed: torch.Tensor
+
+    @classmethod
+    def plain(cls, water: Sequence[str], depth_m, camera: Sequence[str] | str = "nikon_d90") -> "RenderParams":
+        """Physics only: k_veil 1 and neutral camera parameters."""
+        depth = torch.as_tensor(depth_m, dtype=torch.float64).reshape(-1)
+        b = depth.shape[0]
+        cams = [camera] * b if isinstance(camera, str) else list(camera)
+        return cls(list(water), cams, depth, torch.ones(b), torch.full((b,), 0.18), torch.ones(b, 3),
+                   torch.zeros(b), torch.zeros(b), torch.zeros(b, dtype=torch.int64))
+
+    @classmethod
+    def collate(cls, items: Sequence[dict]) -> "RenderParams":
+        """Stack per-sample parameter dicts (as the dataset returns them) into a batch."""
+        def t(key, dtype=torch.float32):
+            return torch.tensor([it[key] for it in items], dtype=dtype)
+        return cls([it["water"] for it in items], [it["camera"] for it in items], t("depth_m", torch.float64),
+                   t("k_veil"), t("exposure_target"), t("wb_gains"), t("noise_shot"), t("noise_read"),
+                   t("noise_seed", torch.int64))
+
+    def to_dicts(self) -> list[dict]:
+        """Inverse of :meth:`collate`: plain per-sample values (for logs and manifests)."""
+        out = []
+        for i in range(len(self.water)):
+            d = {}
+            for f in fields(self):
+                v = getattr(self, f.name)[i]
+                d[f.name] = v.tolist() if isinstance(v, torch.Tensor) else v
+            out.append(d)
+        return out
+
+
+@dataclass(frozen=True)
+class Stages:
+    """Switches of the optional stages. ``Stages.physics_only()`` is the plain path."""
+
+    decode_srgb: bool = True
+    reflectance: bool = False
+    exposure: bool = True
+    white_balance: bool = True
+    noise: bool = True
+    quantize: bool = True
+
+    @classmethod
+    def physics_only(cls) -> "Stages":
+        return cls(exposure=False, white_balance=False, noise=False, quantize=False)
+
+
+def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, stages: Stages = Stages(),
+           optics: Optics | None = None) -> torch.Tensor:
+    """Render underwater versions of sRGB images ``clean`` (B, 3, H, W) at ``range_m``.
+
+    Returns sRGB (B, 3, H, W) in [0, 1] (linear when ``decode_srgb`` is off).
+    ``optics`` may be passed to reuse the per-sample tables.
+    """
+    if clean.dim() != 4 or clean.shape[1] != 3:
+        raise InvalidParameterError(f"clean must be (B, 3, H, W), got {tuple(clean.shape)}")
+    if optics is None:
+        optics = batch_optics(params.water, params.camera, params.depth_m, with_mallett=stages.reflectance,
+                              dtype=torch.float32 if clean.dtype != torch.float64 else torch.float64,
+                              device=clean.device)
+    x = srgb_to_linear(clean) if stages.decode_srgb else clean
+    x = underwater_linear(x, range_m.to(clean.device), optics, params.k_veil.to(clean.device), stages.reflectance)
+    if stages.exposure:
+        x = auto_exposure(x, params.exposure_target.to(clean.device))
+    if stages.white_balance:
+        x = white_balance_error(x, params.wb_gains.to(clean.device))
+    if stages.noise:
+        x = sensor_noise(x, params.noise_shot.to(clean.device), params.noise_read.to(clean.device), params.noise_seed)
+    x = linear_to_srgb(x) if stages.decode_srgb else x.clamp(0, 1)
+    if stages.quantize:
+        x = quantize_8bit(x)
+    return x
+
+
+def render_one(clean: torch.Tensor, range_m: torch.Tensor, *, water: str, depth_m: float,
+               camera: str = "nikon_d90") -> torch.Tensor:
+    """One sRGB image (3, H, W) in [0, 1] at ranges (H, W) or (1, H, W) -> underwater sRGB
+    (3, H, W), with k_veil = 1 and every camera stage off (DESIGN section 4).
+
+    >>> import torch
+    >>> img = torch.full((3, 4, 4), 0.5)
+    >>> out = render_one(img, torch.zeros(4, 4), water="I", depth_m=0.0)
+    >>> bool(torch.allclose(out, img, atol=1e-5))
+    True
+    """
+    if clean.dim() != 3 or clean.shape[0] != 3:
+        raise InvalidParameterError(f"clean must be (3, H, W), got {tuple(clean.shape)}")
+    r = range_m.reshape(1, *clean.shape[1:])
+    params = RenderParams.plain([water], [float(depth_m)], camera)
+    if params.depth_m.lt(0).any() or not torch.isfinite(params.depth_m).all():
+        raise InvalidParameterError(f"depth_m must be finite and >= 0, got {depth_m!r}")
+    return render(clean[None], r, params, Stages.physics_only())[0]

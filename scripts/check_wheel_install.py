@@ -1,0 +1,41 @@
+"""Build RUIG's wheel, install it (no editable links) into a throwaway folder and run
+``ruig-optics`` from there, to prove the Hydra configs ship inside the package.
+
+Prints JSON: {"wheel": ..., "package_dir": ..., "configs_found": true, "rc": 0}. Exit status
+is non-zero if anything fails. Dependencies come from the running interpreter's environment.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main() -> int:
+    with tempfile.TemporaryDirectory(prefix="ruig-wheel-") as tmp:
+        tmp = Path(tmp)
+        subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+                        "-w", str(tmp / "dist"), str(REPO)], check=True)
+        wheel = next((tmp / "dist").glob("ruig-*.whl"))
+        site = tmp / "site"
+        subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site), str(wheel)],
+                       check=True)
+        env = dict(os.environ, PYTHONPATH=str(site))
+        where = subprocess.run([sys.executable, "-c", "import ruig, sys; print(ruig.__file__)"], cwd=tmp,
+                               env=env, capture_output=True, text=True, check=True).stdout.strip()
+        run = subprocess.run([sys.executable, "-m", "ruig.cli.optics", "water_types=I", f"output_dir={tmp / 'out'}"],
+                             cwd=tmp, env=env, capture_output=True, text=True)
+        ok = run.returncode == 0 and (tmp / "out" / "wideband.csv").is_file() and where.startswith(str(site))
+        print(json.dumps({"wheel": wheel.name, "package_dir": where, "configs_found": ok, "rc": run.returncode,
+                          "stderr": run.stderr[-500:]}))
+        return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
