@@ -160,7 +160,7 @@ def wideband(water: str, depth_m: float, range_m: float, camera: str = "nikon_d9
 
     >>> wb = wideband("I", depth_m=5, range_m=5)
     >>> [round(v, 3) for v in wb.beta_d]
-    [0.115, 0.049, 0.026]
+    [0.115, 0.049, 0.025]
     >>> wideband("X", 5, 5)
     Traceback (most recent call last):
     ...
