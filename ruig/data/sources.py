@@ -1,0 +1,200 @@
+"""Sources of clean in-air RGB-D: NYU Depth v2 (.mat), a folder of pairs, embedded scenes.
+
+Every source is a sequence of :class:`RGBD` records: an sRGB uint8 image (H, W, 3), a
+hole-filled metric depth map (H, W) float32, and the pinhole intrinsics of that image.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, ImageOps, UnidentifiedImageError
+
+from ruig.data.depth import clean_depth
+from ruig.errors import InputFileError
+from ruig.render.functional import NYU_INTRINSICS
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+@dataclass
+class RGBD:
+    """One clean RGB-D frame. ``depth_is_range``: depth already measured along the rays."""
+
+    rgb: np.ndarray  # (H, W, 3) uint8 sRGB
+    depth_m: np.ndarray  # (H, W) float32 metres, no holes
+    intrinsics: tuple[float, float, float, float]  # fx, fy, cx, cy (pixels)
+    name: str
+    depth_is_range: bool = False
+
+
+def read_rgb(path: Path) -> np.ndarray:
+    """Read any image as (H, W, 3) uint8 sRGB: EXIF orientation applied; grey, RGBA,
+    palette and 16-bit images converted. Unreadable files raise :class:`InputFileError`."""
+    try:
+        with Image.open(path) as im:
+            im = ImageOps.exif_transpose(im)
+            if im.mode in ("I;16", "I;16B", "I;16L", "I"):
+                arr = np.asarray(im, dtype=np.float64)
+                arr = np.round(arr / (65535.0 if arr.max() > 255 else 255.0) * 255.0).astype(np.uint8)
+                return np.repeat(arr[..., None], 3, axis=2)
+            return np.asarray(im.convert("RGB"), dtype=np.uint8).copy()
+    except FileNotFoundError:
+        raise InputFileError(path, "no such file") from None
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as err:
+        raise InputFileError(path, f"not a readable image ({err.__class__.__name__}: {err})") from None
+
+
+def read_depth(path: Path) -> np.ndarray:
+    """Depth in metres from a 16-bit PNG in millimetres (0 = invalid) or a .npy in metres."""
+    path = Path(path)
+    if path.suffix.lower() == ".npy":
+        try:
+            arr = np.load(path, allow_pickle=False)
+        except (ValueError, OSError, EOFError) as err:
+            raise InputFileError(path, f"not a readable .npy depth map ({err})") from None
+        if not np.issubdtype(arr.dtype, np.number):
+            raise InputFileError(path, f"depth .npy must be numeric, got dtype {arr.dtype}")
+        return clean_depth(np.squeeze(arr).astype(np.float32), path)
+    try:
+        with Image.open(path) as im:
+            if im.mode not in ("I;16", "I;16B", "I;16L", "I"):
+                raise InputFileError(path, f"depth PNG must be 16-bit millimetres, got mode {im.mode}")
+            mm = np.asarray(im, dtype=np.float32)
+    except (UnidentifiedImageError, OSError, SyntaxError) as err:
+        raise InputFileError(path, f"not a readable depth image ({err})") from None
+    return clean_depth(mm / 1000.0, path)
+
+
+def _check_sizes(rgb: np.ndarray, depth: np.ndarray, rgb_name: object, depth_name: object) -> None:
+    if rgb.shape[:2] != depth.shape:
+        raise InputFileError(
+            rgb_name, f"size {rgb.shape[1]}x{rgb.shape[0]} differs from depth {depth_name} "
+                      f"({depth.shape[1]}x{depth.shape[0]})")
+
+
+def scale_intrinsics(intrinsics: Sequence[float], from_hw: tuple[int, int], to_hw: tuple[int, int]):
+    """Intrinsics (fx, fy, cx, cy) of an image resized from ``from_hw`` to ``to_hw``."""
+    sy, sx = to_hw[0] / from_hw[0], to_hw[1] / from_hw[1]
+    fx, fy, cx, cy = intrinsics
+    # Pixel centres: x' + 0.5 = (x + 0.5) * s
+    return (fx * sx, fy * sy, (cx + 0.5) * sx - 0.5, (cy + 0.5) * sy - 0.5)
+
+
+class RGBDFolder(Sequence):
+    """RGB (png/jpg) + depth pairs in a folder, matched by file stem.
+
+    ``X.jpg`` / ``X_rgb.png`` pairs with ``X_depth.png`` / ``X_depth_mm.png`` (16-bit mm) or
+    ``X_depth.npy`` / ``X.npy`` (metres). An unpaired file is an error naming it; so is a
+    size mismatch (naming both files).
+    """
+
+    RGB_TAGS = ("_rgb", "_color", "_image")
+    DEPTH_TAGS = ("_depth_mm", "_depth")
+
+    def __init__(self, root: str | Path, intrinsics: Sequence[float] = NYU_INTRINSICS, recursive: bool = False):
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise InputFileError(self.root, "not a folder")
+        self.intrinsics = tuple(float(v) for v in intrinsics)
+        files = sorted(p for p in (self.root.rglob("*") if recursive else self.root.iterdir()) if p.is_file())
+        rgb, depth = {}, {}
+        for p in files:
+            stem, suffix = p.stem, p.suffix.lower()
+            tag = next((t for t in self.DEPTH_TAGS if stem.endswith(t)), None)
+            if tag or suffix == ".npy":
+                key = stem[: -len(tag)] if tag else stem
+                depth[str(p.parent / key)] = p
+            elif suffix in IMAGE_SUFFIXES:
+                tag = next((t for t in self.RGB_TAGS if stem.endswith(t)), "")
+                rgb[str(p.parent / (stem[: -len(tag)] if tag else stem))] = p
+        for key in sorted(set(rgb) ^ set(depth)):
+            lone = rgb.get(key) or depth.get(key)
+            kind = "depth map" if key in rgb else "RGB image"
+            raise InputFileError(lone, f"unpaired: no {kind} with the same stem in {self.root}")
+        if not rgb:
+            raise InputFileError(self.root, "no RGB-D pairs found (expected X_rgb.png + X_depth_mm.png)")
+        self.pairs = [(rgb[k], depth[k]) for k in sorted(rgb)]
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    def __getitem__(self, i: int) -> RGBD:
+        rgb_path, depth_path = self.pairs[i]
+        rgb, depth = read_rgb(rgb_path), read_depth(depth_path)
+        _check_sizes(rgb, depth, rgb_path, depth_path)
+        intr = scale_intrinsics(self.intrinsics, (480, 640), rgb.shape[:2]) if rgb.shape[:2] != (480, 640) \
+            and self.intrinsics == NYU_INTRINSICS else self.intrinsics
+        return RGBD(rgb, depth, intr, rgb_path.stem)
+
+
+class NYUDepthV2(Sequence):
+    """NYU Depth v2 labeled set (``nyu_depth_v2_labeled.mat``, MATLAB v7.3 = HDF5).
+
+    Opened lazily with h5py in each process (the handle is never pickled). ``split``:
+    ``None`` (all frames), ``"train"`` or ``"test"`` from ``splits.mat`` (1-based indices).
+    ``depth_field``: ``"depths"`` (hole-filled) or ``"rawDepths"`` (0 = missing, filled here).
+    The h5py axes are (N, C, W, H): frame i as (H, W, 3) is ``images[i].T``.
+    """
+
+    def __init__(self, path: str | Path, split: str | None = None, splits_path: str | Path | None = None,
+                 depth_field: str = "depths", intrinsics: Sequence[float] = NYU_INTRINSICS):
+        import h5py
+
+        self.path = Path(path)
+        if depth_field not in ("depths", "rawDepths"):
+            raise InputFileError(self.path, f"depth_field must be 'depths' or 'rawDepths', got {depth_field!r}")
+        if not self.path.is_file():
+            raise InputFileError(self.path, "no such file")
+        if not h5py.is_hdf5(self.path):
+            raise InputFileError(self.path, "not a MATLAB v7.3 (HDF5) NYU .mat file")
+        with h5py.File(self.path, "r") as f:
+            for key in ("images", depth_field):
+                if key not in f:
+                    raise InputFileError(self.path, f"has no '{key}' dataset; not the NYU labeled set")
+            n = f["images"].shape[0]
+            if f["images"].shape[1:] != (3, 640, 480) or f[depth_field].shape != (n, 640, 480):
+                raise InputFileError(self.path, f"unexpected layout {f['images'].shape} / {f[depth_field].shape}")
+        self.depth_field, self.intrinsics = depth_field, tuple(intrinsics)
+        if split is None:
+            self.indices = list(range(n))
+        else:
+            if split not in ("train", "test") or splits_path is None:
+                raise InputFileError(self.path, "split must be 'train' or 'test' and needs splits_path")
+            from scipy.io import loadmat
+
+            try:
+                splits = loadmat(str(splits_path))
+            except Exception as err:  # scipy raises several types for bad files
+                raise InputFileError(splits_path, f"not a readable splits.mat ({err})") from None
+            key = {"train": "trainNdxs", "test": "testNdxs"}[split]
+            if key not in splits:
+                raise InputFileError(splits_path, f"has no '{key}'")
+            self.indices = [int(i) - 1 for i in np.asarray(splits[key]).ravel()]  # 1-based
+            if max(self.indices) >= n:
+                raise InputFileError(splits_path, f"index {max(self.indices) + 1} beyond the {n} frames of {self.path}")
+        self._file = None
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["_file"] = None
+        return state
+
+    def _h5(self):
+        if self._file is None:
+            import h5py
+
+            self._file = h5py.File(self.path, "r")
+        return self._file
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, i: int) -> RGBD:
+        f, k = self._h5(), self.indices[i]
+        rgb = np.ascontiguousarray(f["images"][k].T)  # (H, W, 3)
+        depth = clean_depth(np.ascontiguousarray(f[self.depth_field][k].T), f"{self.path}[{self.depth_field}][{k}]")
+        return RGBD(rgb, depth, self.intrinsics, f"nyu_{k:05d}")
