@@ -1,0 +1,95 @@
+"""LightningDataModule over the on-the-fly underwater dataset."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import lightning as L
+from torch.utils.data import DataLoader, Subset
+
+from ruig.data.dataset import Augment, UnderwaterDataset, collate, worker_init_fn
+from ruig.data.embedded import EmbeddedScenes
+from ruig.data.sampling import ParameterSampler, SamplerConfig
+from ruig.data.sources import NYUDepthV2, RGBDFolder
+from ruig.errors import UnknownNameError
+from ruig.render.functional import Stages
+
+SOURCES = ("embedded", "nyu", "folder")
+#: Embedded scenes of the validation and test splits start at these procedural indices.
+EMBEDDED_VAL_OFFSET, EMBEDDED_TEST_OFFSET = 100_000, 200_000
+
+
+def make_sources(kind: str, *, path: str | None = None, splits_path: str | None = None,
+                 depth_field: str = "depths", n_train: int = 64, n_val: int = 8, n_test: int = 8,
+                 val_fraction: float = 0.1):
+    """(train, val, test) sources of a kind: ``embedded``, ``nyu`` or ``folder``.
+
+    NYU uses the official split when ``splits_path`` is given (validation = the last
+    ``val_fraction`` of the official train frames); a folder is split by sorted order.
+    """
+    if kind == "embedded":
+        return (EmbeddedScenes(n_train, include_real=True),
+                EmbeddedScenes(n_val, include_real=False, offset=EMBEDDED_VAL_OFFSET),
+                EmbeddedScenes(n_test, include_real=False, offset=EMBEDDED_TEST_OFFSET))
+    if kind == "nyu":
+        if splits_path:
+            train_all = NYUDepthV2(path, "train", splits_path, depth_field)
+            test = NYUDepthV2(path, "test", splits_path, depth_field)
+        else:
+            train_all = test = NYUDepthV2(path, None, None, depth_field)
+        n_val_frames = max(1, int(len(train_all) * val_fraction))
+        train = Subset(train_all, range(len(train_all) - n_val_frames)) if len(train_all) > 1 else train_all
+        val = Subset(train_all, range(len(train_all) - n_val_frames, len(train_all)))
+        return train, val, test
+    if kind == "folder":
+        src = RGBDFolder(Path(path))
+        n_val_frames = max(1, int(len(src) * val_fraction)) if len(src) > 1 else 0
+        train = Subset(src, range(len(src) - n_val_frames)) if n_val_frames else src
+        val = Subset(src, range(len(src) - n_val_frames, len(src))) if n_val_frames else src
+        return train, val, val
+    raise UnknownNameError("data source", kind, SOURCES)
+
+
+class UnderwaterDataModule(L.LightningDataModule):
+    """Train/val/test loaders of rendered pairs. Validation and test use fixed parameters
+    per index; training draws new parameters and crops every epoch (the epoch comes from
+    the trainer when each epoch's loader starts)."""
+
+    def __init__(self, source: str = "embedded", source_kwargs: dict | None = None,
+                 sampler: SamplerConfig = SamplerConfig(), augment: Augment = Augment(),
+                 stages: Stages = Stages(), batch_size: int = 4, num_workers: int = 0, seed: int = 0,
+                 train_length: int | None = None):
+        super().__init__()
+        self.kind, self.source_kwargs = source, dict(source_kwargs or {})
+        self.sampler, self.augment, self.stages = ParameterSampler(sampler), augment, stages
+        self.batch_size, self.num_workers, self.seed = batch_size, num_workers, seed
+        self.train_length = train_length
+        self.train_set = self.val_set = self.test_set = None
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.train_set is not None:
+            return
+        train, val, test = make_sources(self.kind, **self.source_kwargs)
+        centre = Augment(self.augment.load_size, self.augment.crop_size, flip=False)
+        self.train_set = UnderwaterDataset(train, self.sampler, seed=self.seed, augment=self.augment,
+                                           stages=self.stages, length=self.train_length)
+        self.val_set = UnderwaterDataset(val, self.sampler, seed=self.seed + 1, augment=centre,
+                                         stages=self.stages, fixed_params=True)
+        self.test_set = UnderwaterDataset(test, self.sampler, seed=self.seed + 2, augment=centre,
+                                          stages=self.stages, fixed_params=True)
+
+    def _loader(self, dataset, shuffle: bool) -> DataLoader:
+        return DataLoader(dataset, batch_size=self.batch_size, shuffle=shuffle, num_workers=self.num_workers,
+                          collate_fn=collate, worker_init_fn=worker_init_fn if self.num_workers else None,
+                          persistent_workers=False, drop_last=shuffle)
+
+    def train_dataloader(self) -> DataLoader:
+        if self.trainer is not None:
+            self.train_set.set_epoch(self.trainer.current_epoch)
+        return self._loader(self.train_set, shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader(self.val_set, shuffle=False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader(self.test_set, shuffle=False)

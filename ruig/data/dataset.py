@@ -1,0 +1,130 @@
+"""Dataset that renders underwater versions of clean RGB-D frames on the fly.
+
+Nothing is precomputed: each ``__getitem__`` resizes and crops the clean frame (adjusting
+the intrinsics), converts z-depth to range, draws its parameters from (seed, epoch, index)
+and renders. Validation/test datasets use ``fixed_params=True``: the same parameters and a
+centre crop for an index in every epoch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import kornia
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from ruig.data.sampling import ParameterSampler, generator_for
+from ruig.data.sources import RGBD
+from ruig.render.functional import RenderParams, Stages, depth_to_range, render
+
+
+@dataclass(frozen=True)
+class Augment:
+    """pix2pix's paired augmentation: resize to ``load_size`` (square), random crop to
+    ``crop_size``, horizontal flip. ``load_size=None`` crops at native resolution."""
+
+    load_size: int | None = 286
+    crop_size: int = 256
+    flip: bool = True
+
+
+def _to_tensor(rgb: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float().div_(255.0)
+
+
+def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Resize, crop and flip a frame identically for image and depth; returns sRGB (3, h, w)
+    and range (h, w) in metres, computed after cropping with the adjusted intrinsics.
+    ``gen=None`` means a centre crop and no flip."""
+    img = _to_tensor(frame.rgb)[None]
+    depth = torch.from_numpy(np.ascontiguousarray(frame.depth_m))[None, None].float()
+    fx, fy, cx, cy = frame.intrinsics
+    h, w = img.shape[-2:]
+    if augment.load_size is not None:
+        size = (augment.load_size, augment.load_size)
+        img = kornia.geometry.transform.resize(img, size, interpolation="bilinear", antialias=True)
+        depth = kornia.geometry.transform.resize(depth, size, interpolation="nearest")
+        sx, sy = size[1] / w, size[0] / h
+        fx, fy, cx, cy = fx * sx, fy * sy, (cx + 0.5) * sx - 0.5, (cy + 0.5) * sy - 0.5
+        h, w = size
+    crop = augment.crop_size
+    if h < crop or w < crop:
+        raise ValueError(f"frame {frame.name} is {w}x{h}, smaller than crop_size {crop}")
+    if gen is None:
+        top, left, flip = (h - crop) // 2, (w - crop) // 2, False
+    else:
+        top = int(torch.randint(h - crop + 1, (), generator=gen))
+        left = int(torch.randint(w - crop + 1, (), generator=gen))
+        flip = augment.flip and bool(torch.rand((), generator=gen) < 0.5)
+    img = img[..., top : top + crop, left : left + crop]
+    depth = depth[..., top : top + crop, left : left + crop]
+    cx, cy = cx - left, cy - top
+    if flip:
+        img, depth, cx = img.flip(-1), depth.flip(-1), (crop - 1) - cx
+    intr = torch.tensor([[fx, fy, cx, cy]], dtype=torch.float32)
+    rng_m = depth[:, 0] if frame.depth_is_range else depth_to_range(depth[:, 0], intr)
+    return img[0].contiguous(), rng_m[0].contiguous()
+
+
+class UnderwaterDataset(Dataset):
+    """Clean RGB-D source -> dict(degraded, clean, range_m, params).
+
+    ``degraded``/``clean``: (3, h, w) sRGB in [0, 1]; ``range_m``: (h, w) metres after the
+    sampled range scale; ``params``: the sampled parameters (enough to re-render exactly).
+    ``render_now=False`` leaves ``degraded`` out, for rendering on the accelerator after the
+    batch transfer (:func:`render_batch`).
+    """
+
+    def __init__(self, source: Sequence[RGBD], sampler: ParameterSampler | None = None, *, seed: int = 0,
+                 augment: Augment = Augment(), stages: Stages = Stages(), fixed_params: bool = False,
+                 render_now: bool = True, length: int | None = None):
+        self.source, self.sampler = source, sampler or ParameterSampler()
+        self.seed, self.augment, self.stages = int(seed), augment, stages
+        self.fixed_params, self.render_now = fixed_params, render_now
+        self.length = len(source) if length is None else int(length)
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        """New parameters and crops for every index (ignored with ``fixed_params``)."""
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __getitem__(self, index: int) -> dict:
+        epoch = 0 if self.fixed_params else self.epoch
+        frame = self.source[index % len(self.source)]
+        gen = None if self.fixed_params else generator_for(self.seed + 1, epoch, index)
+        clean, range_m = prepare_clean(frame, self.augment, gen)
+        params = self.sampler.sample(self.seed, epoch, index, float(range_m.median()))
+        range_m = range_m * params["range_scale"]
+        item = {"clean": clean, "range_m": range_m, "params": params, "name": frame.name}
+        if self.render_now:
+            out = render(clean[None], range_m[None], RenderParams.collate([params]), self.stages)
+            item["degraded"] = out[0]
+        return item
+
+
+def collate(items: list[dict]) -> dict:
+    """Stack a list of samples; ``params`` stays a list of dicts (strings and floats)."""
+    out = {k: torch.stack([it[k] for it in items]) for k in ("clean", "range_m", "degraded") if k in items[0]}
+    out["params"] = [it["params"] for it in items]
+    out["name"] = [it["name"] for it in items]
+    return out
+
+
+def render_batch(batch: dict, stages: Stages = Stages()) -> torch.Tensor:
+    """Render a collated batch where it lies (e.g. on the GPU after transfer)."""
+    return render(batch["clean"], batch["range_m"], RenderParams.collate(batch["params"]), stages)
+
+
+def worker_init_fn(worker_id: int) -> None:
+    """One thread per DataLoader worker: the workers already run in parallel.
+
+    Streams need no per-worker seeding: every sample's randomness comes from
+    (seed, epoch, index), so results do not depend on the worker that renders them.
+    """
+    torch.set_num_threads(1)

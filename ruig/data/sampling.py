@@ -1,0 +1,151 @@
+"""Per-sample rendering parameters, drawn from an explicit generator seeded by
+(seed, epoch, index): replayable, and independent of worker count, order and DDP ranks.
+
+Sampling realism (DESIGN section 2): NYU rooms at 1.5-10 m are pure veil in turbid water,
+so a range scale is drawn per sample such that the scene's median optical depth
+``c(550 nm) * r`` falls in ``optical_depth`` (log-uniform); and (water type, vertical depth)
+pairs whose green vertical transmission is below ``min_t_vertical`` are never drawn.
+Set both to ``None`` to reproduce the paper's plain grid on unscaled depth.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+import torch
+
+from ruig.errors import InvalidParameterError
+from ruig.optics.lut import get_lut
+from ruig.optics.spectra import WATER_TYPES, check_camera, check_water_type, water_spectra
+
+#: A grid of 20 discrete vertical depths (1-20 m, 1 m apart) for the paper-style 10 x 20 set.
+PAPER_DEPTHS_M = tuple(float(d) for d in range(1, 21))
+
+
+@dataclass(frozen=True)
+class SamplerConfig:
+    """What to draw. Pairs ``(lo, hi)`` are ranges; ``lo == hi`` fixes a value."""
+
+    water_types: tuple[str, ...] = WATER_TYPES
+    depth_m: tuple[float, float] = (0.5, 20.0)
+    discrete_depths_m: tuple[float, ...] | None = None
+    cameras: tuple[str, ...] = ("nikon_d90",)
+    k_veil: tuple[float, float] = (1.0, 1.0)
+    optical_depth: tuple[float, float] | None = (0.2, 3.0)
+    min_t_vertical: float | None = 0.01
+    exposure_target: tuple[float, float] = (0.10, 0.25)
+    wb_log_sigma: float = 0.05
+    noise_shot: tuple[float, float] = (0.0, 0.002)
+    noise_read: tuple[float, float] = (0.0, 0.004)
+
+    def __post_init__(self):
+        for w in self.water_types:
+            check_water_type(w)
+        for c in self.cameras:
+            check_camera(c)
+        if not self.water_types or not self.cameras:
+            raise InvalidParameterError("water_types and cameras must not be empty")
+        lo, hi = self.depth_m
+        if not 0 <= lo <= hi:
+            raise InvalidParameterError(f"depth_m must be 0 <= lo <= hi, got {self.depth_m}")
+        if self.optical_depth is not None and not 0 < self.optical_depth[0] <= self.optical_depth[1]:
+            raise InvalidParameterError(f"optical_depth must be 0 < lo <= hi, got {self.optical_depth}")
+
+
+@lru_cache(maxsize=None)
+def max_depth_for_floor(water: str, camera: str, floor: float) -> float:
+    """Largest vertical depth (m, up to 30) where green t_vertical stays >= ``floor``.
+
+    Read off the lookup table (log t_vertical is tabulated per 0.5 m; linear in between).
+    """
+    lut = get_lut(water, camera)
+    log_tv = lut.log_t_vertical[1:, 1].numpy()  # row 0 is d = -step
+    depths = np.arange(len(log_tv)) * lut.depth_step_m
+    below = np.nonzero(log_tv < math.log(floor))[0]
+    if len(below) == 0:
+        return float(depths[-1])
+    k = below[0]
+    if k == 0:
+        return 0.0
+    f = (math.log(floor) - log_tv[k - 1]) / (log_tv[k] - log_tv[k - 1])
+    return float(depths[k - 1] + f * lut.depth_step_m)
+
+
+@lru_cache(maxsize=None)
+def c_at_550(water: str) -> float:
+    """Beam attenuation at 550 nm (1/m)."""
+    return float(water_spectra(water).c[30])
+
+
+def generator_for(seed: int, epoch: int, index: int) -> torch.Generator:
+    """A torch generator whose stream depends only on (seed, epoch, index)."""
+    state = np.random.SeedSequence([int(seed), int(epoch), int(index)]).generate_state(1, np.uint64)[0]
+    return torch.Generator().manual_seed(int(state >> np.uint64(1)))
+
+
+@dataclass
+class ParameterSampler:
+    """Draws the parameters of one sample; see :class:`SamplerConfig`.
+
+    >>> s = ParameterSampler(SamplerConfig(water_types=("III",)))
+    >>> p = s.sample(seed=0, epoch=0, index=7, median_range_m=3.0)
+    >>> p["water"], p == s.sample(0, 0, 7, 3.0)
+    ('III', True)
+    """
+
+    config: SamplerConfig = field(default_factory=SamplerConfig)
+
+    def _uniform(self, gen: torch.Generator, lo: float, hi: float) -> float:
+        return float(lo + (hi - lo) * torch.rand((), generator=gen, dtype=torch.float64))
+
+    def _allowed(self, camera: str) -> list[tuple[str, float]]:
+        """(water, max depth) pairs that admit at least one depth."""
+        lo, hi = self.config.depth_m
+        out = []
+        for w in self.config.water_types:
+            limit = hi if self.config.min_t_vertical is None else min(hi, max_depth_for_floor(w, camera, self.config.min_t_vertical))
+            if self.config.discrete_depths_m is not None:
+                if any(d <= limit for d in self.config.discrete_depths_m):
+                    out.append((w, limit))
+            elif limit >= lo:
+                out.append((w, limit))
+        if not out:
+            raise InvalidParameterError(
+                f"no water type in {self.config.water_types} reaches depth {lo} m with green vertical "
+                f"transmission >= {self.config.min_t_vertical}; lower min_t_vertical or depth_m")
+        return out
+
+    def sample(self, seed: int, epoch: int, index: int, median_range_m: float) -> dict:
+        cfg = self.config
+        gen = generator_for(seed, epoch, index)
+        camera = cfg.cameras[int(torch.randint(len(cfg.cameras), (), generator=gen))]
+        allowed = self._allowed(camera)
+        water, limit = allowed[int(torch.randint(len(allowed), (), generator=gen))]
+        if cfg.discrete_depths_m is not None:
+            depths = [d for d in cfg.discrete_depths_m if d <= limit]
+            depth = float(depths[int(torch.randint(len(depths), (), generator=gen))])
+        else:
+            depth = self._uniform(gen, cfg.depth_m[0], limit)
+        if cfg.optical_depth is None:
+            scale = 1.0
+        else:
+            lo, hi = (math.log(v) for v in cfg.optical_depth)
+            tau = math.exp(self._uniform(gen, lo, hi))
+            scale = tau / (c_at_550(water) * max(median_range_m, 1e-3))
+        gains = torch.exp(cfg.wb_log_sigma * torch.randn(3, generator=gen, dtype=torch.float64))
+        return {
+            "water": water,
+            "camera": camera,
+            "depth_m": depth,
+            "range_scale": scale,
+            "k_veil": self._uniform(gen, *cfg.k_veil),
+            "exposure_target": self._uniform(gen, *cfg.exposure_target),
+            "wb_gains": [float(g) for g in gains / gains.mean()],
+            "noise_shot": self._uniform(gen, *cfg.noise_shot),
+            "noise_read": self._uniform(gen, *cfg.noise_read),
+            "noise_seed": int(torch.randint(2**62, (), generator=gen)),
+            "seed": int(seed), "epoch": int(epoch), "index": int(index),
+        }

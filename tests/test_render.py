@@ -1,0 +1,147 @@
+"""Renderer physics against ruig.optics.wideband, limits, gradients, reflectance mode, errors."""
+
+from __future__ import annotations
+
+import math
+
+import kornia
+import numpy as np
+import pytest
+import torch
+
+from ruig.errors import InvalidParameterError, UnknownNameError
+from ruig.optics import WATER_TYPES, wideband
+from ruig.render import RenderParams, Renderer, Stages, depth_to_range, render, render_one
+
+
+def lin(x):
+    return kornia.color.rgb_to_linear_rgb(x)
+
+
+@pytest.mark.parametrize("water", WATER_TYPES)
+@pytest.mark.parametrize("depth_m", [0.0, 3.0, 11.0])
+def test_flat_image_matches_paper_eq7(water, depth_m):
+    grey = 0.6
+    r = 1.5
+    clean = torch.full((3, 4, 5), grey, dtype=torch.float64)
+    out = render_one(clean, torch.full((4, 5), r, dtype=torch.float64), water=water, depth_m=depth_m)
+    wb = wideband(water, depth_m, r)
+    j = float(lin(clean[None])[0, 0, 0, 0])
+    expected = torch.tensor(wb.render_grey(j), dtype=torch.float64)
+    got = lin(out[None])[0, :, 0, 0]
+    torch.testing.assert_close(got, expected.clamp(max=1.0), rtol=2e-3, atol=1e-6)
+    assert torch.all(out == out[:, :1, :1])  # flat in, flat out
+
+
+def test_zero_range_at_surface_returns_clean():
+    clean = torch.rand(3, 6, 7, generator=torch.Generator().manual_seed(0))
+    out = render_one(clean, torch.zeros(6, 7), water="9C", depth_m=0.0)
+    torch.testing.assert_close(out, clean, atol=2e-5, rtol=0)
+
+
+def test_zero_range_at_depth_is_vertical_transmission():
+    clean = torch.full((3, 2, 2), 0.8, dtype=torch.float64)
+    out = render_one(clean, torch.zeros(2, 2, dtype=torch.float64), water="III", depth_m=6.0)
+    wb = wideband("III", 6.0, 0.0)
+    torch.testing.assert_close(lin(out[None])[0, :, 0, 0], lin(clean[None])[0, :, 0, 0] * torch.tensor(wb.t_vertical, dtype=torch.float64), rtol=1e-3, atol=1e-7)
+
+
+@pytest.mark.parametrize("water", ["I", "II", "7C"])
+def test_far_pixels_tend_to_veiling_light_and_near_keeps_more_scene(water):
+    # a checkerboard seen at increasing range: its contrast must fall monotonically
+    h, w = 8, 64
+    board = (torch.arange(w) % 2).float().expand(3, h, w).clone() * 0.8 + 0.1
+    ranges = torch.linspace(0.1, 400.0, w).expand(h, w)
+    out = render_one(board, ranges, water=water, depth_m=4.0)
+    lin_out = lin(out[None])[0]
+    contrast = (lin_out[:, :, 0::2] - lin_out[:, :, 1::2]).abs().mean(dim=(0, 1))
+    assert torch.all(contrast[1:] <= contrast[:-1] + 1e-6) and contrast[-1] < 1e-3 < contrast[0]
+    b_inf = torch.tensor(wideband(water, 4.0, 1.0).b_inf)
+    torch.testing.assert_close(lin_out[:, 0, -1], b_inf.float(), rtol=2e-3, atol=1e-5)
+
+
+def test_depth_to_range_matches_formula():
+    depth = torch.full((1, 5, 7), 2.0, dtype=torch.float64)
+    fx, fy, cx, cy = 4.0, 5.0, 3.0, 2.0
+    r = depth_to_range(depth, torch.tensor([[fx, fy, cx, cy]], dtype=torch.float64))
+    assert float(r[0, 2, 3]) == pytest.approx(2.0)  # principal point: range = z
+    expected = 2.0 * math.sqrt(1 + ((6 - cx) / fx) ** 2 + ((4 - cy) / fy) ** 2)
+    assert float(r[0, 4, 6]) == pytest.approx(expected, rel=1e-12)
+
+
+def test_gradcheck_float64():
+    gen = torch.Generator().manual_seed(1)
+    clean = torch.rand(2, 3, 3, 4, dtype=torch.float64, generator=gen).mul(0.8).add(0.1).requires_grad_()
+    rng_m = torch.rand(2, 3, 4, dtype=torch.float64, generator=gen) * 3 + 0.2
+    params = RenderParams.plain(["I", "5C"], [2.0, 6.0])
+    params.noise_shot[:] = 1e-4
+    params.noise_read[:] = 1e-3
+    params.wb_gains = torch.tensor([[1.1, 1.0, 0.9], [0.95, 1.0, 1.05]])
+    params.noise_seed = torch.tensor([3, 4])
+    stages = Stages(quantize=False, reflectance=True)
+    assert torch.autograd.gradcheck(lambda x: render(x, rng_m, params, stages), (clean,), eps=1e-6, atol=1e-5)
+
+
+def test_quantisation_passes_gradient_and_lands_on_8bit_levels():
+    clean = torch.rand(1, 3, 4, 4).requires_grad_()
+    out = render(clean, torch.ones(1, 4, 4), RenderParams.plain(["II"], [3.0]), Stages(noise=False))
+    levels = out.detach() * 255
+    torch.testing.assert_close(levels, levels.round(), atol=1e-4, rtol=0)
+    out.sum().backward()
+    assert clean.grad.abs().sum() > 0
+
+
+def test_module_equals_function_and_noise_is_replayable():
+    clean = torch.rand(2, 3, 8, 8, generator=torch.Generator().manual_seed(2))
+    rng_m = torch.full((2, 8, 8), 2.0)
+    params = RenderParams.plain(["IB", "3C"], [4.0, 4.0])
+    params.noise_shot[:] = 0.002
+    params.noise_seed = torch.tensor([11, 12])
+    a = Renderer()(clean, rng_m, params)
+    b = render(clean, rng_m, params)
+    torch.testing.assert_close(a, b, rtol=0, atol=0)
+    params.noise_seed = torch.tensor([11, 13])
+    c = render(clean, rng_m, params)
+    assert torch.equal(a[0], c[0]) and not torch.equal(a[1], c[1])
+
+
+def test_float32_and_float64_agree():
+    clean = torch.rand(1, 3, 8, 8, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    rng_m = torch.rand(1, 8, 8, dtype=torch.float64) * 5
+    p = RenderParams.plain(["1C"], [7.0])
+    torch.testing.assert_close(render(clean.float(), rng_m.float(), p, Stages.physics_only()),
+                               render(clean, rng_m, p, Stages.physics_only()).float(), atol=1e-5, rtol=0)
+
+
+def test_reflectance_mode():
+    p = RenderParams.plain(["I"], [5.0])
+    stages = Stages(reflectance=True, exposure=False, white_balance=False, noise=False, quantize=False)
+    grey = torch.full((1, 3, 2, 2), 0.7, dtype=torch.float64)
+    rng_m = torch.full((1, 2, 2), 5.0, dtype=torch.float64)
+    torch.testing.assert_close(render(grey, rng_m, p, stages), render(grey, rng_m, p, Stages.physics_only()), atol=1e-6, rtol=0)
+    colour = torch.tensor([0.8, 0.2, 0.1], dtype=torch.float64).reshape(1, 3, 1, 1).expand(1, 3, 2, 2)
+    at_surface = render(colour, torch.zeros(1, 2, 2, dtype=torch.float64), RenderParams.plain(["I"], [0.0]), stages)
+    torch.testing.assert_close(at_surface, colour, atol=1e-6, rtol=0)
+    # A red object attenuates about twice as fast as a white one in type I water.
+    red = torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64).reshape(1, 3, 1, 1)
+    nov = Stages(reflectance=True, decode_srgb=False, exposure=False, white_balance=False, noise=False, quantize=False)
+    p0 = RenderParams.plain(["I"], [5.0])
+    p0.k_veil = torch.zeros(1)
+    near = render(red, torch.zeros(1, 1, 1, dtype=torch.float64), p0, nov)[0, 0, 0, 0]
+    far = render(red, torch.full((1, 1, 1), 5.0, dtype=torch.float64), p0, nov)[0, 0, 0, 0]
+    beta_red = -math.log(float(far / near)) / 5.0
+    assert 1.8 < beta_red / wideband("I", 5.0, 5.0).beta_d[0] < 2.5
+
+
+def test_bad_input_errors():
+    img = torch.rand(3, 4, 4)
+    with pytest.raises(InvalidParameterError, match="negative"):
+        render_one(img, torch.full((4, 4), -1.0), water="I", depth_m=1.0)
+    with pytest.raises(InvalidParameterError, match="NaN or Inf"):
+        render_one(img, torch.full((4, 4), float("nan")), water="I", depth_m=1.0)
+    with pytest.raises(InvalidParameterError, match="depth_m"):
+        render_one(img, torch.ones(4, 4), water="I", depth_m=-3.0)
+    with pytest.raises(UnknownNameError, match="valid choices"):
+        render_one(img, torch.ones(4, 4), water="IV", depth_m=1.0)
+    with pytest.raises(InvalidParameterError, match=r"\(3, H, W\)"):
+        render_one(torch.rand(4, 4), torch.ones(4, 4), water="I", depth_m=1.0)
