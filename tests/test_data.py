@@ -1,0 +1,219 @@
+"""RGB-D sources, parameter sampling and the on-the-fly dataset."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+from torch.utils.data import DataLoader, DistributedSampler
+
+from ruig.data import (
+    Augment, EmbeddedScenes, NYUDepthV2, ParameterSampler, RGBDFolder, SamplerConfig, UnderwaterDataset,
+    collate, motorcycle, procedural, read_rgb, render_batch, worker_init_fn,
+)
+from ruig.data.sampling import c_at_550
+from ruig.errors import InputFileError, InvalidParameterError, UnknownNameError
+from ruig.optics import wideband
+from ruig.render import RenderParams, Stages, render
+
+
+@pytest.fixture(scope="module")
+def rgbd_dir(shared_dir):
+    return shared_dir / "data" / "rgbd"
+
+
+# ------------------------------------------------------------------------- sources
+def test_nyu_tiny_file_orientation_units_sizes(rgbd_dir):
+    nyu = NYUDepthV2(rgbd_dir / "nyu_depth_v2_labeled_TINY_CONSTRUCTED.mat")
+    assert len(nyu) == 2
+    f0, f1 = nyu[0], nyu[1]
+    assert f0.rgb.shape == (480, 640, 3) and f0.rgb.dtype == np.uint8 and f0.depth_m.shape == (480, 640)
+    np.testing.assert_array_equal(f0.rgb, np.asarray(Image.open(rgbd_dir / "nyu_icip6_img42_rgb.png").convert("RGB")))
+    mm = np.asarray(Image.open(rgbd_dir / "nyu_icip6_img42_depth_mm.png"), dtype=np.float32)
+    np.testing.assert_allclose(f0.depth_m, mm / 1000, atol=1e-6)
+    mm1 = np.asarray(Image.open(rgbd_dir / "nyu_dac_officialtest_depth_mm.png"), dtype=np.float32)
+    valid = mm1 > 0
+    np.testing.assert_allclose(f1.depth_m[valid], mm1[valid] / 1000, atol=1e-6)
+    assert np.all(f1.depth_m > 0)  # holes filled
+    raw = NYUDepthV2(rgbd_dir / "nyu_depth_v2_labeled_TINY_CONSTRUCTED.mat", depth_field="rawDepths")
+    assert np.all(np.isfinite(raw[1].depth_m)) and raw[1].depth_m.min() > 0.5
+
+
+def test_nyu_rejects_a_non_hdf5_file(tmp_path):
+    bad = tmp_path / "nyu.mat"
+    bad.write_bytes(b"MATLAB 5.0 MAT-file, not hdf5" + bytes(200))
+    with pytest.raises(InputFileError, match="nyu.mat: not a MATLAB v7.3"):
+        NYUDepthV2(bad)
+
+
+def test_folder_of_real_nyu_pairs(rgbd_dir):
+    folder = RGBDFolder(rgbd_dir)
+    assert len(folder) == 4
+    medians = {}
+    for frame in folder:
+        assert frame.rgb.shape == (480, 640, 3) and frame.depth_m.shape == (480, 640)
+        assert np.all(frame.depth_m > 0.3) and frame.depth_m.max() < 10.5
+        medians[frame.name] = float(np.median(frame.depth_m))
+    assert medians["nyu_icip6_img42_rgb"] == pytest.approx(2.43, abs=0.05)  # README: median 2430 mm
+
+
+def _pair(folder, stem, rgb_hw=(20, 30), depth=None, depth_hw=None):
+    Image.fromarray(np.full((*rgb_hw, 3), 128, np.uint8)).save(folder / f"{stem}_rgb.png")
+    d = depth if depth is not None else np.full(depth_hw or rgb_hw, 2000, np.uint16)
+    if d.dtype == np.uint16:
+        Image.fromarray(d).save(folder / f"{stem}_depth_mm.png")
+    else:
+        np.save(folder / f"{stem}_depth.npy", d)
+
+
+def test_folder_errors_name_the_files(tmp_path):
+    _pair(tmp_path, "a")
+    Image.fromarray(np.zeros((20, 30, 3), np.uint8)).save(tmp_path / "b_rgb.png")
+    with pytest.raises(InputFileError, match="b_rgb.png: unpaired"):
+        RGBDFolder(tmp_path)
+    (tmp_path / "b_rgb.png").unlink()
+    _pair(tmp_path, "c", depth_hw=(10, 30))
+    folder = RGBDFolder(tmp_path)
+    with pytest.raises(InputFileError, match=r"c_rgb.png: size 30x20 differs from depth .*c_depth_mm.png \(30x10\)"):
+        folder[1]
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputFileError, match="empty: no RGB-D pairs"):
+        RGBDFolder(tmp_path / "empty")
+
+
+@pytest.mark.parametrize("depth,message", [
+    (np.full((20, 30), 2430.0, np.float32), "looks like millimetres read as metres"),
+    (np.full((20, 30), -1.0, np.float32), "negative"),
+    (np.full((20, 30), np.nan, np.float32), "no valid pixel"),
+])
+def test_bad_depth_is_an_error(tmp_path, depth, message):
+    _pair(tmp_path, "x", depth=depth)
+    with pytest.raises(InputFileError, match=f"x_depth.npy: .*{message}"):
+        RGBDFolder(tmp_path)[0]
+
+
+def test_depth_holes_are_filled_from_neighbours(tmp_path):
+    d = np.full((20, 30), 3.0, np.float32)
+    d[5:8, 5:8] = np.nan
+    d[0, :] = 0.0
+    d[10, 10] = np.inf
+    _pair(tmp_path, "h", depth=d)
+    out = RGBDFolder(tmp_path)[0].depth_m
+    np.testing.assert_allclose(out, 3.0)
+
+
+def test_read_rgb_converts_modes_and_rejects_corrupt(tmp_path):
+    Image.fromarray(np.full((5, 6), 200, np.uint8)).save(tmp_path / "grey.png")
+    Image.fromarray(np.full((5, 6, 4), 90, np.uint8), "RGBA").save(tmp_path / "rgba.png")
+    Image.fromarray(np.full((5, 6), 40000, np.uint16)).save(tmp_path / "deep.png")
+    Image.fromarray(np.full((5, 6, 3), 50, np.uint8)).convert("P").save(tmp_path / "pal.png")
+    for name in ("grey", "rgba", "deep", "pal"):
+        arr = read_rgb(tmp_path / f"{name}.png")
+        assert arr.shape == (5, 6, 3) and arr.dtype == np.uint8
+    assert read_rgb(tmp_path / "deep.png")[0, 0, 0] == round(40000 / 65535 * 255)
+    good = (tmp_path / "grey.png").read_bytes()
+    (tmp_path / "trunc.png").write_bytes(good[: len(good) // 2])
+    (tmp_path / "text.png").write_text("not an image")
+    for name in ("trunc.png", "text.png"):
+        with pytest.raises(InputFileError, match=f"{name}: not a readable image"):
+            read_rgb(tmp_path / name)
+
+
+def test_read_rgb_respects_exif_orientation(tmp_path):
+    arr = np.zeros((4, 8, 3), np.uint8)
+    arr[:, :4] = 255  # left half white
+    im = Image.fromarray(arr)
+    exif = im.getexif()
+    exif[0x0112] = 6  # rotate 90 degrees clockwise for display
+    im.save(tmp_path / "r.jpg", exif=exif, quality=100)
+    out = read_rgb(tmp_path / "r.jpg")
+    assert out.shape == (8, 4, 3) and out[:4].mean() > 200 and out[4:].mean() < 50
+
+
+def test_embedded_scenes():
+    real = motorcycle()
+    assert real.rgb.shape == (500, 741, 3) and 0.5 < real.depth_m.min() < real.depth_m.max() < 10
+    a, b = procedural(5), procedural(5)
+    assert np.array_equal(a.rgb, b.rgb) and not np.array_equal(procedural(6).rgb, a.rgb)
+    assert a.depth_m.shape == (480, 640) and np.all(np.isfinite(a.depth_m)) and a.depth_m.min() > 0
+    assert len(EmbeddedScenes(1000)) == 1000 and EmbeddedScenes(3)[0].name == "motorcycle"
+
+
+# ------------------------------------------------------------------------- sampling
+def test_sampler_respects_transmission_floor_and_optical_depth_band():
+    cfg = SamplerConfig(optical_depth=(0.2, 3.0), min_t_vertical=0.01, depth_m=(0.5, 20.0))
+    s = ParameterSampler(cfg)
+    waters = set()
+    for i in range(300):
+        p = s.sample(0, 0, i, median_range_m=3.0)
+        waters.add(p["water"])
+        assert wideband(p["water"], p["depth_m"], 1.0).t_vertical[1] >= 0.0099
+        tau = c_at_550(p["water"]) * 3.0 * p["range_scale"]
+        assert 0.2 - 1e-9 <= tau <= 3.0 + 1e-9
+    assert len(waters) == 10  # all types appear (9C only at shallow depth)
+
+
+def test_sampler_plain_grid_and_errors():
+    s = ParameterSampler(SamplerConfig(optical_depth=None, min_t_vertical=None, discrete_depths_m=(1.0, 20.0)))
+    ps = [s.sample(1, 0, i, 3.0) for i in range(50)]
+    assert {p["depth_m"] for p in ps} == {1.0, 20.0} and all(p["range_scale"] == 1.0 for p in ps)
+    with pytest.raises(UnknownNameError, match="valid choices"):
+        SamplerConfig(water_types=("I", "XX"))
+    with pytest.raises(InvalidParameterError, match="no water type"):
+        ParameterSampler(SamplerConfig(water_types=("9C",), depth_m=(25.0, 30.0))).sample(0, 0, 0, 3.0)
+
+
+# ------------------------------------------------------------------------- dataset
+def small_dataset(**kw):
+    return UnderwaterDataset(EmbeddedScenes(6, height=120, width=160), augment=Augment(None, 64, True), **kw)
+
+
+def test_item_contents_and_exact_replay():
+    ds = small_dataset()
+    item = ds[1]
+    assert item["degraded"].shape == item["clean"].shape == (3, 64, 64) and item["range_m"].shape == (64, 64)
+    assert 0 <= float(item["degraded"].min()) and float(item["degraded"].max()) <= 1
+    replay = render(item["clean"][None], item["range_m"][None], RenderParams.collate([item["params"]]), Stages())
+    assert torch.equal(replay[0], item["degraded"])
+    ds.set_epoch(1)
+    assert ds[1]["params"] != item["params"]
+
+
+def test_validation_parameters_fixed_across_epochs():
+    ds = small_dataset(fixed_params=True)
+    a = ds[2]
+    ds.set_epoch(5)
+    b = ds[2]
+    assert a["params"] == b["params"] and torch.equal(a["degraded"], b["degraded"])
+
+
+@pytest.mark.slow
+def test_same_samples_with_0_and_2_workers():
+    ds = small_dataset()
+    kw = dict(batch_size=3, shuffle=False, collate_fn=collate)
+    a = list(DataLoader(ds, num_workers=0, **kw))
+    b = list(DataLoader(ds, num_workers=2, worker_init_fn=worker_init_fn, **kw))
+    for x, y in zip(a, b):
+        assert torch.equal(x["degraded"], y["degraded"]) and x["params"] == y["params"]
+
+
+def test_distinct_samples_across_ranks_and_rank_count_independence():
+    ds = small_dataset()
+    per_rank = [list(DistributedSampler(ds, num_replicas=2, rank=r, shuffle=True, seed=0)) for r in (0, 1)]
+    assert not set(per_rank[0]) & set(per_rank[1])
+    single = {i: ds[i]["params"] for i in range(len(ds))}
+    for rank_indices in per_rank:
+        for i in rank_indices:
+            assert ds[i]["params"] == single[i]  # depends on the index, not on the rank
+    seeds = [single[i]["noise_seed"] for i in single]
+    assert len(set(seeds)) == len(seeds)
+
+
+def test_render_later_equals_render_now():
+    later = small_dataset(render_now=False)
+    now = small_dataset()
+    batch = collate([later[i] for i in range(3)])
+    torch.testing.assert_close(render_batch(batch), torch.stack([now[i]["degraded"] for i in range(3)]), atol=1e-6, rtol=0)
