@@ -167,6 +167,148 @@ def interp_range(table: torch.Tensor, range_m: torch.Tensor, range_step_m) -> to
     """Linear interpolation along the last axis of ``table`` (B, C, n) at ``range_m`` (B, H, W).
 
     ``range_step_m`` is a float or a (B,) tensor. Returns (B, C, H, W); ranges past the
+    last node take the last value. One index computation serves every channel, and the
+    table is turned into (value, slope) pairs so each pixel needs two gathers and one
+    multiply-add (measured 3x faster than indexing both neighbours per channel).
+    """
+    b, c, n = table.shape
+    step = torch.as_tensor(range_step_m, dtype=range_m.dtype, device=range_m.device)
+    step = step.reshape(-1, 1, 1) if step.dim() else step
+    pos = (range_m / step).clamp(0, n - 1)
+    i0 = pos.floor().clamp(max=n - 2)
+    frac = (pos - i0).reshape(b, 1, -1).to(table.dtype)
+    idx = i0.long().reshape(b, 1, -1).expand(b, c, -1)
+    slope = torch.diff(table, dim=2, append=table[..., -1:])
+    out = torch.addcmul(table.gather(2, idx), slope.gather(2, idx), frac)
+    return out.reshape(b, c, *range_m.shape[1:])
+
+
+@dataclass(frozen=True)
+class OpticsLUT:
+    """Tabulated optics of one (water type, camera); CPU tensors (logs float64, ratios float32).
+
+    Shapes: ``log_t_vertical`` and ``log_b_inf`` (n_depth, 3); ``t_ratio`` = T / t_vertical
+    and ``b_per_m`` = B / (b_inf r) (n_depth, 3, n_range); ``m_ratio`` = M / t_vertical
+    (n_depth, 3, 3, n_range) or None. Row i is depth (i - 1) * depth_step_m, column j
+    range j * range_step_m.
+    """
+
+    water: str
+    camera: str
+    depth_step_m: float
+    range_step_m: float
+    log_t_vertical: torch.Tensor
+    log_b_inf: torch.Tensor
+    t_ratio: torch.Tensor
+    b_per_m: torch.Tensor
+    m_ratio: torch.Tensor | None
+
+    @property
+    def n_range(self) -> int:
+        return self.t_ratio.shape[-1]
+
+    @property
+    def range_max_m(self) -> float:
+        return self.range_step_m * (self.n_range - 1)
+
+    @property
+    def depth_max_m(self) -> float:
+        return self.depth_step_m * (self.log_t_vertical.shape[0] - 3)
+
+
+def _range_grid(model: SpectralModel, depths: np.ndarray) -> tuple[float, int]:
+    """Range step and node count for a water type (see module docstring)."""
+    # Weights of the grey channels and of every Mallett matrix entry, at every depth.
+    per_entry = np.concatenate([model.weights, (model.weights[:, None] * mallett_basis()).reshape(9, -1)])
+    w = per_entry[None] * np.exp(-model.kd * depths[:, None, None])  # (D, 12, L)
+    w = w / w.sum(-1, keepdims=True)
+    second_moment = (w * model.c**2).sum(-1).max()
+    step = RANGE_STEP_SCALE / math.sqrt(second_moment)
+    # Slowest decay: the smallest c that carries at least 1e-3 of any channel's weight.
+    c_slow = model.c[(w > 1e-3).any(axis=(0, 1))].min()
+    r_max = max(RANGE_MIN_MAX_M, math.log(1e8) / c_slow)
+    n = min(RANGE_NODES_CAP, math.ceil(r_max / step) + 1)
+    return r_max / (n - 1), n
+
+
+def build_lut(water: str, camera: str = "nikon_d90", *, with_mallett: bool = False,
+              depth_step_m: float = DEPTH_STEP_M, kd_source: str = "jerlov1976") -> OpticsLUT:
+    """Tabulate T, B (and M) of ``water`` seen by ``camera``; see :func:`get_lut` for the cache."""
+    check_water_type(water)
+    check_camera(camera)
+    model = spectral_model(water, camera, kd_source)
+    # One extra node beyond each end, so the cubic blend is exact-order up to 0 and 30 m.
+    depths = np.arange(-depth_step_m, DEPTH_MAX_M + 1.5 * depth_step_m, depth_step_m)
+    range_step, n_range = _range_grid(model, depths)
+    ranges = np.arange(n_range) * range_step
+
+    e_depth = np.exp(-model.kd * depths[:, None])  # (D, L)
+    e_range = np.exp(-model.c * ranges[:, None])  # (R, L)
+    w_t = model.weights[None] * e_depth[:, None, :]  # (D, 3, L)
+    w_b = w_t * model.albedo
+    t_vertical = w_t.sum(-1)
+    b_inf = w_b.sum(-1)
+    t_ratio = (w_t @ e_range.T) / t_vertical[..., None]
+    b_ratio = -np.expm1(np.log((w_b @ e_range.T) / b_inf[..., None]))
+    # B / (b_inf r) is smooth down to r = 0 (limit: beta_b(0)), where B itself is linear
+    # in r and a linear table would be off by ~beta h / 4 in relative terms.
+    b_per_m = np.empty_like(b_ratio)
+    b_per_m[..., 1:] = b_ratio[..., 1:] / ranges[1:]
+    b_per_m[..., 0] = (w_b * model.c).sum(-1) / b_inf
+    m_ratio = None
+    if with_mallett:
+        w_m = w_t[:, :, None, :] * mallett_basis()[None, None]  # (D, 3, 3, L)
+        m_ratio = torch.from_numpy((w_m @ e_range.T) / t_vertical[..., None, None]).float()
+    return OpticsLUT(
+        water=water, camera=camera, depth_step_m=depth_step_m, range_step_m=range_step,
+        log_t_vertical=torch.from_numpy(np.log(t_vertical)),
+        log_b_inf=torch.from_numpy(np.log(b_inf)),
+        # Ratios are in [0, beta] and smooth: float32 storage adds ~1e-7 relative error.
+        t_ratio=torch.from_numpy(t_ratio).float(), b_per_m=torch.from_numpy(b_per_m).float(),
+        m_ratio=m_ratio,
+    )
+
+
+@lru_cache(maxsize=None)
+def get_lut(water: str, camera: str = "nikon_d90", with_mallett: bool = False) -> OpticsLUT:
+    """The cached :class:`OpticsLUT` of (water, camera); built on first use (tens of ms)."""
+    return build_lut(water, camera, with_mallett=with_mallett)
+
+
+def catmull_rom_weights(position: torch.Tensor, n_nodes: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Row indices (B, 4) and Catmull-Rom weights (B, 4) at fractional ``position`` (B,).
+
+    Positions are clamped to [1, n_nodes - 2]: the outer nodes only serve as neighbours.
+    """
+    pos = position.clamp(1, n_nodes - 2)
+    i1 = pos.floor().clamp(max=n_nodes - 3)
+    t = (pos - i1)[:, None]
+    idx = i1.long()[:, None] + torch.arange(-1, 3, device=pos.device)
+    t2, t3 = t * t, t * t * t
+    w = torch.cat([
+        -0.5 * t3 + t2 - 0.5 * t,
+        1.5 * t3 - 2.5 * t2 + 1.0,
+        -1.5 * t3 + 2.0 * t2 + 0.5 * t,
+        0.5 * t3 - 0.5 * t2,
+    ], dim=1)
+    return idx, w
+
+
+def interp_depth(table: torch.Tensor, depth_m: torch.Tensor, depth_step_m: float) -> torch.Tensor:
+    """Blend the depth rows of ``table`` (n_depth, ...) at ``depth_m`` (B,) -> (B, ...).
+
+    Row ``i`` of every table holds depth ``(i - 1) * depth_step_m``.
+    """
+    idx, w = catmull_rom_weights(depth_m / depth_step_m + 1.0, table.shape[0])
+    rows = table[idx].to(depth_m.dtype)  # (B, 4, ...)
+    w = w.to(depth_m.dtype).reshape(w.shape + (1,) * (table.dim() - 1))
+    return (rows * w).sum(1)
+
+
+def interp_range(table: torch.Tensor, range_m: torch.Tensor, range_step_m) -> torch.Tensor:
+    """Linear interpolation along the last axis of ``table`` (B, C, n) at ``range_m`` (B, H, W).
+
+    ``range_step_m`` is a float or a (B,) tensor. Returns (B, C, H, W); ranges past the
     last node take the last value.
     """
     b, c, n = table.shape
@@ -241,6 +383,14 @@ def batch_optics(water: list[str], camera: list[str], depth_m: torch.Tensor, *,
         reflectance_in_air=torch.cat(m_air).to(**kw) if with_mallett else None,
         range_step_m=torch.tensor([lut.range_step_m for lut in luts], **kw),
     )
+
+
+def optics_at(optics: Optics, range_m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """T_c and B_c at per-pixel ranges (B, H, W), each (B, 3, H, W), in one lookup."""
+    both = interp_range(torch.cat([optics.transmission, optics.backscatter_per_m], 1), range_m, optics.range_step_m)
+    t, b_per_m = both[:, :3], both[:, 3:]
+    b = torch.minimum(b_per_m * range_m.unsqueeze(1), optics.b_inf[..., None, None])
+    return t, b
 
 
 def transmission_at(optics: Optics, range_m: torch.Tensor) -> torch.Tensor:

@@ -20,7 +20,7 @@ import kornia
 import torch
 
 from ruig.errors import InvalidParameterError
-from ruig.optics.lut import Optics, backscatter_at, batch_optics, interp_range, transmission_at
+from ruig.optics.lut import Optics, backscatter_at, batch_optics, interp_range, optics_at
 
 #: NYU Depth v2 colour camera at 640x480: fx, fy, cx, cy (pixels).
 NYU_INTRINSICS = (518.8579, 519.46961, 325.58245, 253.73617)
@@ -90,9 +90,11 @@ def underwater_linear(linear: torch.Tensor, range_m: torch.Tensor, optics: Optic
     range_m = _check_range(range_m).to(linear.dtype)
     if reflectance:
         direct = reflectance_direct(linear, range_m, optics)
+        veil = backscatter_at(optics, range_m).to(linear.dtype)
     else:
-        direct = linear * transmission_at(optics, range_m).to(linear.dtype)
-    veil = backscatter_at(optics, range_m).to(linear.dtype)
+        t, veil = optics_at(optics, range_m)
+        direct = linear * t.to(linear.dtype)
+        veil = veil.to(linear.dtype)
     k = torch.as_tensor(k_veil, dtype=linear.dtype, device=linear.device).reshape(-1, 1, 1, 1)
     return direct + k * veil
 

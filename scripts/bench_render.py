@@ -1,0 +1,87 @@
+"""Rendering speed, single thread, on 640x480 RGB-D frames; prints JSON.
+
+(a) the training path: resize-286 / random crop 256 / flip, z-depth -> range, sampling and
+    rendering with every camera stage on, per sample (as a DataLoader worker does);
+(b) full 640x480 frames with the same stages;
+(c) baseline: the constant-coefficient model most public generators use, plain numpy,
+    I = J t + A (1 - t), t = N^r with one N per channel, on the same inputs;
+(d) baseline: uint8 -> float32 plus one fused multiply-add (the memory-traffic floor).
+Ratios are of images/s measured in this run. Usage: python scripts/bench_render.py [--seconds 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ruig.data import Augment, EmbeddedScenes, RGBDFolder, UnderwaterDataset
+from ruig.render import NYU_INTRINSICS, RenderParams, Stages, depth_to_range, render
+
+SHARED_RGBD = Path(__file__).resolve().parents[2] / "shared" / "data" / "rgbd"
+
+
+def rate(fn, seconds: float) -> float:
+    fn()  # warm-up (tables, caches)
+    n, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        fn()
+        n += 1
+    return n / (time.perf_counter() - start)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=3.0)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    frames = list(RGBDFolder(SHARED_RGBD)) if SHARED_RGBD.is_dir() else [EmbeddedScenes(5)[i] for i in range(1, 5)]
+    frames = [f for f in frames if f.rgb.shape[:2] == (480, 640)]
+    ds = UnderwaterDataset(frames, augment=Augment(286, 256, True), stages=Stages())
+    counter = iter(range(10**9))
+    train = rate(lambda: ds[next(counter) % 10**6], args.seconds)
+
+    clean = [torch.from_numpy(f.rgb).permute(2, 0, 1).float().div(255)[None] for f in frames]
+    intr = torch.tensor([NYU_INTRINSICS])
+    ranges = [depth_to_range(torch.from_numpy(f.depth_m)[None], intr) for f in frames]
+    params = [ds.sampler.sample(0, 0, i, float(r.median())) for i, r in enumerate(ranges)]
+
+    def full():
+        i = next(counter) % len(frames)
+        p = params[i]
+        render(clean[i], ranges[i] * p["range_scale"], RenderParams.collate([p]), Stages())
+    full_rate = rate(full, args.seconds)
+
+    rgb_u8 = [f.rgb for f in frames]
+    r_np = [r[0].numpy() for r in ranges]
+    n_per_channel = np.array([0.85, 0.93, 0.96], np.float32)  # constant per-type coefficients
+    a_light = np.array([0.1, 0.4, 0.5], np.float32)
+
+    def crude():
+        i = next(counter) % len(frames)
+        j = rgb_u8[i].astype(np.float32) / 255.0
+        t = np.power(n_per_channel, r_np[i][..., None])
+        return j * t + a_light * (1.0 - t)
+    crude_rate = rate(crude, args.seconds)
+
+    def floor():
+        i = next(counter) % len(frames)
+        return rgb_u8[i].astype(np.float32) * np.float32(1 / 255) + np.float32(0.1)
+    floor_rate = rate(floor, args.seconds)
+
+    print(json.dumps({
+        "threads": torch.get_num_threads(), "frames": len(frames), "resolution": "640x480",
+        "a_train_path_img_s": round(train, 2), "b_full_frame_img_s": round(full_rate, 2),
+        "c_constant_coeff_numpy_img_s": round(crude_rate, 2), "d_memory_floor_img_s": round(floor_rate, 2),
+        "a_over_c": round(train / crude_rate, 3), "b_over_c": round(full_rate / crude_rate, 3),
+        "b_over_d": round(full_rate / floor_rate, 3),
+        "targets": {"a_over_c": 1.0, "b_over_c": 1.0, "b_over_d": 0.2},
+    }, indent=1))
+
+
+if __name__ == "__main__":
+    main()
