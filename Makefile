@@ -30,6 +30,7 @@ test-fast: $(STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/ruig-optics water_types=all depth_m=5 range_m=5 plot=true output_dir=demo_out
+	$(PY) scripts/render_preview.py demo_out/underwater_types.png --depth-m 5
 
 wheel-check: $(STAMP)
 	$(PY) scripts/check_wheel_install.py
