@@ -1,0 +1,189 @@
+"""``ruig-generate``: export rendered underwater images as files, with a manifest.
+
+Layout under ``output_dir``: ``clean/<name>.png`` once per source frame,
+``underwater/<water>/<name>_d<depth>m.<fmt>`` per grid cell, ``manifest.jsonl`` (one line per
+rendered image with every parameter). Re-running skips complete outputs (written to a
+temporary name, then renamed); bad sources are reported and skipped, and the exit status is
+1 if any failed.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import hydra
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+from ruig.cli.app import CONFIG_PATH, report_user_errors
+from ruig.errors import InvalidParameterError, RUIGError, UnknownNameError
+
+
+@dataclass
+class GenerateConfig:
+    source: str = "embedded"
+    source_path: Any = None
+    splits_path: Any = None
+    split: Any = None
+    limit: Any = 8
+    water_types: Any = "all"
+    depths_m: list = field(default_factory=lambda: [1.0, 5.0, 10.0])
+    camera: str = "nikon_d90"
+    k_veil: float = 1.0
+    optical_depth: Any = None
+    camera_stages: bool = False
+    format: str = "png"
+    seed: int = 0
+    num_workers: int = 2
+    output_dir: str = MISSING
+
+
+ConfigStore.instance().store(name="generate_schema", node=GenerateConfig)
+
+
+def _open_source(cfg: dict):
+    from ruig.data.embedded import EmbeddedScenes
+    from ruig.data.sources import NYUDepthV2, RGBDFolder
+
+    if cfg["source"] == "embedded":
+        return EmbeddedScenes(int(cfg["limit"] or 8))
+    if cfg["source"] == "nyu":
+        return NYUDepthV2(cfg["source_path"], cfg["split"], cfg["splits_path"])
+    if cfg["source"] == "folder":
+        return RGBDFolder(cfg["source_path"])
+    raise UnknownNameError("source", cfg["source"], ("embedded", "nyu", "folder"))
+
+
+def _save_png_atomic(path: Path, array, fmt: str) -> None:
+    from PIL import Image
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    Image.fromarray(array).save(tmp, format="JPEG" if fmt == "jpg" else "PNG", **({"quality": 95} if fmt == "jpg" else {}))
+    os.replace(tmp, path)
+
+
+_STATE: dict = {}
+
+
+def _init_worker(cfg: dict) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    _STATE["cfg"], _STATE["source"] = cfg, _open_source(cfg)
+
+
+def _process(index: int) -> dict:
+    """Render every grid cell of one source frame; returns manifest rows or an error."""
+    import numpy as np
+    import torch
+
+    from ruig.data.sampling import c_at_550
+    from ruig.render import RenderParams, Stages, depth_to_range, render
+
+    cfg, source = _STATE["cfg"], _STATE["source"]
+    out = Path(cfg["output_dir"])
+    try:
+        frame = source[index]
+    except RUIGError as err:
+        return {"index": index, "error": str(err)}
+    name = frame.name
+    clean_path = out / "clean" / f"{name}.png"
+    if not clean_path.exists():
+        _save_png_atomic(clean_path, frame.rgb, "png")
+    clean = torch.from_numpy(frame.rgb).permute(2, 0, 1).float().div(255)  # full frame, no crop
+    range_m = torch.from_numpy(frame.depth_m)
+    if not frame.depth_is_range:
+        range_m = depth_to_range(range_m[None], torch.tensor([frame.intrinsics]))[0]
+    stages = Stages() if cfg["camera_stages"] else Stages.physics_only()
+    rows, done = [], 0
+    for water in cfg["water_types"]:
+        scale = 1.0 if cfg["optical_depth"] is None else cfg["optical_depth"] / (c_at_550(water) * float(range_m.median()))
+        for depth in cfg["depths_m"]:
+            path = out / "underwater" / water / f"{name}_d{depth:g}m.{cfg['format']}"
+            row = {"file": str(path.relative_to(out)), "clean": str(clean_path.relative_to(out)), "source_index": index,
+                   "water": water, "depth_m": float(depth), "camera": cfg["camera"], "k_veil": cfg["k_veil"],
+                   "range_scale": scale, "camera_stages": cfg["camera_stages"], "seed": cfg["seed"]}
+            if path.exists():
+                rows.append(row)
+                continue
+            params = RenderParams.plain([water], [float(depth)], cfg["camera"])
+            params.k_veil[:] = cfg["k_veil"]
+            params.noise_shot[:], params.noise_read[:] = (1e-3, 2e-3) if cfg["camera_stages"] else (0.0, 0.0)
+            params.noise_seed[:] = int(np.random.SeedSequence([cfg["seed"], index]).generate_state(1)[0])
+            img = render(clean[None], (range_m * scale)[None], params, stages)[0]
+            _save_png_atomic(path, (img.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8), cfg["format"])
+            rows.append(row)
+            done += 1
+    return {"index": index, "rows": rows, "rendered": done}
+
+
+@report_user_errors("ruig-generate")
+def run(cfg: GenerateConfig) -> int:
+    from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
+
+    from ruig.optics.report import parse_water_types
+    from ruig.optics.spectra import check_camera
+    from ruig.optics.wideband import check_nonnegative
+
+    if cfg.format not in ("png", "jpg"):
+        raise UnknownNameError("format", cfg.format, ("png", "jpg"))
+    plain = {
+        "source": cfg.source, "source_path": cfg.source_path, "splits_path": cfg.splits_path, "split": cfg.split,
+        "limit": cfg.limit, "water_types": list(parse_water_types(cfg.water_types)),
+        "depths_m": [float(check_nonnegative("depths_m", d)) for d in cfg.depths_m], "camera": check_camera(cfg.camera),
+        "k_veil": float(cfg.k_veil), "optical_depth": None if cfg.optical_depth is None else float(cfg.optical_depth),
+        "camera_stages": bool(cfg.camera_stages), "format": cfg.format, "seed": int(cfg.seed),
+        "output_dir": str(Path(cfg.output_dir).resolve()),
+    }
+    if not plain["depths_m"]:
+        raise InvalidParameterError("depths_m must not be empty")
+    n = len(_open_source(plain))
+    if cfg.limit is not None:
+        n = min(n, int(cfg.limit))
+    out = Path(plain["output_dir"])
+    out.mkdir(parents=True, exist_ok=True)
+    failures, rendered, rows = [], 0, []
+    ctx = mp.get_context("spawn" if sys.platform == "darwin" else "fork")
+    workers = max(1, int(cfg.num_workers))
+    columns = (TextColumn("[progress.description]{task.description}"), BarColumn(), TaskProgressColumn(),
+               TextColumn("{task.completed}/{task.total} frames"), TextColumn("{task.fields[rate]}"), TimeRemainingColumn())
+    with Progress(*columns, transient=False) as progress, ctx.Pool(workers, _init_worker, (plain,)) as pool:
+        task = progress.add_task("rendering", total=n, rate="")
+        import time
+
+        start = time.perf_counter()
+        for res in pool.imap_unordered(_process, range(n)):
+            if "error" in res:
+                failures.append(res["error"])
+                progress.console.print(f"[red]skipped[/red] {res['error']}")
+            else:
+                rows.extend(res["rows"])
+                rendered += res["rendered"]
+            elapsed = time.perf_counter() - start
+            progress.update(task, advance=1, rate=f"{rendered / max(elapsed, 1e-9):.1f} img/s")
+    rows.sort(key=lambda r: (r["source_index"], r["water"], r["depth_m"]))
+    tmp = out / ".manifest.jsonl.tmp"
+    tmp.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    os.replace(tmp, out / "manifest.jsonl")
+    print(f"{len(rows)} images listed in {out / 'manifest.jsonl'} ({rendered} rendered now, "
+          f"{len(rows) - rendered} already there); {len(failures)} source(s) failed")
+    if failures:
+        print("ruig-generate: error: " + f"{len(failures)} source(s) failed: " + "; ".join(failures), file=sys.stderr)
+        sys.exit(1)
+    return rendered
+
+
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="generate")
+def main(cfg: GenerateConfig) -> None:
+    run(cfg)
+
+
+if __name__ == "__main__":
+    main()
