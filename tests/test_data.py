@@ -217,3 +217,20 @@ def test_render_later_equals_render_now():
     now = small_dataset()
     batch = collate([later[i] for i in range(3)])
     torch.testing.assert_close(render_batch(batch), torch.stack([now[i]["degraded"] for i in range(3)]), atol=1e-6, rtol=0)
+
+
+def test_datamodule_splits_and_render_on_device_hook():
+    from ruig.data.datamodule import UnderwaterDataModule
+
+    kw = dict(source_kwargs={"n_train": 4, "n_val": 2, "n_test": 2}, augment=Augment(None, 64), batch_size=2)
+    cpu = UnderwaterDataModule(**kw)
+    dev = UnderwaterDataModule(render_on="device", **kw)
+    cpu.setup(), dev.setup()
+    a = next(iter(cpu.val_dataloader()))
+    b = dev.on_after_batch_transfer(next(iter(dev.val_dataloader())), 0)
+    torch.testing.assert_close(a["degraded"], b["degraded"], atol=1e-6, rtol=0)
+    assert [p["index"] for p in a["params"]] == [0, 1]
+    train_names = {cpu.train_set[i]["name"] for i in range(4)}
+    assert not train_names & {cpu.val_set[i]["name"] for i in range(2)}
+    with pytest.raises(UnknownNameError, match="render_on"):
+        UnderwaterDataModule(render_on="gpu")

@@ -7,7 +7,7 @@ from pathlib import Path
 import lightning as L
 from torch.utils.data import DataLoader, Subset
 
-from ruig.data.dataset import Augment, UnderwaterDataset, collate, worker_init_fn
+from ruig.data.dataset import Augment, UnderwaterDataset, collate, render_batch, worker_init_fn
 from ruig.data.embedded import EmbeddedScenes
 from ruig.data.sampling import ParameterSampler, SamplerConfig
 from ruig.data.sources import NYUDepthV2, RGBDFolder
@@ -58,12 +58,15 @@ class UnderwaterDataModule(L.LightningDataModule):
     def __init__(self, source: str = "embedded", source_kwargs: dict | None = None,
                  sampler: SamplerConfig = SamplerConfig(), augment: Augment = Augment(),
                  stages: Stages = Stages(), batch_size: int = 4, num_workers: int = 0, seed: int = 0,
-                 train_length: int | None = None):
+                 train_length: int | None = None, render_on: str = "cpu"):
         super().__init__()
         self.kind, self.source_kwargs = source, dict(source_kwargs or {})
         self.sampler, self.augment, self.stages = ParameterSampler(sampler), augment, stages
         self.batch_size, self.num_workers, self.seed = batch_size, num_workers, seed
         self.train_length = train_length
+        if render_on not in ("cpu", "device"):
+            raise UnknownNameError("render_on", render_on, ("cpu", "device"))
+        self.render_on = render_on
         self.train_set = self.val_set = self.test_set = None
 
     def setup(self, stage: str | None = None) -> None:
@@ -72,16 +75,24 @@ class UnderwaterDataModule(L.LightningDataModule):
         train, val, test = make_sources(self.kind, **self.source_kwargs)
         centre = Augment(self.augment.load_size, self.augment.crop_size, flip=False)
         self.train_set = UnderwaterDataset(train, self.sampler, seed=self.seed, augment=self.augment,
-                                           stages=self.stages, length=self.train_length)
+                                           stages=self.stages, length=self.train_length,
+                                           render_now=self.render_on == "cpu")
         self.val_set = UnderwaterDataset(val, self.sampler, seed=self.seed + 1, augment=centre,
-                                         stages=self.stages, fixed_params=True)
+                                         stages=self.stages, fixed_params=True, render_now=self.render_on == "cpu")
         self.test_set = UnderwaterDataset(test, self.sampler, seed=self.seed + 2, augment=centre,
-                                          stages=self.stages, fixed_params=True)
+                                          stages=self.stages, fixed_params=True, render_now=self.render_on == "cpu")
 
     def _loader(self, dataset, shuffle: bool) -> DataLoader:
         return DataLoader(dataset, batch_size=self.batch_size, shuffle=shuffle, num_workers=self.num_workers,
                           collate_fn=collate, worker_init_fn=worker_init_fn if self.num_workers else None,
                           persistent_workers=False, drop_last=shuffle)
+
+    def on_after_batch_transfer(self, batch: dict, dataloader_idx: int) -> dict:
+        """With ``render_on="device"`` the workers only crop and sample; the same render
+        functions run here, on the accelerator, after the batch transfer."""
+        if self.render_on == "device" and "degraded" not in batch:
+            batch["degraded"] = render_batch(batch, self.stages)
+        return batch
 
     def train_dataloader(self) -> DataLoader:
         if self.trainer is not None:
