@@ -11,7 +11,7 @@ from ruig.data.dataset import Augment, UnderwaterDataset, collate, render_batch,
 from ruig.data.embedded import EmbeddedScenes
 from ruig.data.sampling import ParameterSampler, SamplerConfig
 from ruig.data.sources import NYUDepthV2, RGBDFolder
-from ruig.errors import UnknownNameError
+from ruig.errors import InvalidParameterError, UnknownNameError
 from ruig.render.functional import Stages
 
 SOURCES = ("embedded", "nyu", "folder")
@@ -21,16 +21,19 @@ EMBEDDED_VAL_OFFSET, EMBEDDED_TEST_OFFSET = 100_000, 200_000
 
 def make_sources(kind: str, *, path: str | None = None, splits_path: str | None = None,
                  depth_field: str = "depths", n_train: int = 64, n_val: int = 8, n_test: int = 8,
-                 val_fraction: float = 0.1):
+                 val_fraction: float = 0.1, scene_height: int = 480, scene_width: int = 640):
     """(train, val, test) sources of a kind: ``embedded``, ``nyu`` or ``folder``.
 
     NYU uses the official split when ``splits_path`` is given (validation = the last
     ``val_fraction`` of the official train frames); a folder is split by sorted order.
     """
     if kind == "embedded":
-        return (EmbeddedScenes(n_train, include_real=True),
-                EmbeddedScenes(n_val, include_real=False, offset=EMBEDDED_VAL_OFFSET),
-                EmbeddedScenes(n_test, include_real=False, offset=EMBEDDED_TEST_OFFSET))
+        size = dict(height=scene_height, width=scene_width)
+        return (EmbeddedScenes(n_train, include_real=True, **size),
+                EmbeddedScenes(n_val, include_real=False, offset=EMBEDDED_VAL_OFFSET, **size),
+                EmbeddedScenes(n_test, include_real=False, offset=EMBEDDED_TEST_OFFSET, **size))
+    if kind in ("nyu", "folder") and not path:
+        raise InvalidParameterError(f"data source {kind!r} needs source_kwargs.path")
     if kind == "nyu":
         if splits_path:
             train_all = NYUDepthV2(path, "train", splits_path, depth_field)

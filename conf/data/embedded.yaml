@@ -1,0 +1,13 @@
+# The embedded default: Middlebury Motorcycle + procedural scenes (no download).
+source: embedded
+source_kwargs:
+  n_train: 64
+  n_val: 8
+  n_test: 8
+load_size: 286   # pix2pix: resize to 286, random crop 256, flip
+crop_size: 256
+flip: true
+batch_size: 1    # per device; the global batch is batch_size x devices x num_nodes
+num_workers: 2
+train_length: null   # samples per epoch (null: one per source frame)
+render_on: cpu       # cpu (in the workers) | device (after the batch transfer)

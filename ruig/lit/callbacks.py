@@ -1,0 +1,34 @@
+"""Callbacks of the training loop."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import lightning as L
+
+
+class SampleLedger(L.Callback):
+    """Logs the parameters of every training sample, one JSONL file per rank.
+
+    A sample can be re-rendered exactly from its line (``ruig.render.RenderParams.collate``);
+    the files also show which samples each DDP rank saw.
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self._fh = None
+
+    def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self.path.mkdir(parents=True, exist_ok=True)
+        self._fh = open(self.path / f"train_rank{trainer.global_rank}.jsonl", "a", buffering=1)
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:
+        if self._fh is not None:
+            for p in batch["params"]:
+                self._fh.write(json.dumps({"global_step": trainer.global_step, **p}) + "\n")
+
+    def on_train_end(self, trainer, pl_module) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None

@@ -1,0 +1,178 @@
+"""The restoration GAN as a LightningModule (manual optimisation, paper Eq. 9 + L1).
+
+Loss (Desai et al. 2021, Eq. 9; Isola et al. 2017): the conditional GAN objective
+``E[log D(x, y)] + E[log(1 - D(x, G(x)))]`` plus ``lambda_l1 * |y - G(x)|_1``; the
+discriminator loss is halved. One D step on the detached fake, then one G step per batch.
+Under manual optimisation Lightning's ``global_step`` counts both optimizers' steps, so it
+is twice the number of batches trained.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+from torchmetrics import MetricCollection
+from torchmetrics.image import PeakSignalNoiseRatio, StructuralSimilarityIndexMeasure
+
+from ruig.errors import UnknownNameError
+from ruig.nn import PatchDiscriminator, UNetGenerator, init_weights
+from ruig.optics.spectra import WATER_TYPES
+
+GAN_MODES = ("vanilla", "lsgan")
+
+
+def _image_metrics() -> MetricCollection:
+    return MetricCollection({
+        "psnr": PeakSignalNoiseRatio(data_range=1.0, reduction="elementwise_mean", dim=(1, 2, 3)),
+        "ssim": StructuralSimilarityIndexMeasure(data_range=1.0),
+    })
+
+
+def constant_then_linear(epochs_constant: int, epochs_decay: int):
+    """pix2pix's schedule: factor 1 for ``epochs_constant`` epochs, then linearly to 0."""
+
+    def factor(epoch: int) -> float:
+        return max(0.0, 1.0 - max(0, epoch + 1 - epochs_constant) / float(epochs_decay + 1))
+
+    return factor
+
+
+class RestorationGAN(L.LightningModule):
+    """pix2pix-style restorer: degraded underwater sRGB -> clean sRGB (both in [0, 1]).
+
+    Every constructor argument is a plain value stored in the checkpoint's hyperparameters;
+    the networks are rebuilt from them (:meth:`from_checkpoint`).
+    """
+
+    def __init__(self, num_downs: int = 8, ngf: int = 64, ndf: int = 64, n_layers_d: int = 3, norm: str = "batch",
+                 dropout: float = 0.5, gan_mode: str = "vanilla", lambda_l1: float = 100.0, lr: float = 1e-4,
+                 beta1: float = 0.5, beta2: float = 0.999, epochs_constant: int = 100, epochs_decay: int = 100,
+                 grad_clip: float | None = None, sample_grid: int = 4):
+        super().__init__()
+        if gan_mode not in GAN_MODES:
+            raise UnknownNameError("gan_mode", gan_mode, GAN_MODES)
+        self.save_hyperparameters()
+        self.automatic_optimization = False
+        self.generator = init_weights(UNetGenerator(3, 3, num_downs, ngf, norm, dropout))
+        self.discriminator = init_weights(PatchDiscriminator(6, ndf, n_layers_d, norm))
+        self.val_restored = _image_metrics()
+        self.val_input = _image_metrics()
+        self.val_per_type = nn.ModuleDict({w: _image_metrics() for w in WATER_TYPES})
+        self._grid_batch: dict | None = None
+
+    # ------------------------------------------------------------------ inference
+    def forward(self, degraded: torch.Tensor) -> torch.Tensor:
+        """[0, 1] in, [0, 1] out; (B, 3, H, W) with H, W multiples of ``downsample_factor``."""
+        return (self.generator(degraded * 2 - 1) + 1) / 2
+
+    @property
+    def downsample_factor(self) -> int:
+        return self.generator.downsample_factor
+
+    # ------------------------------------------------------------------- training
+    def _gan_loss(self, logits: torch.Tensor, real: bool) -> torch.Tensor:
+        target = torch.ones_like(logits) if real else torch.zeros_like(logits)
+        if self.hparams.gan_mode == "lsgan":
+            return F.mse_loss(logits, target)
+        return F.binary_cross_entropy_with_logits(logits, target)
+
+    def configure_optimizers(self):
+        hp = self.hparams
+        opt_g = torch.optim.Adam(self.generator.parameters(), lr=hp.lr, betas=(hp.beta1, hp.beta2))
+        opt_d = torch.optim.Adam(self.discriminator.parameters(), lr=hp.lr, betas=(hp.beta1, hp.beta2))
+        rule = constant_then_linear(hp.epochs_constant, hp.epochs_decay)
+        return [opt_g, opt_d], [torch.optim.lr_scheduler.LambdaLR(opt_g, rule), torch.optim.lr_scheduler.LambdaLR(opt_d, rule)]
+
+    def training_step(self, batch: dict, batch_idx: int) -> None:
+        opt_g, opt_d = self.optimizers()
+        x, y = batch["degraded"], batch["clean"]
+        fake = self(x)
+
+        self.toggle_optimizer(opt_d)
+        loss_d = 0.5 * (self._gan_loss(self.discriminator(x, y), True)
+                        + self._gan_loss(self.discriminator(x, fake.detach()), False))
+        opt_d.zero_grad(set_to_none=True)
+        self.manual_backward(loss_d)
+        if self.hparams.grad_clip:
+            self.clip_gradients(opt_d, gradient_clip_val=self.hparams.grad_clip, gradient_clip_algorithm="norm")
+        opt_d.step()
+        self.untoggle_optimizer(opt_d)
+
+        self.toggle_optimizer(opt_g)
+        loss_gan = self._gan_loss(self.discriminator(x, fake), True)
+        loss_l1 = F.l1_loss(fake, y)
+        loss_g = loss_gan + self.hparams.lambda_l1 * loss_l1
+        opt_g.zero_grad(set_to_none=True)
+        self.manual_backward(loss_g)
+        if self.hparams.grad_clip:
+            self.clip_gradients(opt_g, gradient_clip_val=self.hparams.grad_clip, gradient_clip_algorithm="norm")
+        opt_g.step()
+        self.untoggle_optimizer(opt_g)
+
+        for name, value in (("loss_d", loss_d), ("loss_g", loss_g), ("loss_g_gan", loss_gan), ("loss_l1", loss_l1)):
+            if not torch.isfinite(value):
+                raise FloatingPointError(f"{name} is {float(value)} at step {self.global_step}")
+            self.log(f"train/{name}", value, prog_bar=name in ("loss_d", "loss_l1"), batch_size=x.shape[0])
+
+    def on_train_epoch_end(self) -> None:
+        for sched in self.lr_schedulers():
+            sched.step()  # by hand: manual optimisation does not step schedulers
+
+    # ----------------------------------------------------------------- validation
+    def validation_step(self, batch: dict, batch_idx: int) -> None:
+        x, y = batch["degraded"], batch["clean"]
+        restored = self(x).clamp(0, 1)
+        self.val_restored.update(restored, y)
+        self.val_input.update(x, y)
+        waters = [p["water"] for p in batch["params"]]
+        for w in set(waters):
+            idx = torch.tensor([i for i, v in enumerate(waters) if v == w], device=x.device)
+            self.val_per_type[w].update(restored[idx], y[idx])
+        if batch_idx == 0:
+            n = self.hparams.sample_grid
+            self._grid_batch = {"degraded": x[:n].cpu(), "restored": restored[:n].cpu(), "clean": y[:n].cpu()}
+
+    def on_validation_epoch_end(self) -> None:
+        restored, inp = self.val_restored.compute(), self.val_input.compute()
+        self.log_dict({f"val/{k}": v for k, v in restored.items()}, sync_dist=True)
+        self.log_dict({f"val/input_{k}": v for k, v in inp.items()}, sync_dist=True)
+        self.log("val/psnr_gain", restored["psnr"] - inp["psnr"], sync_dist=True)
+        for w, metrics in self.val_per_type.items():
+            if metrics["psnr"].update_called:
+                self.log_dict({f"val_type/{w}_{k}": v for k, v in metrics.compute().items()}, sync_dist=True)
+            metrics.reset()
+        self.val_restored.reset()
+        self.val_input.reset()
+        if self._grid_batch is not None and self.trainer.is_global_zero and not self.trainer.sanity_checking:
+            self._save_grid()
+
+    def _save_grid(self) -> None:
+        from PIL import Image
+
+        g = self._grid_batch
+        rows = [torch.cat([g["degraded"][i], g["restored"][i], g["clean"][i]], 2) for i in range(len(g["clean"]))]
+        grid = (torch.cat(rows, 1).permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+        root = Path(self.trainer.log_dir or self.trainer.default_root_dir)
+        path = root / "val_samples" / f"epoch{self.current_epoch:04d}_step{self.global_step:08d}.png"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp")
+        Image.fromarray(grid).save(tmp, format="PNG")
+        tmp.replace(path)
+
+    # ----------------------------------------------------------------- checkpoints
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        from ruig.lit.checkpoint import CHECKPOINT_KIND
+
+        checkpoint["ruig_kind"] = CHECKPOINT_KIND
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, map_location: str | torch.device = "cpu") -> "RestorationGAN":
+        """Rebuild from a checkpoint loaded with ``torch.load(weights_only=True)``."""
+        from ruig.lit.checkpoint import load_restorer
+
+        return load_restorer(path, map_location)

@@ -1,0 +1,82 @@
+"""``train(cfg)``: compose data, model, trainer from a Hydra config and fit.
+
+Returns the monitored metric so sweepers (Optuna etc.) can optimise it; also writes
+``metrics.json`` into the run folder.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import hydra
+import lightning as L
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from ruig.data.datamodule import UnderwaterDataModule
+from ruig.data.dataset import Augment
+from ruig.data.sampling import SamplerConfig
+from ruig.errors import InvalidParameterError
+from ruig.lit.module import RestorationGAN
+from ruig.render.functional import Stages
+
+
+def _pair(value) -> tuple[float, float]:
+    lo, hi = (value, value) if isinstance(value, (int, float)) else tuple(value)
+    return float(lo), float(hi)
+
+
+def sampler_config(physics: DictConfig) -> SamplerConfig:
+    """The physics group as a :class:`SamplerConfig` (validates names and ranges)."""
+    p = OmegaConf.to_container(physics, resolve=True)
+    return SamplerConfig(
+        water_types=tuple(str(w) for w in p["water_types"]), depth_m=_pair(p["depth_m"]),
+        discrete_depths_m=None if p["discrete_depths_m"] is None else tuple(float(d) for d in p["discrete_depths_m"]),
+        cameras=tuple(p["cameras"]), k_veil=_pair(p["k_veil"]),
+        optical_depth=None if p["optical_depth"] is None else _pair(p["optical_depth"]),
+        min_t_vertical=p["min_t_vertical"], exposure_target=_pair(p["exposure_target"]),
+        wb_log_sigma=float(p["wb_log_sigma"]), noise_shot=_pair(p["noise_shot"]), noise_read=_pair(p["noise_read"]),
+    )
+
+
+def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trainer]:
+    """Instantiate every part of a training run from its config (no training)."""
+    sampler = sampler_config(cfg.physics)
+    stages = Stages(**OmegaConf.to_container(cfg.physics.stages))
+    d = cfg.data
+    dm = UnderwaterDataModule(
+        source=d.source, source_kwargs=OmegaConf.to_container(d.source_kwargs, resolve=True), sampler=sampler,
+        augment=Augment(d.load_size, d.crop_size, d.flip), stages=stages, batch_size=d.batch_size,
+        num_workers=d.num_workers, seed=cfg.seed, train_length=d.train_length, render_on=d.render_on)
+    model = RestorationGAN(**OmegaConf.to_container(cfg.model, resolve=True))
+    if cfg.data.crop_size % model.downsample_factor:
+        raise InvalidParameterError(
+            f"data.crop_size {cfg.data.crop_size} is not a multiple of the generator's downsample_factor "
+            f"{model.downsample_factor} (model.num_downs={cfg.model.num_downs})")
+    callbacks = [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
+    loggers = [hydra.utils.instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
+    extra = {}
+    if cfg.train_steps is not None:
+        extra["max_steps"] = 2 * int(cfg.train_steps)  # D and G steps both count
+    trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, **extra)
+    return dm, model, trainer
+
+
+def train(cfg: DictConfig) -> float | None:
+    """Fit the restoration GAN; returns ``cfg.monitor`` from the last validation."""
+    L.seed_everything(cfg.seed, workers=True)
+    torch.set_num_threads(max(1, min(torch.get_num_threads(), os.cpu_count() or 1)))
+    dm, model, trainer = build(cfg)
+    trainer.fit(model, datamodule=dm, ckpt_path=cfg.ckpt_path)
+    metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if torch.as_tensor(v).numel() == 1}
+    metrics["global_step"] = trainer.global_step
+    metrics["batches_trained"] = trainer.global_step // 2
+    if trainer.is_global_zero:
+        out = Path(cfg.paths.output_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        tmp = out / ".metrics.json.tmp"
+        tmp.write_text(json.dumps(metrics, indent=1, sort_keys=True))
+        tmp.replace(out / "metrics.json")
+    return metrics.get(cfg.monitor)
