@@ -7,6 +7,7 @@ defaults:
 accelerator: auto
 devices: 2
 num_nodes: 1
-strategy: ddp
+# Two optimizers stepping alternately leave one network unused in each backward pass.
+strategy: ddp_find_unused_parameters_true
 sync_batchnorm: false   # true on GPUs (SyncBatchNorm needs CUDA)
 use_distributed_sampler: true

@@ -55,8 +55,8 @@ def make_sources(kind: str, *, path: str | None = None, splits_path: str | None 
 
 class UnderwaterDataModule(L.LightningDataModule):
     """Train/val/test loaders of rendered pairs. Validation and test use fixed parameters
-    per index; training draws new parameters and crops every epoch (the epoch comes from
-    the trainer when each epoch's loader starts)."""
+    per index; training draws new parameters and crops every epoch (see
+    :class:`ruig.lit.callbacks.DatasetEpoch`)."""
 
     def __init__(self, source: str = "embedded", source_kwargs: dict | None = None,
                  sampler: SamplerConfig = SamplerConfig(), augment: Augment = Augment(),
@@ -98,8 +98,8 @@ class UnderwaterDataModule(L.LightningDataModule):
         return batch
 
     def train_dataloader(self) -> DataLoader:
-        if self.trainer is not None:
-            self.train_set.set_epoch(self.trainer.current_epoch)
+        # The epoch reaches the dataset through ruig.lit.callbacks.DatasetEpoch at the start
+        # of every epoch (workers are not persistent, so each epoch's workers see it).
         return self._loader(self.train_set, shuffle=True)
 
     def val_dataloader(self) -> DataLoader:

@@ -32,3 +32,14 @@ class SampleLedger(L.Callback):
         if self._fh is not None:
             self._fh.close()
             self._fh = None
+
+
+class DatasetEpoch(L.Callback):
+    """Tells the training dataset the epoch before each epoch's loader starts its workers,
+    so every epoch draws new parameters and crops (sampling is keyed by seed, epoch, index).
+    ``ruig.lit.train.build`` always adds it."""
+
+    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        dataset = getattr(trainer.datamodule, "train_set", None)
+        if dataset is not None and hasattr(dataset, "set_epoch"):
+            dataset.set_epoch(trainer.current_epoch)

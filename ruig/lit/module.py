@@ -16,7 +16,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
-from torchmetrics import MetricCollection
+from torchmetrics import Metric, MetricCollection
+from torchmetrics.functional.image import peak_signal_noise_ratio, structural_similarity_index_measure
 from torchmetrics.image import PeakSignalNoiseRatio, StructuralSimilarityIndexMeasure
 
 from ruig.errors import UnknownNameError
@@ -24,6 +25,27 @@ from ruig.nn import PatchDiscriminator, UNetGenerator, init_weights
 from ruig.optics.spectra import WATER_TYPES
 
 GAN_MODES = ("vanilla", "lsgan")
+
+
+class PerWaterTypeMean(Metric):
+    """Mean of per-image scores for each water type; DDP-safe (fixed-size sum/count states,
+    so every rank takes part in the same reductions whatever types it saw)."""
+
+    full_state_update = False
+
+    def __init__(self, types: tuple[str, ...] = WATER_TYPES):
+        super().__init__()
+        self.types = tuple(types)
+        self.add_state("total", torch.zeros(len(types), dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("count", torch.zeros(len(types), dtype=torch.float64), dist_reduce_fx="sum")
+
+    def update(self, scores: torch.Tensor, waters: list[str]) -> None:
+        idx = torch.tensor([self.types.index(w) for w in waters], device=scores.device)
+        self.total.index_add_(0, idx, scores.detach().double())
+        self.count.index_add_(0, idx, torch.ones_like(scores, dtype=torch.float64))
+
+    def compute(self) -> dict[str, torch.Tensor]:
+        return {w: (self.total[i] / self.count[i]).float() for i, w in enumerate(self.types) if self.count[i] > 0}
 
 
 def _image_metrics() -> MetricCollection:
@@ -62,7 +84,7 @@ class RestorationGAN(L.LightningModule):
         self.discriminator = init_weights(PatchDiscriminator(6, ndf, n_layers_d, norm))
         self.val_restored = _image_metrics()
         self.val_input = _image_metrics()
-        self.val_per_type = nn.ModuleDict({w: _image_metrics() for w in WATER_TYPES})
+        self.val_type_psnr, self.val_type_ssim = PerWaterTypeMean(), PerWaterTypeMean()
         self._grid_batch: dict | None = None
 
     # ------------------------------------------------------------------ inference
@@ -130,34 +152,37 @@ class RestorationGAN(L.LightningModule):
         self.val_restored.update(restored, y)
         self.val_input.update(x, y)
         waters = [p["water"] for p in batch["params"]]
-        for w in set(waters):
-            idx = torch.tensor([i for i, v in enumerate(waters) if v == w], device=x.device)
-            self.val_per_type[w].update(restored[idx], y[idx])
+        psnr = peak_signal_noise_ratio(restored, y, data_range=1.0, reduction="none", dim=(1, 2, 3))
+        ssim = structural_similarity_index_measure(restored, y, data_range=1.0, reduction="none")
+        self.val_type_psnr.update(psnr, waters)
+        self.val_type_ssim.update(ssim, waters)
         if batch_idx == 0:
             n = self.hparams.sample_grid
             self._grid_batch = {"degraded": x[:n].cpu(), "restored": restored[:n].cpu(), "clean": y[:n].cpu()}
 
     def on_validation_epoch_end(self) -> None:
+        # torchmetrics reduces across ranks in compute(); every rank computes every metric.
         restored, inp = self.val_restored.compute(), self.val_input.compute()
-        self.log_dict({f"val/{k}": v for k, v in restored.items()}, sync_dist=True)
-        self.log_dict({f"val/input_{k}": v for k, v in inp.items()}, sync_dist=True)
-        self.log("val/psnr_gain", restored["psnr"] - inp["psnr"], sync_dist=True)
-        for w, metrics in self.val_per_type.items():
-            if metrics["psnr"].update_called:
-                self.log_dict({f"val_type/{w}_{k}": v for k, v in metrics.compute().items()}, sync_dist=True)
-            metrics.reset()
+        self.log_dict({f"val/{k}": v for k, v in restored.items()})
+        self.log_dict({f"val/input_{k}": v for k, v in inp.items()})
+        self.log("val/psnr_gain", restored["psnr"] - inp["psnr"])
+        for name, metric in (("psnr", self.val_type_psnr), ("ssim", self.val_type_ssim)):
+            self.log_dict({f"val_type/{w}_{name}": v for w, v in metric.compute().items()})
+            metric.reset()
         self.val_restored.reset()
         self.val_input.reset()
-        if self._grid_batch is not None and self.trainer.is_global_zero and not self.trainer.sanity_checking:
-            self._save_grid()
+        if self._grid_batch is not None and not self.trainer.sanity_checking:
+            root = Path(self.trainer.log_dir or self.trainer.default_root_dir)  # a collective under DDP: all ranks
+            if self.trainer.is_global_zero:
+                self._save_grid(root)
 
-    def _save_grid(self) -> None:
+    def _save_grid(self, root: Path) -> None:
+        """degraded | restored | clean, one row per sample, as a PNG (logger-agnostic)."""
         from PIL import Image
 
         g = self._grid_batch
         rows = [torch.cat([g["degraded"][i], g["restored"][i], g["clean"][i]], 2) for i in range(len(g["clean"]))]
         grid = (torch.cat(rows, 1).permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
-        root = Path(self.trainer.log_dir or self.trainer.default_root_dir)
         path = root / "val_samples" / f"epoch{self.current_epoch:04d}_step{self.global_step:08d}.png"
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.tmp")

@@ -19,6 +19,7 @@ from ruig.data.datamodule import UnderwaterDataModule
 from ruig.data.dataset import Augment
 from ruig.data.sampling import SamplerConfig
 from ruig.errors import InvalidParameterError
+from ruig.lit.callbacks import DatasetEpoch
 from ruig.lit.module import RestorationGAN
 from ruig.render.functional import Stages
 
@@ -56,6 +57,7 @@ def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trai
             f"data.crop_size {cfg.data.crop_size} is not a multiple of the generator's downsample_factor "
             f"{model.downsample_factor} (model.num_downs={cfg.model.num_downs})")
     callbacks = [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
+    callbacks.append(DatasetEpoch())
     loggers = [hydra.utils.instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
     extra = {}
     if cfg.train_steps is not None:

@@ -1,0 +1,162 @@
+"""Configs compose and instantiate; smoke training; resume; checkpoints; DDP; multirun; errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_module
+from hydra.core.global_hydra import GlobalHydra
+
+from ruig.lit import load_restorer
+from ruig.lit.train import build, train
+
+EXE = str(Path(sys.executable).parent / "ruig-train")
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+def cfg_for(tmp_path, *overrides):
+    GlobalHydra.instance().clear()
+    with initialize_config_module(config_module="ruig.conf", version_base="1.3"):
+        return compose("train", overrides=[f"paths.output_dir={tmp_path}", *overrides])
+
+
+def options(group):
+    return sorted(p.stem for p in (CONF / group).glob("*.yaml"))
+
+
+@pytest.mark.parametrize("group,option", [(g, o) for g in ("data", "physics", "model", "trainer", "callbacks",
+                                                          "logger", "experiment", "debug") for o in options(g)])
+def test_every_option_composes_and_instantiates(tmp_path, shared_dir, group, option):
+    rgbd = shared_dir / "data" / "rgbd"
+    extra = []
+    if (group, option) in (("data", "nyu"), ("experiment", "paper")):
+        extra = [f"data.source_kwargs.path={rgbd / 'nyu_depth_v2_labeled_TINY_CONSTRUCTED.mat'}"]
+    if (group, option) == ("data", "folder"):
+        extra = [f"data.source_kwargs.path={rgbd}"]
+    if option == "tensorboard":  # optional dependency, not installed by make test: compose only
+        cfg = cfg_for(tmp_path, f"{group}={option}")
+        assert cfg.logger.tensorboard._target_.endswith("TensorBoardLogger")
+        return
+    if group == "trainer" and option == "gpu":
+        cfg = cfg_for(tmp_path, f"{group}={option}")
+        assert cfg.trainer.accelerator == "gpu"  # no GPU here: compose only
+        return
+    cfg = cfg_for(tmp_path, f"{group}={option}", *extra)
+    if group == "trainer" and option == "ddp":
+        assert cfg.trainer.strategy.startswith("ddp") and cfg.trainer.devices == 2
+        return
+    dm, model, trainer = build(cfg)
+    dm.setup()
+    assert len(dm.train_set) > 0 and model.downsample_factor == 2 ** cfg.model.num_downs
+
+
+def test_smoke_fit_writes_checkpoint_and_finite_losses(tmp_path):
+    cfg = cfg_for(tmp_path, "experiment=smoke", "callbacks.progress_bar=null")
+    start = time.perf_counter()
+    value = train(cfg)
+    wall = time.perf_counter() - start
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["global_step"] == 12 and metrics["batches_trained"] == 6
+    for k in ("train/loss_d", "train/loss_g", "train/loss_l1"):
+        assert torch.isfinite(torch.tensor(metrics[k]))
+    assert value == pytest.approx(metrics["val/psnr"]) and 0 < value < 60
+    assert (tmp_path / "checkpoints" / "last.ckpt").is_file()
+    assert list((tmp_path / "csv").rglob("val_samples/*.png"))
+    ledger = (tmp_path / "ledger" / "train_rank0.jsonl").read_text().splitlines()
+    assert len(ledger) == 12 and {"water", "depth_m", "noise_seed"} <= set(json.loads(ledger[0]))
+    assert [json.loads(x)["epoch"] for x in ledger] == [0] * 4 + [1] * 4 + [2] * 4
+    print(f"smoke wall time {wall:.1f} s")
+
+
+def test_checkpoint_round_trip(tmp_path):
+    cfg = cfg_for(tmp_path, "experiment=smoke", "train_steps=2", "callbacks.progress_bar=null")
+    train(cfg)
+    ckpt = tmp_path / "checkpoints" / "last.ckpt"
+    raw = torch.load(ckpt, weights_only=True)
+    assert raw["ruig_kind"] == "ruig.RestorationGAN" and raw["hyper_parameters"]["num_downs"] == 6
+    model = load_restorer(ckpt)
+    assert not model.training
+    twin = load_restorer(ckpt)
+    x = torch.rand(2, 3, 64, 64)
+    with torch.no_grad():
+        assert torch.equal(model(x), twin(x))
+
+
+def test_resume_after_sigkill_reaches_the_same_step(tmp_path):
+    run_dir = tmp_path / "run"
+    args = [EXE, "experiment=smoke", "train_steps=60", "callbacks.model_checkpoint.every_n_train_steps=4",
+            "callbacks.progress_bar=null", f"hydra.run.dir={run_dir}"]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    last = run_dir / "checkpoints" / "last.ckpt"
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if last.is_file() and torch.load(last, weights_only=True)["global_step"] >= 8:
+            break
+        time.sleep(0.2)
+    assert proc.poll() is None, "training finished before it could be interrupted"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    killed_at = torch.load(last, weights_only=True)["global_step"]
+    assert 8 <= killed_at < 120 and not (run_dir / "metrics.json").exists()
+    res = subprocess.run([*args, "ckpt_path=last"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert metrics["global_step"] == 120
+    # 2 batches per epoch: 60 batches end in epoch 29; the schedule (5 + 5 epochs) ran out.
+    assert metrics["lr-Adam"] == pytest.approx(0.0, abs=1e-12)
+    assert torch.load(last, weights_only=True)["epoch"] == 29
+
+
+@pytest.mark.slow
+def test_ddp_two_processes_disjoint_samples_one_checkpoint(tmp_path):
+    run_dir = tmp_path / "ddp"
+    res = subprocess.run([EXE, "experiment=smoke", "trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2",
+                          "data.source_kwargs.n_train=8", "train_steps=4", "callbacks.progress_bar=null",
+                          f"hydra.run.dir={run_dir}"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    seen = {}
+    for rank in (0, 1):
+        rows = [json.loads(x) for x in (run_dir / "ledger" / f"train_rank{rank}.jsonl").read_text().splitlines()]
+        seen[rank] = {(r["epoch"], r["index"]) for r in rows}
+        assert len(rows) == 8  # 4 batches of 2 per rank
+    assert not seen[0] & seen[1]
+    assert {e for e, _ in seen[0]} == {0, 1}  # a new epoch draws new samples
+    assert [p.name for p in (run_dir / "checkpoints").glob("last*.ckpt")] == ["last.ckpt"]
+    assert not list(tmp_path.glob("**/ddp/*/checkpoints"))
+
+
+@pytest.mark.slow
+def test_multirun_two_jobs_two_folders(tmp_path):
+    sweep = tmp_path / "sweep"
+    res = subprocess.run([EXE, "-m", "experiment=smoke", "model.lambda_l1=10,100", "train_steps=2",
+                          "callbacks.progress_bar=null", f"hydra.sweep.dir={sweep}"],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    jobs = sorted(p for p in sweep.iterdir() if p.is_dir() and not p.name.startswith("."))
+    assert len(jobs) == 2 and all("model.lambda_l1=" in p.name for p in jobs)
+    for job in jobs:
+        assert (job / "checkpoints" / "last.ckpt").is_file() and (job / "metrics.json").is_file()
+
+
+@pytest.mark.parametrize("arg,message", [("physics.water_types=[I,IV]", "unknown water type 'IV'"),
+                                         ("data.crop_size=72", "not a multiple of the generator's downsample_factor")])
+def test_bad_config_value_one_line_error(tmp_path, arg, message):
+    res = subprocess.run([EXE, "experiment=smoke", arg, f"hydra.run.dir={tmp_path}"], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert message in lines[-1] and "Traceback" not in res.stderr
+
+
+def test_misspelt_key_fails_at_composition(tmp_path):
+    res = subprocess.run([EXE, "experiment=smoke", "model.lamda_l1=3", f"hydra.run.dir={tmp_path}"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode != 0 and "lamda_l1" in res.stderr
