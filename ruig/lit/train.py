@@ -12,6 +12,7 @@ from pathlib import Path
 
 import hydra
 import lightning as L
+from lightning.pytorch.callbacks import LearningRateMonitor
 import torch
 from omegaconf import DictConfig, OmegaConf
 
@@ -59,6 +60,8 @@ def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trai
     callbacks = [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
     callbacks.append(DatasetEpoch())
     loggers = [hydra.utils.instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
+    if not loggers:  # LearningRateMonitor refuses to run without a logger; logger=none drops it
+        callbacks = [c for c in callbacks if not isinstance(c, LearningRateMonitor)]
     extra = {}
     if cfg.train_steps is not None:
         extra["max_steps"] = 2 * int(cfg.train_steps)  # D and G steps both count

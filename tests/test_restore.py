@@ -1,0 +1,116 @@
+"""Checkpoint-based restoration: sizes, tiling, EXIF, folders, bad input, nothing overwritten."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from ruig.errors import InputFileError
+from ruig.io import read_photo
+from ruig.lit import load_restorer
+from ruig.lit.inference import restore_tensor
+
+EXE = str(Path(sys.executable).parent / "ruig-restore")
+
+
+def run(*args):
+    return subprocess.run([EXE, *args], capture_output=True, text=True, timeout=180)
+
+
+def photo(path, h=57, w=71, mode="RGB"):
+    rng = np.random.default_rng(0)
+    arr = rng.integers(0, 255, (h, w, 3), dtype=np.uint8)
+    Image.fromarray(arr).convert(mode).save(path)
+    return arr
+
+
+def test_odd_size_round_trip(smoke_ckpt):
+    model = load_restorer(smoke_ckpt)
+    x = torch.rand(3, 257, 311)
+    y = restore_tensor(model, x)
+    assert y.shape == x.shape and 0 <= float(y.min()) and float(y.max()) <= 1
+    tiny = restore_tensor(model, torch.rand(3, 5, 9))  # smaller than the downsample factor
+    assert tiny.shape == (3, 5, 9)
+
+
+def test_tiled_equals_untiled(smoke_ckpt):
+    model = load_restorer(smoke_ckpt)
+    x = torch.rand(3, 300, 420, generator=torch.Generator().manual_seed(0))
+    whole = restore_tensor(model, x, tile=4096)
+    tiled = restore_tensor(model, x, tile=128, overlap=32, tiles_per_batch=3)
+    assert float((whole - tiled).abs().max()) < 2e-3
+    assert float((whole - tiled).abs().mean()) < 1e-4
+
+
+def test_folder_run_exif_modes_bad_files_and_resume(tmp_path, smoke_ckpt):
+    src, out = tmp_path / "in", tmp_path / "out"
+    (src / "sub").mkdir(parents=True)
+    photo(src / "a.png")
+    photo(src / "grey.png", mode="L")
+    photo(src / "rgba.png", mode="RGBA")
+    photo(src / "sub" / "deep.jpg", h=64, w=96)
+    im = Image.fromarray(np.zeros((40, 80, 3), np.uint8))
+    exif = im.getexif()
+    exif[0x0112] = 6
+    im.save(src / "rotated.jpg", exif=exif)
+    Image.fromarray(np.full((30, 20), 30000, np.uint16)).save(src / "sixteen.png")
+    (src / "broken.jpg").write_bytes(b"\xff\xd8\xff\xe0 truncated")
+    before = {p: p.read_bytes() for p in src.rglob("*") if p.is_file()}
+
+    res = run(f"ckpt_path={smoke_ckpt}", f"input={src}", f"output={out}", "recursive=true")
+    assert res.returncode == 1 and "broken.jpg: not a readable image" in res.stderr
+    assert "restored 6, kept 0 existing, failed 1 of 7" in res.stdout
+    assert Image.open(out / "rotated.jpg").size == (40, 80)  # EXIF rotation applied: upright
+    assert Image.open(out / "a.png").size == (71, 57) and (out / "sub" / "deep.jpg").is_file()
+    assert Image.open(out / "sixteen.png").size == (20, 30)
+    assert {p: p.read_bytes() for p in src.rglob("*") if p.is_file()} == before  # inputs untouched
+    assert not list(out.rglob(".*.tmp"))
+
+    kept = (out / "a.png").read_bytes()
+    (out / "grey.png").unlink()
+    res = run(f"ckpt_path={smoke_ckpt}", f"input={src}", f"output={out}", "recursive=true")
+    assert "restored 1, kept 5 existing" in res.stdout and (out / "a.png").read_bytes() == kept
+
+
+@pytest.mark.parametrize("case", ["same_folder", "empty", "missing_ckpt", "corrupt_ckpt", "other_ckpt"])
+def test_bad_input_one_line_errors(tmp_path, smoke_ckpt, case):
+    src = tmp_path / "in"
+    src.mkdir()
+    photo(src / "a.png")
+    ckpt, out, message = smoke_ckpt, tmp_path / "out", ""
+    if case == "same_folder":
+        out, message = src, "output folder equals the input folder"
+    elif case == "empty":
+        src = tmp_path / "empty"
+        src.mkdir()
+        message = "empty: no images found"
+    elif case == "missing_ckpt":
+        ckpt, message = tmp_path / "nope.ckpt", "nope.ckpt: no such checkpoint file"
+    elif case == "corrupt_ckpt":
+        ckpt = tmp_path / "bad.ckpt"
+        ckpt.write_bytes(smoke_ckpt.read_bytes()[:5000])
+        message = "bad.ckpt: corrupt or not a PyTorch checkpoint"
+    elif case == "other_ckpt":
+        ckpt = tmp_path / "other.ckpt"
+        torch.save({"state_dict": {"w": torch.zeros(2)}, "epoch": 1}, ckpt)
+        message = "other.ckpt: not a RUIG restoration checkpoint"
+    res = run(f"ckpt_path={ckpt}", f"input={src}", f"output={out}")
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], res.stderr
+    assert (src / "a.png").exists() or case == "empty"
+    assert not (tmp_path / "out").exists() or case == "same_folder"
+
+
+def test_read_photo_16bit_precision(tmp_path):
+    Image.fromarray(np.full((4, 4), 1000, np.uint16)).save(tmp_path / "d.png")
+    rgb, bits = read_photo(tmp_path / "d.png")
+    assert bits == 16 and rgb[0, 0, 0] == pytest.approx(1000 / 65535)
+    with pytest.raises(InputFileError, match="no such file"):
+        read_photo(tmp_path / "nothing.png")
