@@ -28,9 +28,14 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(PY) -m pytest -n 2 -m "not slow"
 
+# The main job on the embedded data: coefficients and figure, a rendering preview, a few
+# minutes of training on 2 CPU cores, then restoration of held-back synthetic images.
 demo: $(STAMP)
 	$(VENV)/bin/ruig-optics water_types=all depth_m=5 range_m=5 plot=true output_dir=demo_out
 	$(PY) scripts/render_preview.py demo_out/underwater_types.png --depth-m 5
+	rm -rf demo_out/train
+	$(VENV)/bin/ruig-train experiment=demo hydra.run.dir=demo_out/train
+	$(PY) scripts/demo_restore.py demo_out/train/checkpoints/last.ckpt demo_out/restored_side_by_side.png
 
 wheel-check: $(STAMP)
 	$(PY) scripts/check_wheel_install.py
