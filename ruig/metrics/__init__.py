@@ -1,0 +1,9 @@
+"""No-reference underwater image metrics (``shared/metrics/SPEC.md``) as batched torch
+functions and torchmetrics ``Metric`` classes. Report every value with its convention and
+the evaluation resolution. PSNR and SSIM come from torchmetrics."""
+
+from ruig.metrics.modules import UCIQE, UIQM
+from ruig.metrics.uciqe import UCIQE_CONVENTIONS, uciqe
+from ruig.metrics.uiqm import UIQM_CONVENTIONS, uiqm
+
+__all__ = ["UCIQE", "UCIQE_CONVENTIONS", "UIQM", "UIQM_CONVENTIONS", "uciqe", "uiqm"]

@@ -1,0 +1,52 @@
+"""Shared steps of the no-reference underwater metrics (``shared/metrics/SPEC.md`` section 0)."""
+
+from __future__ import annotations
+
+import torch
+
+from ruig.errors import InvalidParameterError, UnknownNameError
+
+NAN_POLICIES = ("raise", "nan")
+
+
+def quantize_8bit(x: torch.Tensor) -> torch.Tensor:
+    """(B, 3, H, W) sRGB in [0, 1] -> float64 levels 0..255, ``clip(round_half_even(255 x))``."""
+    if x.dim() != 4 or x.shape[1] != 3:
+        raise InvalidParameterError(f"metrics take (B, 3, H, W) sRGB images, got shape {tuple(x.shape)}")
+    if x.dtype == torch.uint8:
+        return x.double()
+    return torch.round(x.double() * 255.0).clamp(0, 255)
+
+
+def check_convention(metric: str, convention: str, choices: tuple[str, ...]) -> None:
+    if convention not in choices:
+        raise UnknownNameError(f"{metric} convention", convention, choices)
+
+
+def apply_nan_policy(values: torch.Tensor, undefined: torch.Tensor, policy: str, what: str) -> torch.Tensor:
+    """Raise (naming the convention and cause) or set NaN where ``undefined`` (B,) is true."""
+    if policy not in NAN_POLICIES:
+        raise UnknownNameError("nan_policy", policy, NAN_POLICIES)
+    if bool(undefined.any()):
+        if policy == "raise":
+            raise ValueError(what)
+        values = values.masked_fill(undefined, float("nan"))
+    return values
+
+
+def blocks_crop(plane: torch.Tensor, size: int) -> torch.Tensor:
+    """Crop tiling: (..., H, W) -> (..., k_r, k_c, size * size); trailing rows/columns dropped."""
+    h, w = plane.shape[-2:]
+    kr, kc = h // size, w // size
+    p = plane[..., : kr * size, : kc * size]
+    p = p.reshape(*p.shape[:-2], kr, size, kc, size).transpose(-3, -2)
+    return p.reshape(*p.shape[:-2], size * size)
+
+
+def sorted_quantile_pair(values: torch.Tensor, low: float = 0.01, high: float = 0.99) -> tuple[torch.Tensor, torch.Tensor]:
+    """``s[floor(low N)]`` and ``s[ceil(high N) - 1]`` of the ascending sorted (B, N) values."""
+    import math
+
+    n = values.shape[-1]
+    s = values.sort(dim=-1).values
+    return s[..., int(math.floor(low * n))], s[..., int(math.ceil(high * n)) - 1]

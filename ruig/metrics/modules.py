@@ -1,0 +1,52 @@
+"""torchmetrics ``Metric`` wrappers: mean of the per-image scores over all updates."""
+
+from __future__ import annotations
+
+import torch
+from torchmetrics import Metric
+
+from ruig.metrics.uciqe import uciqe
+from ruig.metrics.uiqm import uiqm
+
+
+class _MeanOfImages(Metric):
+    full_state_update = False
+    higher_is_better = True
+    is_differentiable = False
+
+    def __init__(self, convention: str, **kwargs):
+        super().__init__(**kwargs)
+        self.convention = convention
+        self.add_state("total", torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("count", torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
+
+    def _score(self, images: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def update(self, images: torch.Tensor) -> None:
+        scores = self._score(images)
+        self.total += scores.sum()
+        self.count += scores.numel()
+
+    def compute(self) -> torch.Tensor:
+        return self.total / self.count
+
+
+class UIQM(_MeanOfImages):
+    """Mean UIQM of (B, 3, H, W) sRGB images; convention ``paper`` by default."""
+
+    def __init__(self, convention: str = "paper", **kwargs):
+        super().__init__(convention, **kwargs)
+
+    def _score(self, images):
+        return uiqm(images, self.convention)
+
+
+class UCIQE(_MeanOfImages):
+    """Mean UCIQE of (B, 3, H, W) sRGB images; convention ``matlab`` by default."""
+
+    def __init__(self, convention: str = "matlab", **kwargs):
+        super().__init__(convention, **kwargs)
+
+    def _score(self, images):
+        return uciqe(images, self.convention)

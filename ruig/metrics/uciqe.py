@@ -1,0 +1,81 @@
+"""UCIQE (Yang & Sowmya, IEEE TIP 2015) in the named conventions of ``shared/metrics/SPEC.md``
+section 2: ``matlab`` (default; the scale of published tables, about 0.5) and ``paper``
+(raw CIELab units, 10-38).
+
+UCIQE = 0.4680 sigma_c + 0.2745 con_l + 0.2576 mu_s. The Lab conversion is written here
+rather than taken from kornia because each convention fixes its own matrix and white:
+``matlab`` emulates MATLAB's sRGB -> Lab (Bradford-adapted to the ICC D50 white, 8-bit lab8
+encoding); ``paper`` uses the spec's matrix with a D65 white and no rounding.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ruig.metrics.common import check_convention, quantize_8bit, sorted_quantile_pair
+
+UCIQE_CONVENTIONS = ("matlab", "paper")
+SRGB_TO_XYZ = ((0.4124, 0.3576, 0.1805), (0.2126, 0.7152, 0.0722), (0.0193, 0.1192, 0.9505))
+BRADFORD = ((0.8951, 0.2664, -0.1614), (-0.7502, 1.7135, 0.0367), (0.0389, -0.0685, 1.0296))
+WHITE_SRGB = (0.9505, 1.0, 1.0890)
+WHITE_D50 = (0.9642, 1.0, 0.8249)
+WHITE_D65 = (0.95047, 1.0, 1.08883)
+EPS = 2.0**-52
+
+
+def _linear(q: torch.Tensor) -> torch.Tensor:
+    v = q / 255.0
+    return torch.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+
+
+def srgb_to_xyz_d50_matrix(dtype=torch.float64) -> torch.Tensor:
+    """A M: sRGB-linear -> XYZ, Bradford-adapted from the sRGB white to ICC D50 (SPEC 2.1 step 4)."""
+    m, b = torch.tensor(SRGB_TO_XYZ, dtype=dtype), torch.tensor(BRADFORD, dtype=dtype)
+    ws, wd = torch.tensor(WHITE_SRGB, dtype=dtype), torch.tensor(WHITE_D50, dtype=dtype)
+    adapt = torch.linalg.inv(b) @ torch.diag((b @ wd) / (b @ ws)) @ b
+    return adapt @ m
+
+
+def _lab(xyz: torch.Tensor, white) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    t = xyz / torch.tensor(white, dtype=xyz.dtype, device=xyz.device).reshape(1, 3, 1, 1)
+    f = torch.where(t > 216 / 24389, t.clamp_min(0) ** (1 / 3), (24389 / 27 * t + 16) / 116)
+    return 116 * f[:, 1] - 16, 500 * (f[:, 0] - f[:, 1]), 200 * (f[:, 1] - f[:, 2])
+
+
+def uciqe(x: torch.Tensor, convention: str = "matlab", components: bool = False):
+    """UCIQE of (B, 3, H, W) sRGB in [0, 1] (or uint8) -> (B,) float64; always finite.
+
+    >>> import torch
+    >>> grey = torch.full((1, 3, 8, 8), 0.5)
+    >>> round(float(uciqe(grey)), 4)  # flat: con_l = 1 (stretchlim), no chroma spread
+    0.4799
+    """
+    check_convention("uciqe", convention, UCIQE_CONVENTIONS)
+    q = quantize_8bit(x)
+    lin = _linear(q)
+    if convention == "matlab":
+        xyz = torch.einsum("ck,bkhw->bchw", srgb_to_xyz_d50_matrix().to(q.device), lin)
+        L, a, b = _lab(xyz, WHITE_D50)
+        # lab8 encoding, MATLAB rounding (half away from zero; values are >= 0 after clipping)
+        L8 = torch.floor((L * 255 / 100).clamp(0, 255) + 0.5).flatten(1)
+        a8 = torch.floor((a + 128).clamp(0, 255) + 0.5).flatten(1)
+        b8 = torch.floor((b + 128).clamp(0, 255) + 0.5).flatten(1)
+        lp, ap, bp = L8 / 255 + EPS, a8 / 255, b8 / 255  # the +128 offset stays (UCIQE.m)
+        chroma = torch.sqrt(ap**2 + bp**2)
+        mu_s = (chroma / torch.sqrt(chroma**2 + lp**2)).mean(-1)
+        mu_c = chroma.mean(-1, keepdim=True)
+        sigma_c = torch.sqrt((1 - (mu_c / chroma) ** 2).abs().mean(-1))  # as UCIQE.m computes it
+        lo, hi = sorted_quantile_pair(L8)
+        con_l = torch.where(lo == hi, torch.ones_like(lo), (hi - lo) / 255)
+    else:
+        xyz = torch.einsum("ck,bkhw->bchw", torch.tensor(SRGB_TO_XYZ, dtype=q.dtype, device=q.device), lin)
+        L, a, b = (v.flatten(1) for v in _lab(xyz, WHITE_D65))
+        chroma = torch.sqrt(a**2 + b**2)
+        sigma_c = chroma.std(-1, correction=0)
+        lo, hi = sorted_quantile_pair(L)
+        con_l = hi - lo
+        denom = torch.sqrt(chroma**2 + L**2)
+        mu_s = torch.where(denom > 0, chroma / torch.where(denom > 0, denom, torch.ones_like(denom)),
+                           torch.zeros_like(denom)).mean(-1)
+    value = 0.4680 * sigma_c + 0.2745 * con_l + 0.2576 * mu_s
+    return (value, (sigma_c, con_l, mu_s)) if components else value

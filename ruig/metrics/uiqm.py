@@ -1,0 +1,131 @@
+"""UIQM (Panetta, Gao & Agaian, IEEE J. Oceanic Eng. 2016) in the named conventions of
+``shared/metrics/SPEC.md`` section 1: ``paper`` (default) and ``funiegan``.
+
+UIQM = 0.0282 UICM + 0.2953 UISM + 3.5753 UIConM. Sobel derivatives come from kornia
+(``spatial_gradient``, unnormalised, replicate border: for a 3x3 kernel this equals the
+half-sample "reflect" border the funiegan reference uses). The trimmed means, block
+tilings and PLIP arithmetic exist in no library and are written here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import kornia
+import torch
+
+from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, quantize_8bit
+
+UIQM_CONVENTIONS = ("paper", "funiegan")
+C1, C2, C3 = 0.0282, 0.2953, 3.5753
+PLIP_GAMMA = 1026.0
+
+
+def _sum_of_smallest(counts: torch.Tensor, levels: torch.Tensor, n: int) -> torch.Tensor:
+    """Sum of the ``n`` smallest values, from a histogram ``counts`` (B, L) over ``levels`` (L,)."""
+    before = torch.cumsum(counts, -1) - counts
+    return (levels * (n - before).clamp(0).minimum(counts)).sum(-1)
+
+
+def _trimmed_mean(values: torch.Tensor, off_by_one: bool, step: float) -> torch.Tensor:
+    """Alpha-trimmed mean, T_L = ceil(0.1 K) low and T_R = floor(0.1 K) high values removed.
+
+    ``values`` (B, K) lie on a grid of spacing ``step`` (8-bit input), so the order
+    statistics come exactly from a histogram instead of a sort (O(K)).
+    ``off_by_one`` (funiegan): the sum starts one past T_L but the divisor counts it.
+    """
+    k = values.shape[-1]
+    t_l, t_r = math.ceil(0.1 * k), math.floor(0.1 * k)
+    start = t_l + 1 if off_by_one else t_l
+    codes = torch.round(values / step).long()
+    low = int(codes.min())
+    codes = codes - low
+    n_levels = int(codes.max()) + 1
+    counts = torch.zeros(values.shape[0], n_levels, dtype=values.dtype, device=values.device)
+    counts.scatter_add_(1, codes, torch.ones_like(values))
+    levels = (torch.arange(n_levels, device=values.device, dtype=values.dtype) + low) * step
+    total = _sum_of_smallest(counts, levels, k - t_r) - _sum_of_smallest(counts, levels, start)
+    return total / (k - t_l - t_r)
+
+
+def uicm(q: torch.Tensor, off_by_one: bool) -> torch.Tensor:
+    r, g, b = q[:, 0].flatten(1), q[:, 1].flatten(1), q[:, 2].flatten(1)
+    rg, yb = r - g, (r + g) / 2 - b
+    mu_rg, mu_yb = _trimmed_mean(rg, off_by_one, 1.0), _trimmed_mean(yb, off_by_one, 0.5)
+    var_rg = ((rg - mu_rg[:, None]) ** 2).mean(-1)
+    var_yb = ((yb - mu_yb[:, None]) ** 2).mean(-1)
+    return -0.0268 * torch.sqrt(mu_rg**2 + mu_yb**2) + 0.1586 * torch.sqrt(var_rg + var_yb)
+
+
+def _sobel_magnitude(q: torch.Tensor) -> torch.Tensor:
+    grad = kornia.filters.spatial_gradient(q, mode="sobel", order=1, normalized=False)  # (B, 3, 2, H, W)
+    return torch.sqrt(grad[:, :, 0] ** 2 + grad[:, :, 1] ** 2)
+
+
+def _eme(edge: torch.Tensor, block: int) -> torch.Tensor:
+    """(B, 3, H, W) -> (B, 3): (2 / n) sum ln(max / min) over crop-tiled blocks; 0 where max or min is 0."""
+    blocks = blocks_crop(edge, block)
+    mx, mn = blocks.amax(-1), blocks.amin(-1)
+    ok = (mx != 0) & (mn != 0)
+    term = torch.where(ok, torch.log(mx.clamp_min(1e-300) / mn.clamp_min(1e-300)), torch.zeros_like(mx))
+    n = blocks.shape[-3] * blocks.shape[-2]
+    return 2.0 / n * term.sum(dim=(-2, -1))
+
+
+def uism(q: torch.Tensor, convention: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """UISM and a (B,) mask of undefined images (funiegan: a constant channel gives 0/0)."""
+    mag = _sobel_magnitude(q)
+    undefined = torch.zeros(q.shape[0], dtype=torch.bool, device=q.device)
+    if convention == "funiegan":
+        peak = mag.amax(dim=(-2, -1), keepdim=True)
+        undefined = (peak == 0).flatten(1).any(-1)
+        mag = mag * 255.0 / peak.clamp_min(1e-300)
+        weights, block = (0.299, 0.587, 0.144), 10  # 0.144 is what ships (SPEC 1.1)
+    else:
+        weights, block = (0.299, 0.587, 0.114), 8
+    eme = _eme(mag * q, block)
+    return sum(w * eme[:, i] for i, w in enumerate(weights)), undefined
+
+
+def uiconm(q: torch.Tensor, convention: str) -> torch.Tensor:
+    if convention == "funiegan":
+        blocks = blocks_crop(q, 10)  # (B, 3, kr, kc, 100): max/min jointly over the channels
+        mx, mn = blocks.amax(dim=(1, -1)), blocks.amin(dim=(1, -1))
+        top, bot = mx - mn, mx + mn
+        ok = (top != 0) & (bot != 0)
+        ratio = torch.where(ok, top / torch.where(ok, bot, torch.ones_like(bot)), torch.ones_like(top))
+        term = torch.where(ok, ratio * torch.log(ratio), torch.zeros_like(top))
+        n = term.shape[-2] * term.shape[-1]
+        return -term.sum(dim=(-2, -1)) / n
+    y = 0.299 * q[:, 0] + 0.587 * q[:, 1] + 0.114 * q[:, 2]
+    blocks = blocks_crop(y, 8)
+    mx, mn = blocks.amax(-1), blocks.amin(-1)
+    g = PLIP_GAMMA
+    minus = g * (mx - mn) / (g - mn)  # PLIP subtraction (k = gamma)
+    plus = mx + mn - mx * mn / g  # PLIP addition
+    m = torch.where(plus > 0, minus / torch.where(plus > 0, plus, torch.ones_like(plus)), torch.zeros_like(plus))
+    t = torch.where(m > 0, m * torch.log(m.clamp_min(1e-300)), torch.zeros_like(m))
+    log_amee = -g * torch.expm1(torch.log1p(-t / g).mean(dim=(-2, -1)))  # PLIP mean of the terms
+    return -log_amee
+
+
+def uiqm(x: torch.Tensor, convention: str = "paper", nan_policy: str = "raise", components: bool = False):
+    """UIQM of (B, 3, H, W) sRGB in [0, 1] (or uint8) -> (B,) float64.
+
+    Images are quantised to 8 bits first (SPEC 0). ``funiegan`` is undefined when a channel
+    is constant (``nan_policy``: ``"raise"`` a ValueError, or ``"nan"`` for that image);
+    ``paper`` is always finite. ``components=True`` also returns (uicm, uism, uiconm).
+
+    >>> import torch
+    >>> x = torch.rand(2, 3, 40, 48, generator=torch.Generator().manual_seed(0))
+    >>> uiqm(x).shape
+    torch.Size([2])
+    """
+    check_convention("uiqm", convention, UIQM_CONVENTIONS)
+    q = quantize_8bit(x)
+    c1 = uicm(q, off_by_one=convention == "funiegan")
+    c2, undefined = uism(q, convention)
+    c3 = uiconm(q, convention)
+    value = C1 * c1 + C2 * c2 + C3 * c3
+    value = apply_nan_policy(value, undefined, nan_policy, f"uiqm[{convention}]: undefined, a colour channel is constant")
+    return (value, (c1, c2, c3)) if components else value

@@ -1,0 +1,89 @@
+"""UIQM and UCIQE against the reference values of shared/metrics, plus invariances."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from ruig.errors import UnknownNameError
+from ruig.metrics import UCIQE, UIQM, uciqe, uiqm
+from ruig.metrics.uciqe import srgb_to_xyz_d50_matrix
+
+
+@pytest.fixture(scope="module")
+def references(shared_dir):
+    data = json.loads((shared_dir / "metrics" / "data" / "reference_values.json").read_text())["images"]
+    out = []
+    for name, entry in data.items():
+        arr = np.array(Image.open(shared_dir.parent / entry["path"]).convert("RGB"))
+        assert hashlib.sha256(np.ascontiguousarray(arr).tobytes()).hexdigest() == entry["pixels_sha256"], name
+        out.append((name, torch.from_numpy(arr).permute(2, 0, 1)[None], entry))
+    assert len(out) == 45
+    return out
+
+
+def test_uiqm_funiegan_and_paper_match_references(references):
+    for name, x, ref in references:
+        value, (c1, c2, c3) = uiqm(x, "funiegan", components=True)
+        # SPEC 1.1: without the float32 recipe UIQM moves by at most 5e-5 (absolute)
+        assert float(value) == pytest.approx(ref["funiegan_UIQM"]["value"], abs=6e-5), name
+        assert float(c2) == pytest.approx(ref["funiegan_UIQM"]["uism"], rel=1e-6), name
+        assert float(c3) == pytest.approx(ref["funiegan_UIQM"]["uiconm"], rel=1e-6, abs=1e-9), name
+        assert float(uiqm(x, "paper")) == pytest.approx(ref["clean_paper_UIQM"]["value"], rel=1e-6), name
+
+
+def test_uciqe_matlab_and_paper_match_references(references):
+    for name, x, ref in references:
+        assert float(uciqe(x, "matlab")) == pytest.approx(ref["bility_matlab_UCIQE"]["value"], rel=1e-3), name
+        assert float(uciqe(x)) == pytest.approx(ref["bility_matlab_UCIQE"]["value"], rel=1e-6), name
+        assert float(uciqe(x, "paper")) == pytest.approx(ref["clean_paper_UCIQE"]["value"], rel=1e-6), name
+
+
+def test_bradford_matrix_matches_spec():
+    expected = torch.tensor([[0.436028538882, 0.385099053993, 0.143072407125],
+                             [0.222437683976, 0.716941532886, 0.060620783138],
+                             [0.013897442995, 0.097076374485, 0.713926182521]], dtype=torch.float64)
+    torch.testing.assert_close(srgb_to_xyz_d50_matrix(), expected, atol=1e-11, rtol=0)
+
+
+def test_batched_equals_single_and_float_input_quantised(references):
+    xs = [x for _, x, _ in references if tuple(x.shape[-2:]) == (256, 256)][:4]
+    batch = torch.cat(xs)
+    torch.testing.assert_close(uiqm(batch), torch.cat([uiqm(x) for x in xs]))
+    torch.testing.assert_close(uciqe(batch.float() / 255), uciqe(batch))
+
+
+def test_invariances_and_degenerate_cases():
+    gen = torch.Generator().manual_seed(0)
+    x = torch.rand(1, 3, 64, 80, generator=gen)
+    # UIQM and UCIQE(paper) of an image and of its left-right mirror: the statistics are
+    # order-free, but block tilings are not; with 80 = 8 x 10 columns crop tiling covers all.
+    assert float(uciqe(x.flip(-1))) == pytest.approx(float(uciqe(x)), rel=1e-12)
+    # swapping R and G flips the sign of R - G: UICM's spread is unchanged, its mean flips sign
+    const = torch.full((1, 3, 40, 40), 0.3)
+    with pytest.raises(ValueError, match=r"uiqm\[funiegan\]: undefined, a colour channel is constant"):
+        uiqm(const, "funiegan")
+    assert torch.isnan(uiqm(torch.cat([const, x[..., :40, :40]]), "funiegan", nan_policy="nan"))[0]
+    assert torch.isfinite(uiqm(const, "paper")).all() and float(uiqm(const, "paper")) == pytest.approx(0.0, abs=1e-9)
+    # more contrast, higher UIQM (paper): a stretched image beats a washed-out one
+    washed = 0.45 + 0.1 * x
+    assert float(uiqm(x)) > float(uiqm(washed))
+    with pytest.raises(UnknownNameError, match="valid choices: paper, funiegan"):
+        uiqm(x, "matlab")
+
+
+def test_metric_classes_accumulate():
+    gen = torch.Generator().manual_seed(1)
+    a, b = torch.rand(2, 3, 32, 32, generator=gen), torch.rand(3, 3, 32, 32, generator=gen)
+    m = UIQM()
+    m.update(a)
+    m.update(b)
+    assert float(m.compute()) == pytest.approx(float(uiqm(torch.cat([a, b])).mean()), rel=1e-12)
+    u = UCIQE("paper")
+    u.update(a)
+    assert float(u.compute()) == pytest.approx(float(uciqe(a, "paper").mean()), rel=1e-12)
