@@ -11,7 +11,7 @@ import torch
 from PIL import Image
 
 from ruig.errors import UnknownNameError
-from ruig.metrics import UCIQE, UIQM, uciqe, uiqm
+from ruig.metrics import CCF, UCIQE, UIQM, ccf, uciqe, uiqm
 from ruig.metrics.uciqe import srgb_to_xyz_d50_matrix
 
 
@@ -44,6 +44,27 @@ def test_uciqe_matlab_and_paper_match_references(references):
         assert float(uciqe(x, "paper")) == pytest.approx(ref["clean_paper_UCIQE"]["value"], rel=1e-6), name
 
 
+@pytest.mark.slow
+def test_ccf_matches_octave_reference(references):
+    for name, x, ref in references:
+        value, (ci, coni, density) = ccf(x, components=True)
+        r = ref["zhenglab_matlab_CCF"]
+        assert float(value) == pytest.approx(r["value"], rel=1e-6), name  # target 2 %; reached ~1e-9
+        assert float(ci) == pytest.approx(r["colourfulness"], rel=1e-6), name
+        assert float(coni) == pytest.approx(r["contrast"], rel=1e-6), name
+        assert float(density) == pytest.approx(r["fade"], rel=1e-6), name
+
+
+def test_ccf_undefined_cases_and_flat_blocks():
+    small = torch.rand(1, 3, 40, 90)
+    with pytest.raises(ValueError, match=r"ccf\[matlab\]: undefined"):
+        ccf(small)
+    flat = torch.full((2, 3, 64, 64), 0.4)
+    flat[1] = torch.rand(3, 64, 64, generator=torch.Generator().manual_seed(0))
+    out = ccf(flat, nan_policy="nan")
+    assert torch.isnan(out[0]) and torch.isfinite(out[1])  # a constant block never qualifies
+
+
 def test_bradford_matrix_matches_spec():
     expected = torch.tensor([[0.436028538882, 0.385099053993, 0.143072407125],
                              [0.222437683976, 0.716941532886, 0.060620783138],
@@ -64,7 +85,6 @@ def test_invariances_and_degenerate_cases():
     # UIQM and UCIQE(paper) of an image and of its left-right mirror: the statistics are
     # order-free, but block tilings are not; with 80 = 8 x 10 columns crop tiling covers all.
     assert float(uciqe(x.flip(-1))) == pytest.approx(float(uciqe(x)), rel=1e-12)
-    # swapping R and G flips the sign of R - G: UICM's spread is unchanged, its mean flips sign
     const = torch.full((1, 3, 40, 40), 0.3)
     with pytest.raises(ValueError, match=r"uiqm\[funiegan\]: undefined, a colour channel is constant"):
         uiqm(const, "funiegan")
@@ -87,3 +107,7 @@ def test_metric_classes_accumulate():
     u = UCIQE("paper")
     u.update(a)
     assert float(u.compute()) == pytest.approx(float(uciqe(a, "paper").mean()), rel=1e-12)
+    c = CCF()
+    big = torch.rand(2, 3, 64, 128, generator=gen)
+    c.update(big)
+    assert float(c.compute()) == pytest.approx(float(ccf(big).mean()), rel=1e-12)

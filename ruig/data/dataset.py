@@ -11,7 +11,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import kornia
 import numpy as np
 import torch
 from torch.utils.data import Dataset
@@ -45,8 +44,10 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
     h, w = img.shape[-2:]
     if augment.load_size is not None:
         size = (augment.load_size, augment.load_size)
-        img = kornia.geometry.transform.resize(img, size, interpolation="bilinear", antialias=True)
-        depth = kornia.geometry.transform.resize(depth, size, interpolation="nearest")
+        # torch's antialiased bilinear (PIL-style, as pix2pix's PIL resize) rather than
+        # kornia.geometry.resize: kornia antialiases with a Gaussian blur, measured 15x slower.
+        img = torch.nn.functional.interpolate(img, size, mode="bilinear", antialias=True, align_corners=False)
+        depth = torch.nn.functional.interpolate(depth, size, mode="nearest")
         sx, sy = size[1] / w, size[0] / h
         fx, fy, cx, cy = fx * sx, fy * sy, (cx + 0.5) * sx - 0.5, (cy + 0.5) * sy - 0.5
         h, w = size

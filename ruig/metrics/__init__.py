@@ -2,8 +2,9 @@
 functions and torchmetrics ``Metric`` classes. Report every value with its convention and
 the evaluation resolution. PSNR and SSIM come from torchmetrics."""
 
-from ruig.metrics.modules import UCIQE, UIQM
+from ruig.metrics.ccf import CCF_CONVENTIONS, ccf
+from ruig.metrics.modules import CCF, UCIQE, UIQM
 from ruig.metrics.uciqe import UCIQE_CONVENTIONS, uciqe
 from ruig.metrics.uiqm import UIQM_CONVENTIONS, uiqm
 
-__all__ = ["UCIQE", "UCIQE_CONVENTIONS", "UIQM", "UIQM_CONVENTIONS", "uciqe", "uiqm"]
+__all__ = ["CCF", "CCF_CONVENTIONS", "ccf", "UCIQE", "UCIQE_CONVENTIONS", "UIQM", "UIQM_CONVENTIONS", "uciqe", "uiqm"]

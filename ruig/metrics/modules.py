@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 from torchmetrics import Metric
 
+from ruig.metrics.ccf import ccf
 from ruig.metrics.uciqe import uciqe
 from ruig.metrics.uiqm import uiqm
 
@@ -50,3 +51,13 @@ class UCIQE(_MeanOfImages):
 
     def _score(self, images):
         return uciqe(images, self.convention)
+
+
+class CCF(_MeanOfImages):
+    """Mean CCF of (B, 3, H, W) sRGB images; convention ``matlab`` (Octave Canny) by default."""
+
+    def __init__(self, convention: str = "matlab", **kwargs):
+        super().__init__(convention, **kwargs)
+
+    def _score(self, images):
+        return ccf(images, self.convention)

@@ -1,0 +1,307 @@
+"""CCF (Wang et al., Comput. Electr. Eng. 2018) with FADE (Choi, You & Bovik 2015), convention
+``matlab`` of ``shared/metrics/SPEC.md`` section 3 (zhenglab/CCF as run under Octave):
+
+    CCF = 0.17593 CI + 0.61759 CONI + 0.33988 (10 - FADE)
+
+The Canny detector inside CONI is Octave's (``canny="octave"``, validated); kornia's Canny
+differs (other smoothing, thresholds and hysteresis), so it is written here, as are FADE's
+features, which no library provides. Everything is float64 on 8-bit levels.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from functools import lru_cache
+from importlib import resources
+
+import torch
+import torch.nn.functional as F
+
+from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, quantize_8bit
+
+CCF_CONVENTIONS = ("matlab",)
+CANNY_VARIANTS = ("octave",)
+CE_TAU = {"gray": 0.23525015836, "by": 0.22871578982, "rg": 0.05276674287}
+
+
+def _round_half_away(x: torch.Tensor) -> torch.Tensor:
+    return torch.sign(x) * torch.floor(x.abs() + 0.5)
+
+
+def octave_gray(q: torch.Tensor) -> torch.Tensor:
+    """Octave ``rgb2gray`` of 8-bit levels (B, 3, H, W) -> rounded levels (B, H, W) (SPEC A.3)."""
+    r, g, b = q[:, 0] / 255, q[:, 1] / 255, q[:, 2] / 255
+    return _round_half_away((((0 + 0.298936 * r) + 0.587043 * g) + 0.114021 * b) * 255).clamp(0, 255)
+
+
+# ------------------------------------------------------------------------------ CI
+def colourfulness_index(q: torch.Tensor) -> torch.Tensor:
+    """CI with the variance of column variances, as CCF.m computes it (SPEC 3.1); (B,)."""
+    ell = torch.log(q + 1e-5)
+    ell = ell - ell.mean(dim=(-2, -1), keepdim=True)
+    rr, gg, bb = ell[:, 0], ell[:, 1], ell[:, 2]
+    alpha, beta = rr - gg, 0.5 * (rr + gg) - bb
+    mu_a, mu_b = alpha.mean(dim=(-2, -1)), beta.mean(dim=(-2, -1))
+    var_a = alpha.var(dim=-2, correction=1).var(dim=-1, correction=1)
+    var_b = beta.var(dim=-2, correction=1).var(dim=-1, correction=1)
+    return 1000 * (torch.sqrt(var_a + var_b) + 0.3 * torch.sqrt(mu_a**2 + mu_b**2)) / 85.59
+
+
+# ------------------------------------------------------------------------ Canny
+@lru_cache(maxsize=None)
+def _octave_gauss16() -> tuple[float, ...]:
+    sigma = math.sqrt(2.0)
+    taps = [math.exp(-(x * x) / (2 * sigma * sigma)) for x in (k - 7.5 for k in range(16))]
+    total = sum(taps)
+    return tuple(t / total for t in taps)
+
+
+def _correlate_1d(x: torch.Tensor, taps, anchor: int, dim: int) -> torch.Tensor:
+    """``y[i] = sum_k taps[k] x[i + k - anchor]`` along ``dim`` (-1 or -2), replicate borders."""
+    n = len(taps)
+    pad = (anchor, n - 1 - anchor)
+    xp = F.pad(x.unsqueeze(1), (*pad, 0, 0) if dim == -1 else (0, 0, *pad), mode="replicate").squeeze(1)
+    size = x.shape[dim]
+    out = torch.zeros_like(x)
+    for k, t in enumerate(taps):
+        out = out + t * xp.narrow(dim, k, size)
+    return out
+
+
+def octave_canny_edges(block: torch.Tensor) -> torch.Tensor:
+    """Octave image-package ``edge(A, "canny")`` on (N, h, w) planes -> boolean edges (SPEC 3.3.b)."""
+    g = _octave_gauss16()
+    j = _correlate_1d(_correlate_1d(block, g, 7, -1), g, 7, -2)
+    jp = F.pad(j.unsqueeze(1), (1, 1, 1, 1), mode="replicate").squeeze(1)
+    jx = (jp[:, 1:-1, :-2] - jp[:, 1:-1, 2:]) / 2
+    jy = (jp[:, :-2, 1:-1] - jp[:, 2:, 1:-1]) / 2
+    es = torch.sqrt(jx**2 + jy**2)
+    peak = es.amax(dim=(-2, -1), keepdim=True)
+    es = torch.where(peak > 0, es / torch.where(peak > 0, peak, torch.ones_like(peak)), es)
+    phi = math.pi - torch.remainder(torch.atan2(jy, jx) - math.pi, math.pi)
+    high = es.mean(dim=(-2, -1), keepdim=True)
+    low = 0.4 * high
+    # Quantise the orientation: first strict minimum over 0, pi/4, pi/2, 3pi/4.
+    dists = []
+    for d in (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4):
+        delta = phi - d
+        delta = torch.where(delta > math.pi / 2, delta - math.pi, delta)
+        dists.append(delta.abs())
+    dists = torch.stack(dists)
+    direction = torch.zeros_like(phi, dtype=torch.long)
+    best = dists[0]
+    for k in range(1, 4):
+        better = dists[k] < best
+        direction = torch.where(better, k, direction)
+        best = torch.where(better, dists[k], best)
+
+    def at(t, di, dj):  # value of the neighbour at (i + di, j + dj); outside -> 0
+        return F.pad(t, (1, 1, 1, 1))[:, 1 + di : 1 + di + t.shape[1], 1 + dj : 1 + dj + t.shape[2]]
+
+    across = {0: ((0, 1), (0, -1)), 1: ((-1, 1), (1, -1)), 2: ((-1, 0), (1, 0)), 3: ((-1, -1), (1, 1))}
+    kept = torch.zeros_like(es, dtype=torch.bool)
+    for k, (a, b) in across.items():
+        kept |= (direction == k) & (es > at(es, *a)) & (es > at(es, *b))
+    interior = torch.zeros_like(kept)
+    interior[:, 1:-1, 1:-1] = True
+    kept &= interior
+    value = torch.where(kept, es, torch.zeros_like(es))
+    candidate = value > low
+    visited = value > high
+    along = {0: ((1, 0), (-1, 0)), 1: ((-1, -1), (1, 1)), 2: ((0, 1), (0, -1)), 3: ((-1, 1), (1, -1))}
+    while True:
+        grown = visited.clone()
+        for k, steps in along.items():
+            src = (visited & (direction == k)).to(es.dtype)
+            for di, dj in steps:
+                # a visited pixel at p marks p + (di, dj): read the source at (i - di, j - dj)
+                grown |= candidate & (at(src, -di, -dj) > 0)
+        if torch.equal(grown, visited):
+            return visited
+        visited = grown
+
+
+def contrast_index(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """CONI (SPEC 3.2) and a (B,) mask of undefined images (under 64 px or no qualifying block)."""
+    gray = octave_gray(q)
+    blocks = blocks_crop(gray, 64)  # (B, kr, kc, 4096)
+    b, kr, kc, _ = blocks.shape
+    if kr * kc == 0:
+        return torch.zeros(b, dtype=q.dtype), torch.ones(b, dtype=torch.bool)
+    planes = blocks.reshape(-1, 64, 64)
+    edges = octave_canny_edges(planes).flatten(1).sum(-1).reshape(b, kr * kc)
+    qualifies = edges > 0.002 * 4096
+    rms = blocks.reshape(b, kr * kc, -1).std(dim=-1, correction=0)
+    coni = (rms * qualifies).sum(-1) / (kr * kc)
+    return coni, ~qualifies.any(-1)
+
+
+# ------------------------------------------------------------------------------ FADE
+@lru_cache(maxsize=None)
+def fade_models() -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+    """FADE's fog-free and foggy MVG models (mu (12,), cov (12, 12)), package data."""
+    text = resources.files("ruig.metrics.data").joinpath("fade_models.json").read_text()
+    data = json.loads(text)
+    return {k: (torch.tensor(data[k]["mu"], dtype=torch.float64).flatten(),
+                torch.tensor(data[k]["cov"], dtype=torch.float64)) for k in ("fogfree", "foggy")}
+
+
+@lru_cache(maxsize=None)
+def _gauss7() -> tuple[tuple[float, ...], ...]:
+    """FADE's 7x7 window with the reference's summation order (SPEC A.4), as python floats."""
+    f = [[math.exp(-((0 + r * r) + c * c) / (2 * (7 / 6) ** 2)) for c in range(-3, 4)] for r in range(-3, 4)]
+    total = 0.0
+    for c in range(7):
+        for r in range(7):
+            total += f[r][c]
+    f = [[v / total for v in row] for row in f]
+    column_sums = []
+    for c in range(7):
+        acc = 0.0
+        for r in range(7):
+            acc += f[r][c]
+        column_sums.append(acc)
+    total = 0.0
+    for v in column_sums:
+        total += v
+    return tuple(tuple(v / total for v in row) for row in f)
+
+
+def _mscn_filter(x: torch.Tensor) -> torch.Tensor:
+    """7x7 correlation, replicate borders, as an explicit multiply-add chain in the reference's
+    order (SPEC A.4): whether a flat patch's residues are >= 0 or <= 0 depends on it."""
+    w = _gauss7()
+    h, wd = x.shape[-2:]
+    xp = F.pad(x.unsqueeze(1), (3, 3, 3, 3), mode="replicate").squeeze(1)
+    out = torch.zeros_like(x)
+    for c in range(6, -1, -1):
+        for r in range(6, -1, -1):
+            out = out + w[r][c] * xp[:, r : r + h, c : c + wd]
+    return out
+
+
+@lru_cache(maxsize=None)
+def ce_taps() -> tuple[float, ...]:
+    """Weights for offsets -9..10 of CE.m's 20-tap second-derivative kernel (SPEC 3.4 step 2)."""
+    sigma = 3.25
+    xs = [-9.75 + k for k in range(20)]
+    gs = [math.exp(-(x * x) / (2 * sigma * sigma)) for x in xs]
+    total = sum(gs)
+    gs = [g / total for g in gs]
+    d = [(x * x / sigma**4 - 1 / sigma**2) * g for x, g in zip(xs, gs)]
+    mean = sum(d) / 20
+    d = [v - mean for v in d]
+    scale = sum(0.5 * x * x * v for x, v in zip(xs, d))
+    d = [v / scale for v in d]
+    return tuple(d[10 - o] for o in range(-9, 11))
+
+
+def _copy_pad_filter(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """CE filtering along ``dim`` with copy padding: 10 rows/columns copied in order at each end."""
+    n = x.shape[dim]
+    head, tail = x.narrow(dim, 0, 10), x.narrow(dim, n - 10, 10)
+    xp = torch.cat([head, x, tail], dim)
+    out = torch.zeros_like(x)
+    for o, t in zip(range(-9, 11), ce_taps()):
+        out = out + t * xp.narrow(dim, 10 + o, n)
+    return out
+
+
+def _contrast_energy(plane: torch.Tensor, tau: float) -> torch.Tensor:
+    z = torch.sqrt(_copy_pad_filter(plane, -1) ** 2 + _copy_pad_filter(plane, -2) ** 2)
+    zmax = z.amax(dim=(-2, -1), keepdim=True)
+    rn = z * zmax / (z + 0.1 * zmax).clamp_min(1e-300)
+    ce = torch.where(rn - tau > 1e-7, rn - tau, torch.zeros_like(rn))
+    return torch.where(zmax > 0, ce, torch.zeros_like(ce))
+
+
+def _var1_masked(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    n = mask.sum(-1).to(values.dtype)
+    v = torch.where(mask, values, torch.zeros_like(values))
+    mean = v.sum(-1) / n.clamp_min(1)
+    ss = torch.where(mask, (values - mean[..., None]) ** 2, torch.zeros_like(values)).sum(-1)
+    var = ss / (n - 1).clamp_min(1)
+    var = torch.where(n == 1, torch.zeros_like(var), var)
+    return torch.where(n == 0, torch.full_like(var, float("nan")), var)
+
+
+def fade(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """FADE fog density ``D = Df / (Dff + 1)`` (SPEC 3.4) and a (B,) undefined mask."""
+    b = q.shape[0]
+    h, w = 8 * (q.shape[-2] // 8), 8 * (q.shape[-1] // 8)
+    if h < 10 or w < 10:
+        return torch.full((b,), float("nan"), dtype=q.dtype), torch.ones(b, dtype=torch.bool)
+    q = q[..., :h, :w]
+    r, g, bl = q[:, 0], q[:, 1], q[:, 2]
+    ig = octave_gray(q)
+    dark = torch.minimum(torch.minimum(r, g), bl) / 255
+    mx, mn = torch.maximum(torch.maximum(r, g), bl), torch.minimum(torch.minimum(r, g), bl)
+    sat = torch.where(mx > 0, (mx - mn) / torch.where(mx > 0, mx, torch.ones_like(mx)), torch.zeros_like(mx))
+    rg, by = r - g, 0.5 * (r + g) - bl
+    mu = _mscn_filter(ig)
+    sigma = torch.sqrt((_mscn_filter(ig * ig) - mu * mu).abs())
+    mscn = (ig - mu) / (sigma + 1)
+    cv = sigma / mu  # 0/0 -> NaN where the neighbourhood is black
+    pair = mscn * torch.roll(mscn, shifts=1, dims=-2)  # row i-1, circular over the image
+    ce_gray = _contrast_energy(0.299 * r + 0.587 * g + 0.114 * bl, CE_TAU["gray"])
+    ce_by = _contrast_energy(0.5 * r + 0.5 * g - bl, CE_TAU["by"])
+    ce_rg = _contrast_energy(r - g, CE_TAU["rg"])
+
+    def patches(x):
+        return blocks_crop(x, 8).flatten(1, 2)  # (B, P, 64)
+
+    pp = patches(pair)
+    igp = patches(ig).long()
+    hist = torch.zeros(*igp.shape[:2], 256, dtype=q.dtype, device=q.device).scatter_add_(-1, igp, torch.ones_like(igp, dtype=q.dtype))
+    prob = hist / 64
+    entropy = -torch.where(prob > 0, prob * torch.log2(prob.clamp_min(1e-300)), torch.zeros_like(prob)).sum(-1)
+    rgp, byp = patches(rg), patches(by)
+    feats = torch.stack([
+        patches(mscn).var(-1, correction=1),
+        _var1_masked(pp, pp >= 0),
+        _var1_masked(pp, pp <= 0),
+        patches(sigma).mean(-1),
+        patches(cv).mean(-1),
+        patches(ce_gray).mean(-1), patches(ce_by).mean(-1), patches(ce_rg).mean(-1),
+        entropy,
+        patches(dark).mean(-1),
+        patches(sat).mean(-1),
+        torch.sqrt(rgp.var(-1, correction=1) + byp.var(-1, correction=1)) + 0.3 * torch.sqrt(rgp.mean(-1) ** 2 + byp.mean(-1) ** 2),
+    ], -1)  # (B, P, 12)
+    feat = torch.log1p(feats)
+    valid = torch.isfinite(feat).all(-1)  # patches with a NaN feature drop out
+    s = torch.where(valid, feat.var(-1, correction=1), torch.zeros_like(feat[..., 0]))
+    dists = {}
+    ones = torch.ones(12, dtype=q.dtype, device=q.device)
+    for name, (nu, cov) in fade_models().items():
+        qinv = torch.linalg.inv(cov.to(q.device))
+        d = torch.where(valid[..., None], nu - feat, torch.zeros_like(feat))
+        dqd = torch.einsum("bpi,ij,bpj->bp", d, qinv, d)
+        oqd = torch.einsum("i,ij,bpj->bp", ones, qinv, d)
+        oqo = ones @ qinv @ ones
+        # Sherman-Morrison form of d ((cov + s 11^T) / 2)^-1 d^T
+        m2 = 2 * (dqd - s * oqd**2 / (1 + s * oqo))
+        dist = torch.sqrt(m2.clamp_min(0))
+        dists[name] = torch.where(valid, dist, torch.zeros_like(dist)).sum(-1) / valid.sum(-1).clamp_min(1)
+    undefined = ~valid.any(-1)
+    return dists["fogfree"] / (dists["foggy"] + 1), undefined
+
+
+def ccf(x: torch.Tensor, convention: str = "matlab", canny: str = "octave", nan_policy: str = "raise",
+        components: bool = False):
+    """CCF of (B, 3, H, W) sRGB in [0, 1] (or uint8) -> (B,) float64, at the given resolution.
+
+    Undefined (``nan_policy``) when a side is under 64 px or no 64x64 block has edges, or
+    FADE has no valid patch. ``components=True`` also returns (CI, CONI, FADE).
+    """
+    check_convention("ccf", convention, CCF_CONVENTIONS)
+    check_convention("ccf canny", canny, CANNY_VARIANTS)
+    q = quantize_8bit(x)
+    ci = colourfulness_index(q)
+    coni, bad_coni = contrast_index(q)
+    density, bad_fade = fade(q)
+    value = 0.17593 * ci + 0.61759 * coni + 0.33988 * (10 - density)
+    value = apply_nan_policy(value, bad_coni | bad_fade, nan_policy,
+                             "ccf[matlab]: undefined, image under 64 px, no 64x64 block with edges, or no valid FADE patch")
+    return (value, (ci, coni, density)) if components else value
