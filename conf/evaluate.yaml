@@ -1,0 +1,30 @@
+# ruig-evaluate: synthetic benchmark per water type and real-photograph no-reference metrics.
+# Example: ruig-evaluate ckpt_path=logs/train/runs/X/checkpoints/last.ckpt real.input=../shared/data/real_underwater
+defaults:
+  - evaluate_schema
+  - _self_
+
+ckpt_path: null            # the model to evaluate; null = input and baselines only
+output_dir: evaluation     # report.md, results.json and figures go here
+seed: 0
+baselines: [gray_world, clahe, udcp]
+synthetic:
+  enabled: true
+  source: embedded         # embedded (held-out test scenes) | nyu (official test split)
+  source_kwargs:
+    n_test: 8
+    scene_height: 240
+    scene_width: 320
+  water_types: all
+  depths_m: [2.0, 5.0, 10.0]
+  crop_size: 224
+  optical_depth: 1.0       # median c(550) * range of each scene; null = unscaled depth
+real:
+  input: null              # folder of real underwater photographs
+  eval_size: 256           # metrics and restoration at this square size (bicubic); null = native
+  limit: null              # at most this many photographs
+  methods: {}              # other methods' outputs: {name: folder}, files matched by stem
+hydra:
+  run:
+    dir: .
+  output_subdir: null

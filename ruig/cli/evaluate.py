@@ -1,0 +1,62 @@
+"""``ruig-evaluate``: synthetic benchmark per water type and the real-photograph table."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import hydra
+from hydra.core.config_store import ConfigStore
+from omegaconf import OmegaConf
+
+from ruig.cli.app import CONFIG_PATH, report_user_errors
+
+
+@dataclass
+class SyntheticConfig:
+    enabled: bool = True
+    source: str = "embedded"
+    source_kwargs: dict = field(default_factory=dict)
+    water_types: Any = "all"
+    depths_m: list = field(default_factory=lambda: [2.0, 5.0, 10.0])
+    crop_size: int = 224
+    optical_depth: Any = 1.0
+
+
+@dataclass
+class RealConfig:
+    input: Any = None
+    eval_size: Any = 256
+    limit: Any = None
+    methods: dict = field(default_factory=dict)
+
+
+@dataclass
+class EvaluateConfig:
+    ckpt_path: Any = None
+    output_dir: str = "evaluation"
+    seed: int = 0
+    baselines: list = field(default_factory=lambda: ["gray_world", "clahe", "udcp"])
+    synthetic: SyntheticConfig = field(default_factory=SyntheticConfig)
+    real: RealConfig = field(default_factory=RealConfig)
+
+
+ConfigStore.instance().store(name="evaluate_schema", node=EvaluateConfig)
+
+
+@report_user_errors("ruig-evaluate")
+def run(cfg) -> dict:
+    from ruig.evaluate import evaluate
+
+    results = evaluate(OmegaConf.to_container(cfg, resolve=True))
+    print(f"wrote {cfg.output_dir}/report.md and results.json")
+    return results
+
+
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="evaluate")
+def main(cfg) -> None:
+    run(cfg)
+
+
+if __name__ == "__main__":
+    main()

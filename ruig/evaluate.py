@@ -1,0 +1,217 @@
+"""Evaluation: the synthetic benchmark per water type and the real-photograph table.
+
+Synthetic: held-out clean RGB-D rendered for every (water type, vertical depth) with fixed
+seeds, physics only and 8-bit output (so the physics inversion is a true oracle); PSNR and
+SSIM (torchmetrics) of the input, the baselines, the oracle and the model against the clean
+image, per type (the paper's Figure 5) with image grids (Figures 6-7).
+Real: photographs restored by the model and the baselines; UCIQE[matlab], UIQM[paper] and
+CCF[matlab] per image and on average (the paper's Table 1), at a stated resolution;
+PSNR/SSIM where a ``*_reference`` image lies beside an ``*_input`` one.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torchmetrics.functional.image import peak_signal_noise_ratio, structural_similarity_index_measure
+
+from ruig.baselines import apply_baseline, invert_revised_model
+from ruig.data.dataset import Augment, UnderwaterDataset
+from ruig.data.datamodule import make_sources
+from ruig.data.sampling import ParameterSampler, SamplerConfig
+from ruig.errors import InputFileError, RUIGError
+from ruig.io import PHOTO_SUFFIXES, read_photo
+from ruig.metrics import ccf, uciqe, uiqm
+from ruig.optics import batch_optics
+from ruig.render import RenderParams, Stages
+
+SYNTHETIC_STAGES = Stages(exposure=False, white_balance=False, noise=False, quantize=True)
+NR_METRICS = {"UCIQE[matlab]": lambda x: uciqe(x, "matlab"), "UIQM[paper]": lambda x: uiqm(x, "paper"),
+              "CCF[matlab]": lambda x: ccf(x, "matlab", nan_policy="nan")}
+
+
+def _restorers(model, baselines):
+    from ruig.lit.inference import restore_tensor
+
+    out = {"input": lambda x: x}
+    for b in baselines:
+        out[b] = lambda x, b=b: apply_baseline(b, x[None])[0]
+    if model is not None:
+        out["model"] = lambda x: restore_tensor(model, x)
+    return out
+
+
+def synthetic_benchmark(model, cfg: dict, baselines, out_dir: Path) -> dict:
+    _, _, test = make_sources(cfg["source"], **cfg["source_kwargs"])
+    methods = _restorers(model, baselines)
+    scores: dict = {}
+    grid_rows = []
+    for water in cfg["water_types"]:
+        per_method = {m: {"psnr": [], "ssim": []} for m in [*methods, "oracle"]}
+        for depth in cfg["depths_m"]:
+            sampler = ParameterSampler(SamplerConfig(water_types=(water,), depth_m=(depth, depth), min_t_vertical=None,
+                                                     optical_depth=None if cfg["optical_depth"] is None
+                                                     else (cfg["optical_depth"], cfg["optical_depth"])))
+            ds = UnderwaterDataset(test, sampler, seed=cfg["seed"], augment=Augment(None, cfg["crop_size"], False),
+                                   stages=SYNTHETIC_STAGES, fixed_params=True)
+            for i in range(len(ds)):
+                item = ds[i]
+                x, y = item["degraded"], item["clean"]
+                p = RenderParams.collate([item["params"]])
+                optics = batch_optics(p.water, p.camera, p.depth_m)
+                outputs = {m: fn(x).clamp(0, 1) for m, fn in methods.items()}
+                outputs["oracle"] = invert_revised_model(x[None], item["range_m"][None], optics, p.k_veil)[0]
+                for m, o in outputs.items():
+                    per_method[m]["psnr"].append(float(peak_signal_noise_ratio(o[None], y[None], data_range=1.0)))
+                    per_method[m]["ssim"].append(float(structural_similarity_index_measure(o[None], y[None], data_range=1.0)))
+                if i == 0 and depth == cfg["depths_m"][len(cfg["depths_m"]) // 2]:
+                    grid_rows.append((water, [outputs[m] for m in outputs] + [y], [*outputs, "clean"]))
+        scores[water] = {m: {k: float(np.mean(v)) for k, v in d.items()} for m, d in per_method.items()}
+    _plot_per_type(scores, out_dir / "synthetic_psnr_per_type.png")
+    _save_grid(grid_rows, out_dir / "synthetic_grid.png")
+    return scores
+
+
+def _plot_per_type(scores: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    waters = list(scores)
+    methods = list(next(iter(scores.values())))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    for ax, key in zip(axes, ("psnr", "ssim")):
+        for m in methods:
+            ax.plot(waters, [scores[w][m][key] for w in waters], marker="o", label=m)
+        ax.set_title(f"{key.upper()} per water type (synthetic)")
+        ax.set_xlabel("Jerlov water type")
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.tight_layout()
+    _atomic_savefig(fig, path)
+    plt.close(fig)
+
+
+def _atomic_savefig(fig, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    fig.savefig(tmp, dpi=100, format="png")
+    tmp.replace(path)
+
+
+def _save_grid(rows, path: Path) -> None:
+    from PIL import Image
+
+    if not rows:
+        return
+    strips = [torch.cat(images, 2) for _, images, _ in rows]
+    grid = (torch.cat(strips, 1).permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+    tmp = path.with_name(f".{path.name}.tmp")
+    Image.fromarray(grid).save(tmp, format="PNG")
+    tmp.replace(path)
+
+
+def _resize(x: torch.Tensor, size: int | None) -> torch.Tensor:
+    if size is None:
+        return x
+    return F.interpolate(x[None], (size, size), mode="bicubic", antialias=True, align_corners=False)[0].clamp(0, 1)
+
+
+def real_benchmark(model, cfg: dict, baselines) -> dict:
+    root = Path(cfg["input"])
+    if not root.is_dir():
+        raise InputFileError(root, "real.input must be a folder of photographs")
+    files = sorted(p for p in root.iterdir() if p.suffix.lower() in PHOTO_SUFFIXES and "_reference" not in p.stem)
+    if cfg["limit"] is not None:
+        files = files[: int(cfg["limit"])]
+    if not files:
+        raise InputFileError(root, "no photographs found")
+    methods = _restorers(model, baselines)
+    extra = {name: Path(d) for name, d in (cfg["methods"] or {}).items()}
+    rows, failed = [], []
+    for f in files:
+        try:
+            rgb, _ = read_photo(f)
+        except RUIGError as err:
+            failed.append(str(err))
+            continue
+        x = _resize(torch.from_numpy(rgb).permute(2, 0, 1), cfg["eval_size"])
+        outputs = {m: fn(x).clamp(0, 1) for m, fn in methods.items()}
+        for name, folder in extra.items():
+            match = sorted(folder.glob(f"{f.stem}.*"))
+            if match:
+                outputs[name] = _resize(torch.from_numpy(read_photo(match[0])[0]).permute(2, 0, 1), cfg["eval_size"])
+        ref_path = next(iter(sorted(root.glob(f.stem.replace("_input", "_reference") + ".*"))), None) \
+            if "_input" in f.stem else None
+        reference = _resize(torch.from_numpy(read_photo(ref_path)[0]).permute(2, 0, 1), cfg["eval_size"]) if ref_path else None
+        row = {"file": f.name, "methods": {}}
+        for m, o in outputs.items():
+            values = {k: float(fn(o[None])[0]) for k, fn in NR_METRICS.items()}
+            if reference is not None and reference.shape == o.shape:
+                values["PSNR"] = float(peak_signal_noise_ratio(o[None], reference[None], data_range=1.0))
+                values["SSIM"] = float(structural_similarity_index_measure(o[None], reference[None], data_range=1.0))
+            row["methods"][m] = values
+        rows.append(row)
+    means = {}
+    for m in rows[0]["methods"] if rows else []:
+        keys = {k for r in rows if m in r["methods"] for k in r["methods"][m]}
+        means[m] = {k: float(np.nanmean([r["methods"][m][k] for r in rows if m in r["methods"] and k in r["methods"][m]]))
+                    for k in sorted(keys)}
+    return {"resolution": "native" if cfg["eval_size"] is None else f"{cfg['eval_size']}x{cfg['eval_size']} (bicubic)",
+            "images": rows, "mean": means, "failed": failed}
+
+
+def write_report(results: dict, out_dir: Path) -> None:
+    lines = ["# RUIG evaluation report", "", f"Checkpoint: `{results['ckpt_path']}`; seed {results['seed']}.", ""]
+    syn = results.get("synthetic")
+    if syn:
+        methods = list(next(iter(syn.values())))
+        lines += ["## Synthetic benchmark (PSNR dB / SSIM per water type)", "",
+                  "Held-out scenes rendered physics-only with 8-bit output at the configured vertical depths; "
+                  "`oracle` inverts the model with the true optics and ranges.", "",
+                  "| water | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
+        for w, d in syn.items():
+            lines.append(f"| {w} | " + " | ".join(f"{d[m]['psnr']:.2f} / {d[m]['ssim']:.3f}" for m in methods) + " |")
+        lines += ["", "![per type](synthetic_psnr_per_type.png)", "", "![grid](synthetic_grid.png)", ""]
+    real = results.get("real")
+    if real:
+        metric_names = sorted({k for m in real["mean"].values() for k in m})
+        lines += [f"## Real photographs (means over {len(real['images'])} images, evaluated at {real['resolution']})", "",
+                  "Conventions: UCIQE `matlab`, UIQM `paper`, CCF `matlab` (Octave Canny); see shared/metrics/SPEC.md.", "",
+                  "| method | " + " | ".join(metric_names) + " |", "|---|" + "---|" * len(metric_names)]
+        for m, vals in real["mean"].items():
+            lines.append(f"| {m} | " + " | ".join(f"{vals[k]:.4f}" if k in vals and not math.isnan(vals[k]) else "-"
+                                                   for k in metric_names) + " |")
+        if real["failed"]:
+            lines += ["", "Skipped: " + "; ".join(real["failed"])]
+    tmp = out_dir / ".report.md.tmp"
+    tmp.write_text("\n".join(lines) + "\n")
+    tmp.replace(out_dir / "report.md")
+    tmp = out_dir / ".results.json.tmp"
+    tmp.write_text(json.dumps(results, indent=1))
+    tmp.replace(out_dir / "results.json")
+
+
+def evaluate(cfg: dict) -> dict:
+    from ruig.lit.checkpoint import load_restorer
+    from ruig.optics.report import parse_water_types
+
+    torch.manual_seed(cfg["seed"])
+    model = load_restorer(cfg["ckpt_path"]) if cfg["ckpt_path"] else None
+    out_dir = Path(cfg["output_dir"])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results = {"ckpt_path": cfg["ckpt_path"], "seed": cfg["seed"]}
+    syn = dict(cfg["synthetic"])
+    if syn["enabled"]:
+        syn["water_types"] = list(parse_water_types(syn["water_types"]))
+        syn["seed"] = cfg["seed"]
+        results["synthetic"] = synthetic_benchmark(model, syn, cfg["baselines"], out_dir)
+    if cfg["real"]["input"]:
+        results["real"] = real_benchmark(model, dict(cfg["real"]), cfg["baselines"])
+    write_report(results, out_dir)
+    return results

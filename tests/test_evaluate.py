@@ -1,0 +1,35 @@
+"""``ruig-evaluate`` writes its report on a tiny configuration, deterministically."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+EXE = str(Path(sys.executable).parent / "ruig-evaluate")
+
+
+def test_evaluate_tiny_report(tmp_path, smoke_ckpt, shared_dir):
+    args = [EXE, f"ckpt_path={smoke_ckpt}", "synthetic.water_types=[I,9C]", "synthetic.depths_m=[3]",
+            "synthetic.source_kwargs.n_test=1", "synthetic.source_kwargs.scene_height=96",
+            "synthetic.source_kwargs.scene_width=128", "synthetic.crop_size=64",
+            f"real.input={shared_dir / 'data' / 'real_underwater'}", "real.limit=2", "real.eval_size=128"]
+    first = subprocess.run([*args, f"output_dir={tmp_path / 'a'}"], capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0, first.stderr[-2000:]
+    report = (tmp_path / "a" / "report.md").read_text()
+    assert "| I |" in report and "| 9C |" in report and "128x128 (bicubic)" in report and "UIQM[paper]" in report
+    results = json.loads((tmp_path / "a" / "results.json").read_text())
+    syn = results["synthetic"]
+    assert set(syn) == {"I", "9C"} and {"input", "model", "oracle", "udcp"} <= set(syn["I"])
+    assert syn["I"]["oracle"]["psnr"] > syn["I"]["input"]["psnr"]  # the oracle inversion restores
+    assert len(results["real"]["images"]) == 2
+    for png in ("synthetic_psnr_per_type.png", "synthetic_grid.png"):
+        assert (tmp_path / "a" / png).stat().st_size > 1000
+    second = subprocess.run([*args, f"output_dir={tmp_path / 'b'}"], capture_output=True, text=True, timeout=300)
+    assert second.returncode == 0
+    assert json.loads((tmp_path / "b" / "results.json").read_text())["synthetic"] == syn  # deterministic
+
+
+def test_evaluate_bad_input(tmp_path):
+    res = subprocess.run([EXE, "synthetic.enabled=false", f"real.input={tmp_path / 'nope'}", f"output_dir={tmp_path}"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "real.input must be a folder" in res.stderr.strip().splitlines()[-1]
