@@ -187,6 +187,9 @@ def write_report(results: dict, out_dir: Path) -> None:
         for m, vals in real["mean"].items():
             lines.append(f"| {m} | " + " | ".join(f"{vals[k]:.4f}" if k in vals and not math.isnan(vals[k]) else "-"
                                                    for k in metric_names) + " |")
+        n_ref = sum(1 for r in real["images"] if "PSNR" in r["methods"].get("input", {}))
+        if n_ref:
+            lines += ["", f"PSNR and SSIM are against the `*_reference` images, on the {n_ref} inputs that have one."]
         if real["failed"]:
             lines += ["", "Skipped: " + "; ".join(real["failed"])]
     tmp = out_dir / ".report.md.tmp"
