@@ -15,9 +15,10 @@ interpolation of a sum of exponentials, at most ``h**2 E[c**2] / 8``, stays belo
 ``r_max`` is where the slowest channel has decayed to 1e-4 of its value (at least 20 m).
 Beyond ``r_max`` the tables hold their last value (the limit: T -> 0, B -> b_inf).
 
-Measured against the direct integral (``tests/test_lut.py``, 2000 random off-grid points
-per type, d in [0, 30] m, r in [0, 40] m, Nikon D90, float32 tables): largest relative
-error of T 0.045 %, of B 0.037 % (where T, B > 1e-6 of white), all 10 types.
+Measured against the direct integral (``python scripts/lut_error.py``: 2000 random off-grid
+points per type, d in [0, 30] m, r in [0, 40] m, Nikon D90, float32 tables): largest
+relative error over the 10 types of T 0.029 %, of B 0.021 %, of the Mallett matrices M
+0.088 % (where the exact value is above 1e-6 of white); ``tests/test_lut.py`` asserts 0.1 %.
 """
 
 from __future__ import annotations
