@@ -37,6 +37,17 @@ def test_uiqm_funiegan_and_paper_match_references(references):
         assert float(uiqm(x, "paper")) == pytest.approx(ref["clean_paper_UIQM"]["value"], rel=1e-6), name
 
 
+def test_uiqm_xueleichen_matches_reference_and_is_undefined_where_it_errored(references):
+    for name, x, ref in references:
+        r = ref["xueleichen_UIQM"]
+        if r["value"] is None:
+            assert torch.isnan(uiqm(x, "xueleichen", nan_policy="nan")).all(), name
+            with pytest.raises(ValueError, match=r"uiqm\[xueleichen\]: undefined, an 8x8 block is entirely black"):
+                uiqm(x, "xueleichen")
+        else:
+            assert float(uiqm(x, "xueleichen")) == pytest.approx(r["value"], abs=2e-4), name  # SPEC 5 tolerance
+
+
 def test_uciqe_matlab_and_paper_match_references(references):
     for name, x, ref in references:
         assert float(uciqe(x, "matlab")) == pytest.approx(ref["bility_matlab_UCIQE"]["value"], rel=1e-3), name
@@ -93,7 +104,7 @@ def test_invariances_and_degenerate_cases():
     # more contrast, higher UIQM (paper): a stretched image beats a washed-out one
     washed = 0.45 + 0.1 * x
     assert float(uiqm(x)) > float(uiqm(washed))
-    with pytest.raises(UnknownNameError, match="valid choices: paper, funiegan"):
+    with pytest.raises(UnknownNameError, match="valid choices: paper, funiegan, xueleichen"):
         uiqm(x, "matlab")
 
 

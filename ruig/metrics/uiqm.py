@@ -1,5 +1,6 @@
 """UIQM (Panetta, Gao & Agaian, IEEE J. Oceanic Eng. 2016) in the named conventions of
-``shared/metrics/SPEC.md`` section 1: ``paper`` (default) and ``funiegan``.
+``shared/metrics/SPEC.md`` section 1: ``paper`` (default), ``funiegan`` and ``xueleichen``
+(the uint8 wrap-around port whose scale, about 0.6-0.9, is that of the RUIG paper's Table 1).
 
 UIQM = 0.0282 UICM + 0.2953 UISM + 3.5753 UIConM. Sobel derivatives come from kornia
 (``spatial_gradient``, unnormalised, replicate border: for a 3x3 kernel this equals the
@@ -13,10 +14,11 @@ import math
 
 import kornia
 import torch
+import torch.nn.functional as F
 
 from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, quantize_8bit
 
-UIQM_CONVENTIONS = ("paper", "funiegan")
+UIQM_CONVENTIONS = ("paper", "funiegan", "xueleichen")
 C1, C2, C3 = 0.0282, 0.2953, 3.5753
 PLIP_GAMMA = 1026.0
 
@@ -109,12 +111,69 @@ def uiconm(q: torch.Tensor, convention: str) -> torch.Tensor:
     return -log_amee
 
 
+def _blocks_ceil(plane: torch.Tensor, size: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Ceil tiling: per-block (max, min) of (..., H, W) -> (..., k_r, k_c) each; no pixel dropped."""
+    h, w = plane.shape[-2:]
+    ph, pw = (-h) % size, (-w) % size
+    hi = F.pad(plane, (0, pw, 0, ph), value=-math.inf)
+    lo = F.pad(plane, (0, pw, 0, ph), value=math.inf)
+    return blocks_crop(hi, size).amax(-1), blocks_crop(lo, size).amin(-1)
+
+
+def _trimmed_stats_xueleichen(values: torch.Tensor, step: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean and population variance of s[T .. K-T-1], T = int(0.1 K), via a histogram."""
+    k = values.shape[-1]
+    t = int(0.1 * k)
+    codes = torch.round(values / step).long()
+    low = int(codes.min())
+    codes = codes - low
+    n_levels = int(codes.max()) + 1
+    counts = torch.zeros(values.shape[0], n_levels, dtype=values.dtype, device=values.device)
+    counts.scatter_add_(1, codes, torch.ones_like(values))
+    levels = (torch.arange(n_levels, device=values.device, dtype=values.dtype) + low) * step
+    n = k - 2 * t
+    mean = (_sum_of_smallest(counts, levels, k - t) - _sum_of_smallest(counts, levels, t)) / n
+    sq = (_sum_of_smallest(counts, levels**2, k - t) - _sum_of_smallest(counts, levels**2, t)) / n
+    return mean, (sq - mean**2).clamp_min(0)
+
+
+def _uiqm_xueleichen(q: torch.Tensor):
+    """SPEC 1.3: uint8 wrap-around UICM, uint8-rounded Sobel UISM, negative PLIP UIConM."""
+    qi = q.long()
+    r, g, b = qi[:, 0].flatten(1), qi[:, 1].flatten(1), qi[:, 2].flatten(1)
+    rg = ((r - g) % 256).double()
+    yb = ((r + g) % 256).double() / 2 - b.double()
+    mu_rg, var_rg = _trimmed_stats_xueleichen(rg, 1.0)
+    mu_yb, var_yb = _trimmed_stats_xueleichen(yb, 0.5)
+    c1 = -0.0268 * torch.sqrt(mu_rg**2 + mu_yb**2) + 0.1586 * torch.sqrt(var_rg + var_yb)
+
+    grad = kornia.filters.spatial_gradient(q / 255.0, mode="sobel", order=1, normalized=False) / 4  # skimage sobel_h/v
+    s = torch.sqrt((grad[:, :, 0] ** 2 + grad[:, :, 1] ** 2) / 2)
+    edge = torch.round(q * s)  # half to even, as numpy; ties depend on float order (SPEC A.2)
+    mx, mn = _blocks_ceil(edge, 8)
+    mx, mn = torch.where(mx == 0, torch.ones_like(mx), mx), torch.where(mn == 0, torch.ones_like(mn), mn)
+    eme = 2.0 / (mx.shape[-2] * mx.shape[-1]) * torch.log(mx / mn).sum(dim=(-2, -1))
+    c2 = 0.299 * eme[:, 0] + 0.587 * eme[:, 1] + 0.114 * eme[:, 2]
+
+    grey = 0.2125 * q[:, 0] / 255 + 0.7154 * q[:, 1] / 255 + 0.0721 * q[:, 2] / 255
+    mx, mn = _blocks_ceil(grey, 8)
+    gam = PLIP_GAMMA
+    top = gam * (mx - mn) / (gam - mn)
+    bot = mx + mn - mx * mn / gam
+    black = (top == 0) & (bot == 0)
+    m = torch.where(black, torch.zeros_like(top), top / torch.where(bot == 0, torch.ones_like(bot), bot))
+    term = torch.where(m != 0, m * torch.log(m.abs().clamp_min(1e-300)), torch.zeros_like(m))
+    total = term.sum(dim=(-2, -1))
+    c3 = gam - gam * (1 - total / gam) ** (1.0 / (mx.shape[-2] * mx.shape[-1]))
+    return c1, c2, c3, black.flatten(1).any(-1)
+
+
 def uiqm(x: torch.Tensor, convention: str = "paper", nan_policy: str = "raise", components: bool = False):
     """UIQM of (B, 3, H, W) sRGB in [0, 1] (or uint8) -> (B,) float64.
 
     Images are quantised to 8 bits first (SPEC 0). ``funiegan`` is undefined when a channel
-    is constant (``nan_policy``: ``"raise"`` a ValueError, or ``"nan"`` for that image);
-    ``paper`` is always finite. ``components=True`` also returns (uicm, uism, uiconm).
+    is constant, ``xueleichen`` when an 8x8 block is entirely black (``nan_policy``:
+    ``"raise"`` a ValueError, or ``"nan"`` for that image); ``paper`` is always finite. ``components=True`` also returns (uicm, uism, uiconm).
 
     >>> import torch
     >>> x = torch.rand(2, 3, 40, 48, generator=torch.Generator().manual_seed(0))
@@ -123,6 +182,12 @@ def uiqm(x: torch.Tensor, convention: str = "paper", nan_policy: str = "raise", 
     """
     check_convention("uiqm", convention, UIQM_CONVENTIONS)
     q = quantize_8bit(x)
+    if convention == "xueleichen":
+        c1, c2, c3, undefined = _uiqm_xueleichen(q)
+        value = C1 * c1 + C2 * c2 + C3 * c3
+        value = apply_nan_policy(value, undefined, nan_policy,
+                                 "uiqm[xueleichen]: undefined, an 8x8 block is entirely black (max = min = 0)")
+        return (value, (c1, c2, c3)) if components else value
     c1 = uicm(q, off_by_one=convention == "funiegan")
     c2, undefined = uism(q, convention)
     c3 = uiconm(q, convention)

@@ -1,0 +1,15 @@
+"""Every console script answers --help (Hydra apps) and exits 0."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+
+@pytest.mark.parametrize("script,needle", [("ruig-train", "experiment"), ("ruig-restore", "ckpt_path"),
+                                           ("ruig-evaluate", "synthetic"), ("ruig-generate", "depths_m"),
+                                           ("ruig-optics", "water_types")])
+def test_help(script, needle):
+    res = subprocess.run([str(Path(sys.executable).parent / script), "--help"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and needle in res.stdout
