@@ -234,3 +234,20 @@ def test_datamodule_splits_and_render_on_device_hook():
     assert not train_names & {cpu.val_set[i]["name"] for i in range(2)}
     with pytest.raises(UnknownNameError, match="render_on"):
         UnderwaterDataModule(render_on="gpu")
+
+
+def test_nyu_official_split_is_one_based(tmp_path, rgbd_dir):
+    from scipy.io import savemat
+
+    from ruig.data.datamodule import make_sources
+
+    mat = rgbd_dir / "nyu_depth_v2_labeled_TINY_CONSTRUCTED.mat"
+    savemat(tmp_path / "splits.mat", {"trainNdxs": np.array([[2]]), "testNdxs": np.array([[1]])})
+    train = NYUDepthV2(mat, "train", tmp_path / "splits.mat")
+    test = NYUDepthV2(mat, "test", tmp_path / "splits.mat")
+    assert train.indices == [1] and test.indices == [0] and test[0].name == "nyu_00000"
+    _, val, held_out = make_sources("nyu", path=str(mat), splits_path=str(tmp_path / "splits.mat"))
+    assert len(held_out) == 1 and held_out[0].name == "nyu_00000" and val[0].name == "nyu_00001"
+    savemat(tmp_path / "bad.mat", {"trainNdxs": np.array([[7]]), "testNdxs": np.array([[1]])})
+    with pytest.raises(InputFileError, match="bad.mat: index 7 beyond the 2 frames"):
+        NYUDepthV2(mat, "train", tmp_path / "bad.mat")

@@ -13,6 +13,7 @@ import json
 import multiprocessing as mp
 import os
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -156,8 +157,6 @@ def run(cfg: GenerateConfig) -> int:
                TextColumn("{task.completed}/{task.total} frames"), TextColumn("{task.fields[rate]}"), TimeRemainingColumn())
     with Progress(*columns, transient=False) as progress, ctx.Pool(workers, _init_worker, (plain,)) as pool:
         task = progress.add_task("rendering", total=n, rate="")
-        import time
-
         start = time.perf_counter()
         for res in pool.imap_unordered(_process, range(n)):
             if "error" in res:

@@ -35,14 +35,12 @@ def make_sources(kind: str, *, path: str | None = None, splits_path: str | None 
     if kind in ("nyu", "folder") and not path:
         raise InvalidParameterError(f"data source {kind!r} needs source_kwargs.path")
     if kind == "nyu":
-        if splits_path:
-            train_all = NYUDepthV2(path, "train", splits_path, depth_field)
-            test = NYUDepthV2(path, "test", splits_path, depth_field)
-        else:
-            train_all = test = NYUDepthV2(path, None, None, depth_field)
+        train_all = NYUDepthV2(path, "train" if splits_path else None, splits_path, depth_field)
         n_val_frames = max(1, int(len(train_all) * val_fraction))
         train = Subset(train_all, range(len(train_all) - n_val_frames)) if len(train_all) > 1 else train_all
         val = Subset(train_all, range(len(train_all) - n_val_frames, len(train_all)))
+        # Without the official split, the held-out validation frames double as the test set.
+        test = NYUDepthV2(path, "test", splits_path, depth_field) if splits_path else val
         return train, val, test
     if kind == "folder":
         src = RGBDFolder(Path(path))

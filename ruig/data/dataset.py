@@ -16,7 +16,7 @@ import torch
 from torch.utils.data import Dataset
 
 from ruig.data.sampling import ParameterSampler, generator_for
-from ruig.data.sources import RGBD
+from ruig.data.sources import RGBD, scale_intrinsics
 from ruig.render.functional import RenderParams, Stages, depth_to_range, render
 
 
@@ -48,8 +48,7 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
         # kornia.geometry.resize: kornia antialiases with a Gaussian blur, measured 15x slower.
         img = torch.nn.functional.interpolate(img, size, mode="bilinear", antialias=True, align_corners=False)
         depth = torch.nn.functional.interpolate(depth, size, mode="nearest")
-        sx, sy = size[1] / w, size[0] / h
-        fx, fy, cx, cy = fx * sx, fy * sy, (cx + 0.5) * sx - 0.5, (cy + 0.5) * sy - 0.5
+        fx, fy, cx, cy = scale_intrinsics((fx, fy, cx, cy), (h, w), size)
         h, w = size
     crop = augment.crop_size
     if h < crop or w < crop:
