@@ -6,7 +6,8 @@
 (c) baseline: the constant-coefficient model most public generators use, plain numpy,
     I = J t + A (1 - t), t = N^r with one N per channel, on the same inputs;
 (d) baseline: uint8 -> float32 plus one fused multiply-add (the memory-traffic floor).
-Ratios are of images/s measured in this run. Usage: python scripts/bench_render.py [--seconds 3]
+Ratios are of images/s measured in this run, interleaved (median of 10 rounds of short
+bursts per method). Usage: python scripts/bench_render.py [--seconds 3]
 """
 
 from __future__ import annotations
@@ -25,13 +26,24 @@ from ruig.render import NYU_INTRINSICS, RenderParams, Stages, depth_to_range, re
 SHARED_RGBD = Path(__file__).resolve().parents[2] / "shared" / "data" / "rgbd"
 
 
-def rate(fn, seconds: float) -> float:
-    fn()  # warm-up (tables, caches)
+def burst(fn, seconds: float) -> float:
     n, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
         fn()
         n += 1
     return n / (time.perf_counter() - start)
+
+
+def interleaved_rates(fns: dict, seconds: float, rounds: int = 10) -> dict:
+    """Images/s of each function: short bursts in round-robin order, median over rounds, so
+    that drift of the machine's speed hits every method alike."""
+    for fn in fns.values():
+        fn()  # warm-up (tables, caches)
+    per_round = {name: [] for name in fns}
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            per_round[name].append(burst(fn, seconds / rounds))
+    return {name: float(np.median(v)) for name, v in per_round.items()}
 
 
 def main() -> None:
@@ -43,7 +55,9 @@ def main() -> None:
     frames = [f for f in frames if f.rgb.shape[:2] == (480, 640)]
     ds = UnderwaterDataset(frames, augment=Augment(286, 256, True), stages=Stages())
     counter = iter(range(10**9))
-    train = rate(lambda: ds[next(counter) % 10**6], args.seconds)
+
+    def train_path():
+        ds[next(counter) % 10**6]
 
     clean = [torch.from_numpy(f.rgb).permute(2, 0, 1).float().div(255)[None] for f in frames]
     intr = torch.tensor([NYU_INTRINSICS])
@@ -54,7 +68,6 @@ def main() -> None:
         i = next(counter) % len(frames)
         p = params[i]
         render(clean[i], ranges[i] * p["range_scale"], RenderParams.collate([p]), Stages())
-    full_rate = rate(full, args.seconds)
 
     rgb_u8 = [f.rgb for f in frames]
     r_np = [r[0].numpy() for r in ranges]
@@ -66,12 +79,13 @@ def main() -> None:
         j = rgb_u8[i].astype(np.float32) / 255.0
         t = np.power(n_per_channel, r_np[i][..., None])
         return j * t + a_light * (1.0 - t)
-    crude_rate = rate(crude, args.seconds)
 
     def floor():
         i = next(counter) % len(frames)
         return rgb_u8[i].astype(np.float32) * np.float32(1 / 255) + np.float32(0.1)
-    floor_rate = rate(floor, args.seconds)
+
+    rates = interleaved_rates({"train": train_path, "full": full, "crude": crude, "floor": floor}, 4 * args.seconds)
+    train, full_rate, crude_rate, floor_rate = rates["train"], rates["full"], rates["crude"], rates["floor"]
 
     print(json.dumps({
         "threads": torch.get_num_threads(), "frames": len(frames), "resolution": "640x480",

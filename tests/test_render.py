@@ -69,6 +69,15 @@ def test_depth_to_range_matches_formula():
     assert float(r[0, 4, 6]) == pytest.approx(expected, rel=1e-12)
 
 
+def test_depth_to_range_equals_kornia_back_projection():
+    depth = torch.rand(2, 9, 13, dtype=torch.float64) * 5 + 0.5
+    intr = torch.tensor([[10.0, 11.0, 6.2, 4.1], [7.0, 7.5, 5.0, 3.0]], dtype=torch.float64)
+    k = torch.zeros(2, 3, 3, dtype=torch.float64)
+    k[:, 0, 0], k[:, 1, 1], k[:, 0, 2], k[:, 1, 2], k[:, 2, 2] = intr[:, 0], intr[:, 1], intr[:, 2], intr[:, 3], 1
+    points = kornia.geometry.depth.depth_to_3d_v2(depth, k)
+    torch.testing.assert_close(depth_to_range(depth, intr), points.norm(dim=-1), rtol=1e-12, atol=1e-12)
+
+
 def test_gradcheck_float64():
     gen = torch.Generator().manual_seed(1)
     clean = torch.rand(2, 3, 3, 4, dtype=torch.float64, generator=gen).mul(0.8).add(0.1).requires_grad_()
