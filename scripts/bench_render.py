@@ -59,7 +59,7 @@ def main() -> None:
     def train_path():
         ds[next(counter) % 10**6]
 
-    clean = [torch.from_numpy(f.rgb).permute(2, 0, 1).float().div(255)[None] for f in frames]
+    clean = [torch.from_numpy(f.rgb).permute(2, 0, 1)[None] for f in frames]  # 8-bit frames, as read
     intr = torch.tensor([NYU_INTRINSICS])
     ranges = [depth_to_range(torch.from_numpy(f.depth_m)[None], intr) for f in frames]
     params = [ds.sampler.sample(0, 0, i, float(r.median())) for i, r in enumerate(ranges)]

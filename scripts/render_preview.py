@@ -26,13 +26,14 @@ def main() -> None:
     ap.add_argument("out", type=Path)
     ap.add_argument("--depth-m", type=float, default=5.0)
     args = ap.parse_args()
-    clean, range_m = prepare_clean(motorcycle(), Augment(None, 480, False), None)
+    levels, range_m = prepare_clean(motorcycle(), Augment(None, 480, False), None)
+    clean = levels.float() / 255
     median = float(range_m.median())
     tiles = [clean]
     for water in WATER_TYPES:
         params = RenderParams.plain([water], [args.depth_m])
         scale = 1.0 / (c_at_550(water) * median)
-        tiles.append(render(clean[None], (range_m * scale)[None], params, Stages(white_balance=False, noise=False))[0])
+        tiles.append(render(levels[None], (range_m * scale)[None], params, Stages(white_balance=False, noise=False))[0])
     rows = [torch.cat(tiles[i : i + 4] + [torch.ones_like(clean)] * (4 - len(tiles[i : i + 4])), 2) for i in range(0, 12, 4)]
     grid = (torch.cat(rows, 1).permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
     args.out.parent.mkdir(parents=True, exist_ok=True)

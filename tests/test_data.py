@@ -176,7 +176,9 @@ def test_item_contents_and_exact_replay():
     item = ds[1]
     assert item["degraded"].shape == item["clean"].shape == (3, 64, 64) and item["range_m"].shape == (64, 64)
     assert 0 <= float(item["degraded"].min()) and float(item["degraded"].max()) <= 1
-    replay = render(item["clean"][None], item["range_m"][None], RenderParams.collate([item["params"]]), Stages())
+    levels = (item["clean"] * 255).round().to(torch.uint8)  # the clean image holds 8-bit levels
+    torch.testing.assert_close(levels.float() / 255, item["clean"], rtol=0, atol=0)
+    replay = render(levels[None], item["range_m"][None], RenderParams.collate([item["params"]]), Stages())
     assert torch.equal(replay[0], item["degraded"])
     ds.set_epoch(1)
     assert ds[1]["params"] != item["params"]

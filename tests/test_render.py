@@ -154,3 +154,15 @@ def test_bad_input_errors():
         render_one(img, torch.ones(4, 4), water="IV", depth_m=1.0)
     with pytest.raises(InvalidParameterError, match=r"\(3, H, W\)"):
         render_one(torch.rand(4, 4), torch.ones(4, 4), water="I", depth_m=1.0)
+
+
+def test_uint8_decode_table_equals_kornia():
+    from ruig.render import srgb_to_linear
+
+    levels = torch.arange(256, dtype=torch.uint8).reshape(1, 1, 16, 16).expand(1, 3, 16, 16)
+    torch.testing.assert_close(srgb_to_linear(levels), lin(levels.float() / 255), atol=3e-7, rtol=0)  # float32 ulps
+    clean = torch.randint(0, 256, (1, 3, 8, 8), dtype=torch.uint8, generator=torch.Generator().manual_seed(4))
+    params = RenderParams.plain(["II"], [3.0])
+    a = render(clean, torch.full((1, 8, 8), 2.0), params, Stages.physics_only())
+    b = render(clean.float() / 255, torch.full((1, 8, 8), 2.0), params, Stages.physics_only())
+    torch.testing.assert_close(a, b, atol=1e-6, rtol=0)

@@ -31,13 +31,15 @@ class Augment:
 
 
 def _to_tensor(rgb: np.ndarray) -> torch.Tensor:
-    return torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float().div_(255.0)
+    """(H, W, 3) uint8 -> (3, H, W) uint8 tensor (no copy beyond contiguity)."""
+    return torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)
 
 
 def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor]:
-    """Resize, crop and flip a frame identically for image and depth; returns sRGB (3, h, w)
-    and range (h, w) in metres, computed after cropping with the adjusted intrinsics.
-    ``gen=None`` means a centre crop and no flip."""
+    """Resize, crop and flip a frame identically for image and depth; returns the sRGB image
+    as uint8 levels (3, h, w) and the range (h, w) in metres, computed after cropping with
+    the adjusted intrinsics. Resized images are rounded back to 8 bits, as pix2pix's PIL
+    resize does. ``gen=None`` means a centre crop and no flip."""
     img = _to_tensor(frame.rgb)[None]
     depth = torch.from_numpy(np.ascontiguousarray(frame.depth_m))[None, None].float()
     fx, fy, cx, cy = frame.intrinsics
@@ -46,7 +48,8 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
         size = (augment.load_size, augment.load_size)
         # torch's antialiased bilinear (PIL-style, as pix2pix's PIL resize) rather than
         # kornia.geometry.resize: kornia antialiases with a Gaussian blur, measured 15x slower.
-        img = torch.nn.functional.interpolate(img, size, mode="bilinear", antialias=True, align_corners=False)
+        img = torch.nn.functional.interpolate(img.float(), size, mode="bilinear", antialias=True, align_corners=False)
+        img = img.round_().clamp_(0, 255).to(torch.uint8)
         depth = torch.nn.functional.interpolate(depth, size, mode="nearest")
         fx, fy, cx, cy = scale_intrinsics((fx, fy, cx, cy), (h, w), size)
         h, w = size
@@ -98,12 +101,13 @@ class UnderwaterDataset(Dataset):
         epoch = 0 if self.fixed_params else self.epoch
         frame = self.source[index % len(self.source)]
         gen = None if self.fixed_params else generator_for(self.seed + 1, epoch, index)
-        clean, range_m = prepare_clean(frame, self.augment, gen)
+        levels, range_m = prepare_clean(frame, self.augment, gen)
         params = self.sampler.sample(self.seed, epoch, index, float(range_m.median()))
         range_m = range_m * params["range_scale"]
-        item = {"clean": clean, "range_m": range_m, "params": params, "name": frame.name}
+        item = {"clean": levels.float().div_(255.0), "range_m": range_m, "params": params, "name": frame.name}
         if self.render_now:
-            out = render(clean[None], range_m[None], RenderParams.collate([params]), self.stages)
+            with torch.no_grad():
+                out = render(levels[None], range_m[None], RenderParams.collate([params]), self.stages)
             item["degraded"] = out[0]
         return item
 
@@ -117,8 +121,11 @@ def collate(items: list[dict]) -> dict:
 
 
 def render_batch(batch: dict, stages: Stages = Stages()) -> torch.Tensor:
-    """Render a collated batch where it lies (e.g. on the GPU after transfer)."""
-    return render(batch["clean"], batch["range_m"], RenderParams.collate(batch["params"]), stages)
+    """Render a collated batch where it lies (e.g. on the GPU after transfer); the same
+    result as rendering in the workers (the clean images hold 8-bit levels)."""
+    levels = (batch["clean"] * 255.0).round().to(torch.uint8)
+    with torch.no_grad():
+        return render(levels, batch["range_m"], RenderParams.collate(batch["params"]), stages)
 
 
 def worker_init_fn(worker_id: int) -> None:
