@@ -27,3 +27,10 @@ def report_user_errors(prog: str) -> Callable:
         return run
 
     return wrap
+
+
+def exit_if_failed(prog: str, failures: list[str], what: str) -> None:
+    """End of a batch command: one summary line on stderr and exit status 1 if any failed."""
+    if failures:
+        print(f"{prog}: error: {len(failures)} {what} failed: " + "; ".join(failures), file=sys.stderr)
+        sys.exit(1)

@@ -22,7 +22,7 @@ import hydra
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
-from ruig.cli.app import CONFIG_PATH, report_user_errors
+from ruig.cli.app import CONFIG_PATH, exit_if_failed, report_user_errors
 from ruig.errors import InvalidParameterError, RUIGError, UnknownNameError
 
 
@@ -173,9 +173,7 @@ def run(cfg: GenerateConfig) -> int:
     os.replace(tmp, out / "manifest.jsonl")
     print(f"{len(rows)} images listed in {out / 'manifest.jsonl'} ({rendered} rendered now, "
           f"{len(rows) - rendered} already there); {len(failures)} source(s) failed")
-    if failures:
-        print("ruig-generate: error: " + f"{len(failures)} source(s) failed: " + "; ".join(failures), file=sys.stderr)
-        sys.exit(1)
+    exit_if_failed("ruig-generate", failures, "source(s)")
     return rendered
 
 

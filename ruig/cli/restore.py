@@ -7,7 +7,6 @@ overwritten; unreadable files are reported and skipped, with exit status 1 at th
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,7 +14,7 @@ import hydra
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
-from ruig.cli.app import CONFIG_PATH, report_user_errors
+from ruig.cli.app import CONFIG_PATH, exit_if_failed, report_user_errors
 from ruig.errors import InputFileError, InvalidParameterError, RUIGError
 
 
@@ -98,9 +97,7 @@ def run(cfg: RestoreConfig) -> int:
             write_photo(dst, out.permute(1, 2, 0).numpy())
             done += 1
     print(f"restored {done}, kept {kept} existing, failed {len(failed)} of {len(pairs)} -> {cfg.output}")
-    if failed:
-        print(f"ruig-restore: error: {len(failed)} file(s) failed: " + "; ".join(failed), file=sys.stderr)
-        sys.exit(1)
+    exit_if_failed("ruig-restore", failed, "file(s)")
     return done
 
 

@@ -29,6 +29,18 @@ def _sum_of_smallest(counts: torch.Tensor, levels: torch.Tensor, n: int) -> torc
     return (levels * (n - before).clamp(0).minimum(counts)).sum(-1)
 
 
+def _histogram(values: torch.Tensor, step: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Counts (B, L) and levels (L,) of (B, K) values that lie on a grid of spacing ``step``."""
+    codes = torch.round(values / step).long()
+    low = int(codes.min())
+    codes = codes - low
+    n_levels = int(codes.max()) + 1
+    counts = torch.zeros(values.shape[0], n_levels, dtype=values.dtype, device=values.device)
+    counts.scatter_add_(1, codes, torch.ones_like(values))
+    levels = (torch.arange(n_levels, device=values.device, dtype=values.dtype) + low) * step
+    return counts, levels
+
+
 def _trimmed_mean(values: torch.Tensor, off_by_one: bool, step: float) -> torch.Tensor:
     """Alpha-trimmed mean, T_L = ceil(0.1 K) low and T_R = floor(0.1 K) high values removed.
 
@@ -39,13 +51,7 @@ def _trimmed_mean(values: torch.Tensor, off_by_one: bool, step: float) -> torch.
     k = values.shape[-1]
     t_l, t_r = math.ceil(0.1 * k), math.floor(0.1 * k)
     start = t_l + 1 if off_by_one else t_l
-    codes = torch.round(values / step).long()
-    low = int(codes.min())
-    codes = codes - low
-    n_levels = int(codes.max()) + 1
-    counts = torch.zeros(values.shape[0], n_levels, dtype=values.dtype, device=values.device)
-    counts.scatter_add_(1, codes, torch.ones_like(values))
-    levels = (torch.arange(n_levels, device=values.device, dtype=values.dtype) + low) * step
+    counts, levels = _histogram(values, step)
     total = _sum_of_smallest(counts, levels, k - t_r) - _sum_of_smallest(counts, levels, start)
     return total / (k - t_l - t_r)
 
@@ -124,13 +130,7 @@ def _trimmed_stats_xueleichen(values: torch.Tensor, step: float) -> tuple[torch.
     """Mean and population variance of s[T .. K-T-1], T = int(0.1 K), via a histogram."""
     k = values.shape[-1]
     t = int(0.1 * k)
-    codes = torch.round(values / step).long()
-    low = int(codes.min())
-    codes = codes - low
-    n_levels = int(codes.max()) + 1
-    counts = torch.zeros(values.shape[0], n_levels, dtype=values.dtype, device=values.device)
-    counts.scatter_add_(1, codes, torch.ones_like(values))
-    levels = (torch.arange(n_levels, device=values.device, dtype=values.dtype) + low) * step
+    counts, levels = _histogram(values, step)
     n = k - 2 * t
     mean = (_sum_of_smallest(counts, levels, k - t) - _sum_of_smallest(counts, levels, t)) / n
     sq = (_sum_of_smallest(counts, levels**2, k - t) - _sum_of_smallest(counts, levels**2, t)) / n
