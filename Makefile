@@ -23,6 +23,7 @@ $(STAMP): $(PY) pyproject.toml
 install: $(STAMP)
 
 test: $(STAMP)
+	$(PY) -m ruff check --select F,E9 ruig scripts tests
 	$(PY) -m pytest -n 2 --dist loadgroup
 
 test-fast: $(STAMP)
