@@ -4,5 +4,5 @@ defaults:
   - _self_
 source: folder
 source_kwargs:
-  path: ???
+  path: null             # required: the folder of pairs
   val_fraction: 0.1

@@ -4,7 +4,7 @@ defaults:
   - _self_
 source: nyu
 source_kwargs:
-  path: ???
+  path: null             # required: the .mat file
   splits_path: null      # splits.mat for the official 795/654 split
   depth_field: depths    # depths (hole-filled) | rawDepths
   val_fraction: 0.05

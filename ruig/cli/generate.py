@@ -133,6 +133,8 @@ def run(cfg: GenerateConfig) -> int:
     from ruig.optics.spectra import check_camera
     from ruig.optics.wideband import check_nonnegative
 
+    if cfg.source in ("nyu", "folder") and not cfg.source_path:
+        raise InvalidParameterError(f"source={cfg.source} needs source_path (the .mat file or the folder of pairs)")
     if cfg.format not in ("png", "jpg"):
         raise UnknownNameError("format", cfg.format, ("png", "jpg"))
     plain = {

@@ -19,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 from ruig.data.datamodule import UnderwaterDataModule
 from ruig.data.dataset import Augment
 from ruig.data.sampling import SamplerConfig
-from ruig.errors import InvalidParameterError
+from ruig.errors import InputFileError, InvalidParameterError
 from ruig.lit.callbacks import DatasetEpoch
 from ruig.lit.module import RestorationGAN
 from ruig.render.functional import Stages
@@ -71,6 +71,8 @@ def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trai
 
 def train(cfg: DictConfig) -> float | None:
     """Fit the restoration GAN; returns ``cfg.monitor`` from the last validation."""
+    if cfg.ckpt_path not in (None, "last") and not Path(cfg.ckpt_path).is_file():
+        raise InputFileError(cfg.ckpt_path, "no such checkpoint to resume from (use a path or ckpt_path=last)")
     L.seed_everything(cfg.seed, workers=True)
     torch.set_num_threads(max(1, min(torch.get_num_threads(), os.cpu_count() or 1)))
     dm, model, trainer = build(cfg)
