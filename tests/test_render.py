@@ -165,3 +165,23 @@ def test_uint8_decode_table_equals_kornia():
     a = render(clean, torch.full((1, 8, 8), 2.0), params, Stages.physics_only())
     b = render(clean.float() / 255, torch.full((1, 8, 8), 2.0), params, Stages.physics_only())
     torch.testing.assert_close(a, b, atol=1e-6, rtol=0)
+
+
+def test_nonuniform_medium_field_and_stage():
+    from ruig.render.functional import medium_field
+
+    seeds = torch.tensor([7, 8])
+    f = medium_field((2, 64, 80), torch.tensor([0.3, 0.3]), seeds, dtype=torch.float64)
+    assert torch.equal(f, medium_field((2, 64, 80), torch.tensor([0.3, 0.3]), seeds, dtype=torch.float64))
+    assert abs(float(f.mean()) - 1.0) < 0.1 and float(f.log().std()) == pytest.approx(0.3, rel=0.05)
+    a, b = f[:, 1:].flatten(), f[:, :-1].flatten()
+    assert float(torch.corrcoef(torch.stack([a, b]))[0, 1]) > 0.98  # smooth: neighbours almost equal
+    assert torch.allclose(medium_field((1, 8, 8), torch.tensor([0.0]), seeds[:1]), torch.ones(1, 8, 8))
+    clean = torch.rand(2, 3, 64, 80, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
+    rng_m = torch.full((2, 64, 80), 2.0, dtype=torch.float64)
+    p = RenderParams.plain(["II", "3C"], [4.0, 4.0])
+    p.medium_sigma, p.medium_seed = torch.tensor([0.3, 0.3]), seeds
+    on = Stages(exposure=False, white_balance=False, noise=False, quantize=False, nonuniform_medium=True)
+    expected = render(clean, rng_m * f, p, Stages.physics_only())
+    torch.testing.assert_close(render(clean, rng_m, p, on), expected)
+    assert not torch.allclose(render(clean, rng_m, p, Stages.physics_only()), expected)

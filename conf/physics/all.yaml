@@ -10,9 +10,11 @@ exposure_target: [0.10, 0.25]
 wb_log_sigma: 0.05
 noise_shot: [0.0, 0.002]
 noise_read: [0.0, 0.004]
+medium_sigma: [0.0, 0.0]      # nonuniform medium: log-std of a smooth attenuation field (stage below)
 stages:
   decode_srgb: true
   reflectance: false
+  nonuniform_medium: false
   exposure: true
   white_balance: true
   noise: true

@@ -40,6 +40,7 @@ class SamplerConfig:
     wb_log_sigma: float = 0.05
     noise_shot: tuple[float, float] = (0.0, 0.002)
     noise_read: tuple[float, float] = (0.0, 0.004)
+    medium_sigma: tuple[float, float] = (0.0, 0.0)  # log-std of the nonuniform-medium field
 
     def __post_init__(self):
         for w in self.water_types:
@@ -147,5 +148,7 @@ class ParameterSampler:
             "noise_shot": self._uniform(gen, *cfg.noise_shot),
             "noise_read": self._uniform(gen, *cfg.noise_read),
             "noise_seed": int(torch.randint(2**62, (), generator=gen)),
+            "medium_sigma": self._uniform(gen, *cfg.medium_sigma),
+            "medium_seed": int(torch.randint(2**62, (), generator=gen)),
             "seed": int(seed), "epoch": int(epoch), "index": int(index),
         }

@@ -40,6 +40,7 @@ def sampler_config(physics: DictConfig) -> SamplerConfig:
         optical_depth=None if p["optical_depth"] is None else _pair(p["optical_depth"]),
         min_t_vertical=p["min_t_vertical"], exposure_target=_pair(p["exposure_target"]),
         wb_log_sigma=float(p["wb_log_sigma"]), noise_shot=_pair(p["noise_shot"]), noise_read=_pair(p["noise_read"]),
+        medium_sigma=_pair(p.get("medium_sigma", 0.0)),
     )
 
 

@@ -144,6 +144,26 @@ def sensor_noise(linear: torch.Tensor, shot: torch.Tensor, read: torch.Tensor, s
     return linear + sigma * noise
 
 
+def medium_field(shape: tuple[int, int, int], sigma: torch.Tensor, seeds: torch.Tensor, cells: int = 4,
+                 dtype: torch.dtype = torch.float32, device=None) -> torch.Tensor:
+    """A smooth, mean-one random field (B, H, W) that scales the attenuation per pixel.
+
+    Log-normal: ``exp(sigma g - sigma^2 / 2)`` with g a unit-variance Gaussian field drawn on a
+    (cells + 1)^2 grid from each sample's seed and upsampled bicubically. Scaling a and b
+    (hence c) by s along a line of sight equals scaling its range by s in both the direct
+    and the backscatter term, so the renderer applies the field to the range.
+    """
+    b, h, w = shape
+    grids = []
+    for seed in seeds.tolist():
+        gen = torch.Generator().manual_seed(int(seed))
+        grids.append(torch.randn(1, cells + 1, cells + 1, generator=gen, dtype=torch.float64))
+    g = torch.nn.functional.interpolate(torch.stack(grids), (h, w), mode="bicubic", align_corners=True)[:, 0]
+    g = (g - g.mean(dim=(-2, -1), keepdim=True)) / g.std(dim=(-2, -1), keepdim=True).clamp_min(1e-12)
+    s = sigma.to(torch.float64).reshape(-1, 1, 1)
+    return torch.exp(s * g - s * s / 2).to(device=device, dtype=dtype)
+
+
 def quantize_8bit(image: torch.Tensor) -> torch.Tensor:
     """Round to 1/255 steps; the gradient passes straight through."""
     q = torch.round(image.clamp(0, 1) * 255.0) / 255.0
@@ -157,7 +177,8 @@ class RenderParams:
 
     ``water`` and ``camera`` are lists of names; ``exposure_target`` is the mean linear
     luminance after auto-exposure; ``wb_gains`` (B, 3); ``noise_shot``/``noise_read`` in
-    linear units; ``noise_seed`` int64.
+    linear units; ``noise_seed`` int64; ``medium_sigma``/``medium_seed`` the log-std and
+    seed of the nonuniform-medium field (None: uniform water).
     """
 
     water: list[str]
@@ -169,6 +190,8 @@ class RenderParams:
     noise_shot: torch.Tensor
     noise_read: torch.Tensor
     noise_seed: torch.Tensor
+    medium_sigma: torch.Tensor | None = None
+    medium_seed: torch.Tensor | None = None
 
     @classmethod
     def plain(cls, water: Sequence[str], depth_m, camera: Sequence[str] | str = "nikon_d90") -> "RenderParams":
@@ -184,9 +207,12 @@ class RenderParams:
         """Stack per-sample parameter dicts (as the dataset returns them) into a batch."""
         def t(key, dtype=torch.float32):
             return torch.tensor([it[key] for it in items], dtype=dtype)
-        return cls([it["water"] for it in items], [it["camera"] for it in items], t("depth_m", torch.float64),
-                   t("k_veil"), t("exposure_target"), t("wb_gains"), t("noise_shot"), t("noise_read"),
-                   t("noise_seed", torch.int64))
+        out = cls([it["water"] for it in items], [it["camera"] for it in items], t("depth_m", torch.float64),
+                  t("k_veil"), t("exposure_target"), t("wb_gains"), t("noise_shot"), t("noise_read"),
+                  t("noise_seed", torch.int64))
+        if all("medium_sigma" in it for it in items):
+            out.medium_sigma, out.medium_seed = t("medium_sigma"), t("medium_seed", torch.int64)
+        return out
 
     def to_dicts(self) -> list[dict]:
         """Inverse of :meth:`collate`: plain per-sample values (for logs and manifests)."""
@@ -194,6 +220,8 @@ class RenderParams:
         for i in range(len(self.water)):
             d = {}
             for f in fields(self):
+                if getattr(self, f.name) is None:
+                    continue
                 v = getattr(self, f.name)[i]
                 d[f.name] = v.tolist() if isinstance(v, torch.Tensor) else v
             out.append(d)
@@ -206,6 +234,7 @@ class Stages:
 
     decode_srgb: bool = True
     reflectance: bool = False
+    nonuniform_medium: bool = False
     exposure: bool = True
     white_balance: bool = True
     noise: bool = True
@@ -234,7 +263,11 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
     if not stages.decode_srgb and clean.dtype == torch.uint8:
         clean = clean.float() / 255.0
     x = srgb_to_linear(clean) if stages.decode_srgb else clean
-    x = underwater_linear(x, range_m.to(clean.device), optics, params.k_veil.to(clean.device), stages.reflectance)
+    range_m = range_m.to(clean.device)
+    if stages.nonuniform_medium and params.medium_sigma is not None:
+        r = range_m.squeeze(1) if range_m.dim() == 4 else range_m
+        range_m = r * medium_field(tuple(r.shape), params.medium_sigma, params.medium_seed, dtype=r.dtype, device=r.device)
+    x = underwater_linear(x, range_m, optics, params.k_veil.to(clean.device), stages.reflectance)
     if stages.exposure:
         x = auto_exposure(x, params.exposure_target.to(clean.device))
     if stages.white_balance:
