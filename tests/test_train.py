@@ -149,6 +149,7 @@ def test_multirun_two_jobs_two_folders(tmp_path):
 @pytest.mark.parametrize("arg,message", [("physics.water_types=[I,IV]", "unknown water type 'IV'"),
                                          ("ckpt_path=/nonexistent/run.ckpt", "no such checkpoint to resume from"),
                                          ("data=nyu", "data source 'nyu' needs source_kwargs.path"),
+                                         ("data.batch_size=0", "data.batch_size must be an integer >= 1"),
                                          ("data.crop_size=72", "not a multiple of the generator's downsample_factor")])
 def test_bad_config_value_one_line_error(tmp_path, arg, message):
     res = subprocess.run([EXE, "experiment=smoke", arg, f"hydra.run.dir={tmp_path}"], capture_output=True, text=True,

@@ -49,6 +49,9 @@ def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trai
     sampler = sampler_config(cfg.physics)
     stages = Stages(**OmegaConf.to_container(cfg.physics.stages))
     d = cfg.data
+    for key, low in (("batch_size", 1), ("num_workers", 0), ("crop_size", 1)):
+        if not isinstance(d[key], int) or d[key] < low:
+            raise InvalidParameterError(f"data.{key} must be an integer >= {low}, got {d[key]!r}")
     dm = UnderwaterDataModule(
         source=d.source, source_kwargs=OmegaConf.to_container(d.source_kwargs, resolve=True), sampler=sampler,
         augment=Augment(d.load_size, d.crop_size, d.flip), stages=stages, batch_size=d.batch_size,
