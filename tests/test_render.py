@@ -185,3 +185,24 @@ def test_nonuniform_medium_field_and_stage():
     expected = render(clean, rng_m * f, p, Stages.physics_only())
     torch.testing.assert_close(render(clean, rng_m, p, on), expected)
     assert not torch.allclose(render(clean, rng_m, p, Stages.physics_only()), expected)
+
+
+def test_forward_scatter_blurs_far_more_than_near():
+    edge = torch.zeros(1, 3, 32, 64, dtype=torch.float64)
+    edge[..., :, 32:] = 1.0
+    near, far = torch.full((1, 32, 64), 0.5, dtype=torch.float64), torch.full((1, 32, 64), 8.0, dtype=torch.float64)
+    from ruig.render.functional import forward_scatter
+
+    px = torch.tensor([0.5])
+    sharp_n = forward_scatter(edge, near, px)[0, 0, 16]
+    sharp_f = forward_scatter(edge, far, px)[0, 0, 16]
+    width = lambda row: int(((row > 0.05) & (row < 0.95)).sum())  # noqa: E731
+    assert width(sharp_f) > width(sharp_n) >= 0
+    torch.testing.assert_close(forward_scatter(edge, far, torch.tensor([0.0])), edge)
+    # the stage changes only the direct signal: a flat image is unchanged by the blur
+    flat = torch.full((1, 3, 16, 16), 0.5, dtype=torch.float64)
+    p = RenderParams.plain(["II"], [3.0])
+    p.forward_scatter_px_per_m = torch.tensor([0.5])
+    on = Stages(exposure=False, white_balance=False, noise=False, quantize=False, forward_scatter=True)
+    r = torch.full((1, 16, 16), 2.0, dtype=torch.float64)
+    torch.testing.assert_close(render(flat, r, p, on), render(flat, r, p, Stages.physics_only()))

@@ -11,10 +11,12 @@ wb_log_sigma: 0.05
 noise_shot: [0.0, 0.002]
 noise_read: [0.0, 0.004]
 medium_sigma: [0.0, 0.0]      # nonuniform medium: log-std of a smooth attenuation field (stage below)
+forward_scatter_px_per_m: [0.0, 0.0]   # forward scattering: blur (px) per metre of range (stage below)
 stages:
   decode_srgb: true
   reflectance: false
   nonuniform_medium: false
+  forward_scatter: false
   exposure: true
   white_balance: true
   noise: true

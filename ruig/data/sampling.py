@@ -41,6 +41,7 @@ class SamplerConfig:
     noise_shot: tuple[float, float] = (0.0, 0.002)
     noise_read: tuple[float, float] = (0.0, 0.004)
     medium_sigma: tuple[float, float] = (0.0, 0.0)  # log-std of the nonuniform-medium field
+    forward_scatter_px_per_m: tuple[float, float] = (0.0, 0.0)  # blur width per metre of range
 
     def __post_init__(self):
         for w in self.water_types:
@@ -150,5 +151,6 @@ class ParameterSampler:
             "noise_seed": int(torch.randint(2**62, (), generator=gen)),
             "medium_sigma": self._uniform(gen, *cfg.medium_sigma),
             "medium_seed": int(torch.randint(2**62, (), generator=gen)),
+            "forward_scatter_px_per_m": self._uniform(gen, *cfg.forward_scatter_px_per_m),
             "seed": int(seed), "epoch": int(epoch), "index": int(index),
         }

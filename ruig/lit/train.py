@@ -41,6 +41,7 @@ def sampler_config(physics: DictConfig) -> SamplerConfig:
         min_t_vertical=p["min_t_vertical"], exposure_target=_pair(p["exposure_target"]),
         wb_log_sigma=float(p["wb_log_sigma"]), noise_shot=_pair(p["noise_shot"]), noise_read=_pair(p["noise_read"]),
         medium_sigma=_pair(p.get("medium_sigma", 0.0)),
+        forward_scatter_px_per_m=_pair(p.get("forward_scatter_px_per_m", 0.0)),
     )
 
 

@@ -13,6 +13,7 @@ passes gradients straight through).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from functools import lru_cache
@@ -164,6 +165,29 @@ def medium_field(shape: tuple[int, int, int], sigma: torch.Tensor, seeds: torch.
     return torch.exp(s * g - s * s / 2).to(device=device, dtype=dtype)
 
 
+FORWARD_SCATTER_SIGMAS_PX = (0.0, 0.75, 1.5, 3.0, 6.0)
+
+
+def forward_scatter(direct: torch.Tensor, range_m: torch.Tensor, px_per_m: torch.Tensor) -> torch.Tensor:
+    """Range-dependent blur of the direct signal (forward scattering, as STSR models it).
+
+    Each pixel's blur is a Gaussian of ``px_per_m * range`` pixels (capped at 6 px), blended
+    linearly between copies blurred by kornia at a few fixed widths.
+    """
+    sigma = (px_per_m.to(direct.dtype).reshape(-1, 1, 1) * range_m).clamp(0, FORWARD_SCATTER_SIGMAS_PX[-1])
+    levels = [direct]
+    for s in FORWARD_SCATTER_SIGMAS_PX[1:]:
+        k = 2 * math.ceil(3 * s) + 1
+        levels.append(kornia.filters.gaussian_blur2d(direct, (k, k), (s, s), border_type="reflect"))
+    out = torch.zeros_like(direct)
+    for i in range(len(FORWARD_SCATTER_SIGMAS_PX) - 1):
+        lo, hi = FORWARD_SCATTER_SIGMAS_PX[i], FORWARD_SCATTER_SIGMAS_PX[i + 1]
+        inside = ((sigma >= lo) & ((sigma < hi) | (hi == FORWARD_SCATTER_SIGMAS_PX[-1]))).unsqueeze(1)
+        w = ((sigma - lo) / (hi - lo)).clamp(0, 1).unsqueeze(1)
+        out = torch.where(inside, torch.lerp(levels[i], levels[i + 1], w), out)
+    return out
+
+
 def quantize_8bit(image: torch.Tensor) -> torch.Tensor:
     """Round to 1/255 steps; the gradient passes straight through."""
     q = torch.round(image.clamp(0, 1) * 255.0) / 255.0
@@ -192,6 +216,7 @@ class RenderParams:
     noise_seed: torch.Tensor
     medium_sigma: torch.Tensor | None = None
     medium_seed: torch.Tensor | None = None
+    forward_scatter_px_per_m: torch.Tensor | None = None
 
     @classmethod
     def plain(cls, water: Sequence[str], depth_m, camera: Sequence[str] | str = "nikon_d90") -> "RenderParams":
@@ -212,6 +237,8 @@ class RenderParams:
                   t("noise_seed", torch.int64))
         if all("medium_sigma" in it for it in items):
             out.medium_sigma, out.medium_seed = t("medium_sigma"), t("medium_seed", torch.int64)
+        if all("forward_scatter_px_per_m" in it for it in items):
+            out.forward_scatter_px_per_m = t("forward_scatter_px_per_m")
         return out
 
     def to_dicts(self) -> list[dict]:
@@ -235,6 +262,7 @@ class Stages:
     decode_srgb: bool = True
     reflectance: bool = False
     nonuniform_medium: bool = False
+    forward_scatter: bool = False
     exposure: bool = True
     white_balance: bool = True
     noise: bool = True
@@ -267,7 +295,13 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
     if stages.nonuniform_medium and params.medium_sigma is not None:
         r = range_m.squeeze(1) if range_m.dim() == 4 else range_m
         range_m = r * medium_field(tuple(r.shape), params.medium_sigma, params.medium_seed, dtype=r.dtype, device=r.device)
-    x = underwater_linear(x, range_m, optics, params.k_veil.to(clean.device), stages.reflectance)
+    if stages.forward_scatter and params.forward_scatter_px_per_m is not None:
+        r = range_m.squeeze(1) if range_m.dim() == 4 else range_m
+        direct = underwater_linear(x, r, optics, torch.zeros_like(params.k_veil), stages.reflectance)
+        veil = underwater_linear(torch.zeros_like(x), r, optics, params.k_veil.to(clean.device), False)
+        x = forward_scatter(direct, r.to(x.dtype), params.forward_scatter_px_per_m.to(clean.device)) + veil
+    else:
+        x = underwater_linear(x, range_m, optics, params.k_veil.to(clean.device), stages.reflectance)
     if stages.exposure:
         x = auto_exposure(x, params.exposure_target.to(clean.device))
     if stages.white_balance:
