@@ -1,0 +1,85 @@
+"""``ruig-export ckpt_path=CKPT output=FILE.onnx``: the generator as ONNX, [0, 1] in and out,
+dynamic batch, height and width (multiples of the generator's downsample factor), checked
+against PyTorch with onnxruntime when it is installed."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import hydra
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+from ruig.cli.app import CONFIG_PATH, report_user_errors
+from ruig.errors import InputFileError, RUIGError
+
+
+@dataclass
+class ExportConfig:
+    ckpt_path: str = MISSING
+    output: str = MISSING
+    opset: int = 17
+    check: bool = True
+
+
+ConfigStore.instance().store(name="export_schema", node=ExportConfig)
+
+
+def export_onnx(ckpt_path: str | Path, output: str | Path, opset: int = 17, check: bool = True) -> dict:
+    """Export and (optionally) verify; returns {"output", "max_abs_diff" or None}."""
+    import warnings
+
+    import torch
+
+    from ruig.lit.checkpoint import load_restorer
+
+    try:
+        import onnx  # noqa: F401  (the exporter needs it)
+    except ImportError:
+        raise RUIGError("ruig-export needs the onnx package: pip install 'ruig[onnx]'") from None
+    model = load_restorer(ckpt_path).eval()
+    out = Path(output)
+    if out.suffix.lower() != ".onnx":
+        raise InputFileError(out, "output must end in .onnx")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    f = model.downsample_factor
+    example = torch.rand(1, 3, f, 2 * f)
+    dyn = {0: "batch", 2: "height", 3: "width"}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)  # the input-size check is traced as passed
+        torch.onnx.export(model, (example,), str(tmp), input_names=["degraded"], output_names=["restored"],
+                          dynamic_axes={"degraded": dyn, "restored": dyn}, opset_version=opset, dynamo=False)
+    os.replace(tmp, out)
+    diff = None
+    if check:
+        try:
+            import onnxruntime as ort
+        except ImportError:
+            return {"output": str(out), "max_abs_diff": None}
+        session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+        x = torch.rand(2, 3, 2 * f, 3 * f, generator=torch.Generator().manual_seed(0))
+        with torch.no_grad():
+            ref = model(x).numpy()
+        diff = float(abs(session.run(None, {"degraded": x.numpy()})[0] - ref).max())
+    return {"output": str(out), "max_abs_diff": diff}
+
+
+@report_user_errors("ruig-export")
+def run(cfg: ExportConfig) -> dict:
+    result = export_onnx(cfg.ckpt_path, cfg.output, cfg.opset, cfg.check)
+    check = "not checked (onnxruntime not installed)" if result["max_abs_diff"] is None else \
+        f"max |onnxruntime - torch| = {result['max_abs_diff']:.2e}"
+    print(f"wrote {result['output']}; {check}")
+    return result
+
+
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="export")
+def main(cfg: ExportConfig) -> None:
+    run(cfg)
+
+
+if __name__ == "__main__":
+    main()
