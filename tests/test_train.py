@@ -97,8 +97,14 @@ def test_resume_after_sigkill_reaches_the_same_step(tmp_path):
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     last = run_dir / "checkpoints" / "last.ckpt"
     deadline = time.time() + 120
+    def saved_step():
+        try:
+            return torch.load(last, weights_only=True)["global_step"] if last.is_file() else -1
+        except (RuntimeError, EOFError, OSError):  # caught between write and rename: look again
+            return -1
+
     while time.time() < deadline and proc.poll() is None:
-        if last.is_file() and torch.load(last, weights_only=True)["global_step"] >= 8:
+        if saved_step() >= 8:
             break
         time.sleep(0.2)
     assert proc.poll() is None, "training finished before it could be interrupted"
