@@ -25,7 +25,7 @@ from ruig.data.dataset import Augment, UnderwaterDataset
 from ruig.data.datamodule import make_sources
 from ruig.data.sampling import ParameterSampler, SamplerConfig
 from ruig.errors import InputFileError, RUIGError
-from ruig.io import PHOTO_SUFFIXES, read_photo
+from ruig.io import PHOTO_SUFFIXES, atomic_output, read_photo, write_image, write_text_atomic
 from ruig.metrics import ccf, uciqe, uiqm
 from ruig.optics import batch_optics
 from ruig.render import RenderParams, Stages
@@ -99,21 +99,15 @@ def _plot_per_type(scores: dict, path: Path) -> None:
 
 
 def _atomic_savefig(fig, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, dpi=100, format="png")
-    tmp.replace(path)
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
 
 
 def _save_grid(rows, path: Path) -> None:
-    from PIL import Image
-
     if not rows:
         return
     strips = [torch.cat(images, 2) for _, images, _ in rows]
-    grid = (torch.cat(strips, 1).permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
-    tmp = path.with_name(f".{path.name}.tmp")
-    Image.fromarray(grid).save(tmp, format="PNG")
-    tmp.replace(path)
+    write_image(path, (torch.cat(strips, 1).permute(1, 2, 0).numpy() * 255).round().astype(np.uint8))
 
 
 def _resize(x: torch.Tensor, size: int | None) -> torch.Tensor:
@@ -192,12 +186,8 @@ def write_report(results: dict, out_dir: Path) -> None:
             lines += ["", f"PSNR and SSIM are against the `*_reference` images, on the {n_ref} inputs that have one."]
         if real["failed"]:
             lines += ["", "Skipped: " + "; ".join(real["failed"])]
-    tmp = out_dir / ".report.md.tmp"
-    tmp.write_text("\n".join(lines) + "\n")
-    tmp.replace(out_dir / "report.md")
-    tmp = out_dir / ".results.json.tmp"
-    tmp.write_text(json.dumps(results, indent=1))
-    tmp.replace(out_dir / "results.json")
+    write_text_atomic(out_dir / "report.md", "\n".join(lines) + "\n")
+    write_text_atomic(out_dir / "results.json", json.dumps(results, indent=1))
 
 
 def evaluate(cfg: dict) -> dict:

@@ -4,7 +4,6 @@ against PyTorch with onnxruntime when it is installed."""
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +32,7 @@ def export_onnx(ckpt_path: str | Path, output: str | Path, opset: int = 17, chec
 
     import torch
 
+    from ruig.io import atomic_output
     from ruig.lit.checkpoint import load_restorer
 
     try:
@@ -43,16 +43,13 @@ def export_onnx(ckpt_path: str | Path, output: str | Path, opset: int = 17, chec
     out = Path(output)
     if out.suffix.lower() != ".onnx":
         raise InputFileError(out, "output must end in .onnx")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     f = model.downsample_factor
     example = torch.rand(1, 3, f, 2 * f)
     dyn = {0: "batch", 2: "height", 3: "width"}
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), atomic_output(out) as tmp:
         warnings.simplefilter("ignore", torch.jit.TracerWarning)  # the input-size check is traced as passed
         torch.onnx.export(model, (example,), str(tmp), input_names=["degraded"], output_names=["restored"],
                           dynamic_axes={"degraded": dyn, "restored": dyn}, opset_version=opset, dynamo=False)
-    os.replace(tmp, out)
     diff = None
     if check:
         try:

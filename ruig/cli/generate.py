@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
-import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -61,15 +60,6 @@ def _open_source(cfg: dict):
     raise UnknownNameError("source", cfg["source"], ("embedded", "nyu", "folder"))
 
 
-def _save_png_atomic(path: Path, array, fmt: str) -> None:
-    from PIL import Image
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    Image.fromarray(array).save(tmp, format="JPEG" if fmt == "jpg" else "PNG", **({"quality": 95} if fmt == "jpg" else {}))
-    os.replace(tmp, path)
-
-
 _STATE: dict = {}
 
 
@@ -86,6 +76,7 @@ def _process(index: int) -> dict:
     import torch
 
     from ruig.data.sampling import c_at_550
+    from ruig.io import write_image
     from ruig.render import RenderParams, Stages, depth_to_range, render
 
     cfg, source = _STATE["cfg"], _STATE["source"]
@@ -97,7 +88,7 @@ def _process(index: int) -> dict:
     name = frame.name
     clean_path = out / "clean" / f"{name}.png"
     if not clean_path.exists():
-        _save_png_atomic(clean_path, frame.rgb, "png")
+        write_image(clean_path, frame.rgb)
     clean = torch.from_numpy(frame.rgb).permute(2, 0, 1).float().div(255)  # full frame, no crop
     range_m = torch.from_numpy(frame.depth_m)
     if not frame.depth_is_range:
@@ -119,7 +110,7 @@ def _process(index: int) -> dict:
             params.noise_shot[:], params.noise_read[:] = (1e-3, 2e-3) if cfg["camera_stages"] else (0.0, 0.0)
             params.noise_seed[:] = int(np.random.SeedSequence([cfg["seed"], index]).generate_state(1)[0])
             img = render(clean[None], (range_m * scale)[None], params, stages)[0]
-            _save_png_atomic(path, (img.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8), cfg["format"])
+            write_image(path, (img.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8))
             rows.append(row)
             done += 1
     return {"index": index, "rows": rows, "rendered": done}
@@ -129,6 +120,7 @@ def _process(index: int) -> dict:
 def run(cfg: GenerateConfig) -> int:
     from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
 
+    from ruig.io import write_text_atomic
     from ruig.optics.report import parse_water_types
     from ruig.optics.spectra import check_camera
     from ruig.optics.wideband import check_nonnegative
@@ -170,9 +162,7 @@ def run(cfg: GenerateConfig) -> int:
             elapsed = time.perf_counter() - start
             progress.update(task, advance=1, rate=f"{rendered / max(elapsed, 1e-9):.1f} img/s")
     rows.sort(key=lambda r: (r["source_index"], r["water"], r["depth_m"]))
-    tmp = out / ".manifest.jsonl.tmp"
-    tmp.write_text("".join(json.dumps(r) + "\n" for r in rows))
-    os.replace(tmp, out / "manifest.jsonl")
+    write_text_atomic(out / "manifest.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
     print(f"{len(rows)} images listed in {out / 'manifest.jsonl'} ({rendered} rendered now, "
           f"{len(rows) - rendered} already there); {len(failures)} source(s) failed")
     exit_if_failed("ruig-generate", failures, "source(s)")

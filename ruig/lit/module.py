@@ -177,16 +177,14 @@ class RestorationGAN(L.LightningModule):
 
     def _save_grid(self, root: Path) -> None:
         """degraded | restored | clean, one row per sample, as a PNG (logger-agnostic)."""
-        from PIL import Image
+        from ruig.io import write_image
 
         g = self._grid_batch
         rows = [torch.cat([g["degraded"][i], g["restored"][i], g["clean"][i]], 2) for i in range(len(g["clean"]))]
         grid = (torch.cat(rows, 1).permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
         path = root / "val_samples" / f"epoch{self.current_epoch:04d}_step{self.global_step:08d}.png"
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp")
-        Image.fromarray(grid).save(tmp, format="PNG")
-        tmp.replace(path)
+        write_image(path, grid)
 
     # ----------------------------------------------------------------- checkpoints
     def on_save_checkpoint(self, checkpoint: dict) -> None:

@@ -20,6 +20,7 @@ from ruig.data.datamodule import UnderwaterDataModule
 from ruig.data.dataset import Augment
 from ruig.data.sampling import SamplerConfig
 from ruig.errors import InputFileError, InvalidParameterError
+from ruig.io import write_text_atomic
 from ruig.lit.callbacks import DatasetEpoch
 from ruig.lit.module import RestorationGAN
 from ruig.render.functional import Stages
@@ -86,9 +87,5 @@ def train(cfg: DictConfig) -> float | None:
     metrics["global_step"] = trainer.global_step
     metrics["batches_trained"] = trainer.global_step // 2
     if trainer.is_global_zero:
-        out = Path(cfg.paths.output_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        tmp = out / ".metrics.json.tmp"
-        tmp.write_text(json.dumps(metrics, indent=1, sort_keys=True))
-        tmp.replace(out / "metrics.json")
+        write_text_atomic(Path(cfg.paths.output_dir) / "metrics.json", json.dumps(metrics, indent=1, sort_keys=True))
     return metrics.get(cfg.monitor)

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import csv
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from ruig.errors import InvalidParameterError, UnknownNameError
+from ruig.io import atomic_output
 from ruig.optics.spectra import COASTAL_TYPES, OCEAN_TYPES, WATER_TYPES, check_water_type
 from ruig.optics.wideband import beta_d, check_nonnegative, spectral_model, wideband
 
@@ -71,22 +70,13 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _atomic_path(path: Path):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    return Path(tmp)
-
-
 def write_csv(rows: list[dict], path: Path) -> Path:
     """Write ``rows`` as CSV atomically (temporary name, then rename)."""
     path = Path(path)
-    tmp = _atomic_path(path)
-    with open(tmp, "w", newline="") as fh:
+    with atomic_output(path) as tmp, open(tmp, "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    os.replace(tmp, path)
     return path
 
 
@@ -126,8 +116,7 @@ def plot_figure3(path: Path, depth_m: float = 5.0, range_m: float = 5.0, camera:
     fig.suptitle(f"Wideband direct-signal attenuation, camera {camera}")
     fig.tight_layout()
     path = Path(path)
-    tmp = _atomic_path(path)
-    fig.savefig(tmp, dpi=110, format="png")
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
-    os.replace(tmp, path)
     return path
