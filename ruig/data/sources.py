@@ -11,10 +11,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from PIL import Image, ImageOps, UnidentifiedImageError
+from PIL import Image, UnidentifiedImageError
 
 from ruig.data.depth import clean_depth
 from ruig.errors import InputFileError
+from ruig.io import read_photo
 from ruig.render.functional import NYU_INTRINSICS
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -32,20 +33,11 @@ class RGBD:
 
 
 def read_rgb(path: Path) -> np.ndarray:
-    """Read any image as (H, W, 3) uint8 sRGB: EXIF orientation applied; grey, RGBA,
-    palette and 16-bit images converted. Unreadable files raise :class:`InputFileError`."""
-    try:
-        with Image.open(path) as im:
-            im = ImageOps.exif_transpose(im)
-            if im.mode in ("I;16", "I;16B", "I;16L", "I"):
-                arr = np.asarray(im, dtype=np.float64)
-                arr = np.round(arr / (65535.0 if arr.max() > 255 else 255.0) * 255.0).astype(np.uint8)
-                return np.repeat(arr[..., None], 3, axis=2)
-            return np.asarray(im.convert("RGB"), dtype=np.uint8).copy()
-    except FileNotFoundError:
-        raise InputFileError(path, "no such file") from None
-    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as err:
-        raise InputFileError(path, f"not a readable image ({err.__class__.__name__}: {err})") from None
+    """Read any image as (H, W, 3) uint8 sRGB (:func:`ruig.io.read_photo` rounded to 8 bits:
+    EXIF orientation applied; grey, RGBA, palette and 16-bit converted). Unreadable files
+    raise :class:`InputFileError`."""
+    rgb, _ = read_photo(path)
+    return (rgb * 255.0 + 0.5).astype(np.uint8)
 
 
 def read_depth(path: Path) -> np.ndarray:

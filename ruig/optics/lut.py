@@ -247,9 +247,12 @@ def batch_optics(water: list[str], camera: list[str], depth_m: torch.Tensor, *,
 def optics_at(optics: Optics, range_m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """T_c and B_c at per-pixel ranges (B, H, W), each (B, 3, H, W), in one lookup."""
     both = interp_range(torch.cat([optics.transmission, optics.backscatter_per_m], 1), range_m, optics.range_step_m)
-    t, b_per_m = both[:, :3], both[:, 3:]
-    b = torch.minimum(b_per_m * range_m.unsqueeze(1), optics.b_inf[..., None, None])
-    return t, b
+    return both[:, :3], _backscatter_from_per_m(both[:, 3:], range_m, optics)
+
+
+def _backscatter_from_per_m(b_per_m: torch.Tensor, range_m: torch.Tensor, optics: Optics) -> torch.Tensor:
+    """B = r * (B / r), and the limit b_inf beyond the table."""
+    return torch.minimum(b_per_m * range_m.unsqueeze(1), optics.b_inf[..., None, None])
 
 
 def transmission_at(optics: Optics, range_m: torch.Tensor) -> torch.Tensor:
@@ -259,9 +262,7 @@ def transmission_at(optics: Optics, range_m: torch.Tensor) -> torch.Tensor:
 
 def backscatter_at(optics: Optics, range_m: torch.Tensor) -> torch.Tensor:
     """B_c at per-pixel ranges (B, H, W) -> (B, 3, H, W); b_inf beyond the table."""
-    r = range_m.unsqueeze(1)
-    b = interp_range(optics.backscatter_per_m, range_m, optics.range_step_m) * r
-    return torch.minimum(b, optics.b_inf[..., None, None])
+    return _backscatter_from_per_m(interp_range(optics.backscatter_per_m, range_m, optics.range_step_m), range_m, optics)
 
 
 def all_water_luts(camera: str = "nikon_d90") -> dict[str, OpticsLUT]:

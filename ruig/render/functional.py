@@ -70,9 +70,10 @@ def depth_to_range(depth_m: torch.Tensor, intrinsics: torch.Tensor) -> torch.Ten
 def _check_range(range_m: torch.Tensor) -> torch.Tensor:
     if range_m.dim() == 4:
         range_m = range_m.squeeze(1)
-    if not torch.isfinite(range_m).all():
-        raise InvalidParameterError("range_m contains NaN or Inf; fill or mask depth holes first")
-    if (range_m < 0).any():
+    lo, hi = torch.aminmax(range_m)  # one pass; NaN propagates and fails both comparisons
+    if not (bool(lo >= 0) and bool(hi < math.inf)):
+        if not torch.isfinite(range_m).all():
+            raise InvalidParameterError("range_m contains NaN or Inf; fill or mask depth holes first")
         raise InvalidParameterError("range_m contains negative values")
     return range_m
 
@@ -97,6 +98,17 @@ def reflectance_direct(linear: torch.Tensor, range_m: torch.Tensor, optics: Opti
     return torch.einsum("bckp,bkp->bcp", per_pixel.to(linear.dtype), weights).reshape(linear.shape)
 
 
+def direct_and_backscatter(linear: torch.Tensor, range_m: torch.Tensor, optics: Optics,
+                           reflectance: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """Direct signal ``J T_c(r; d)`` (or the reflectance-aware ``M C J``) and backscatter
+    ``B_c(r; d)``, each (B, 3, H, W), from one range lookup."""
+    range_m = _check_range(range_m).to(linear.dtype)
+    if reflectance:
+        return reflectance_direct(linear, range_m, optics), backscatter_at(optics, range_m).to(linear.dtype)
+    t, veil = optics_at(optics, range_m)
+    return linear * t.to(linear.dtype), veil.to(linear.dtype)
+
+
 def underwater_linear(linear: torch.Tensor, range_m: torch.Tensor, optics: Optics,
                       k_veil: torch.Tensor | float = 1.0, reflectance: bool = False) -> torch.Tensor:
     """Revised model in linear units: ``J T_c(r; d) + k_veil B_c(r; d)``, (B, 3, H, W).
@@ -104,14 +116,7 @@ def underwater_linear(linear: torch.Tensor, range_m: torch.Tensor, optics: Optic
     ``optics`` comes from :func:`ruig.optics.batch_optics` for the batch's water types,
     cameras and vertical depths; ``range_m`` is (B, H, W) or (B, 1, H, W).
     """
-    range_m = _check_range(range_m).to(linear.dtype)
-    if reflectance:
-        direct = reflectance_direct(linear, range_m, optics)
-        veil = backscatter_at(optics, range_m).to(linear.dtype)
-    else:
-        t, veil = optics_at(optics, range_m)
-        direct = linear * t.to(linear.dtype)
-        veil = veil.to(linear.dtype)
+    direct, veil = direct_and_backscatter(linear, range_m, optics, reflectance)
     k = torch.as_tensor(k_veil, dtype=linear.dtype, device=linear.device).reshape(-1, 1, 1, 1)
     return direct + k * veil
 
@@ -297,9 +302,9 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
         range_m = r * medium_field(tuple(r.shape), params.medium_sigma, params.medium_seed, dtype=r.dtype, device=r.device)
     if stages.forward_scatter and params.forward_scatter_px_per_m is not None:
         r = range_m.squeeze(1) if range_m.dim() == 4 else range_m
-        direct = underwater_linear(x, r, optics, torch.zeros_like(params.k_veil), stages.reflectance)
-        veil = underwater_linear(torch.zeros_like(x), r, optics, params.k_veil.to(clean.device), False)
-        x = forward_scatter(direct, r.to(x.dtype), params.forward_scatter_px_per_m.to(clean.device)) + veil
+        direct, veil = direct_and_backscatter(x, r, optics, stages.reflectance)
+        direct = forward_scatter(direct, r.to(x.dtype), params.forward_scatter_px_per_m.to(clean.device))
+        x = direct + params.k_veil.to(clean.device, x.dtype).reshape(-1, 1, 1, 1) * veil
     else:
         x = underwater_linear(x, range_m, optics, params.k_veil.to(clean.device), stages.reflectance)
     if stages.exposure:
