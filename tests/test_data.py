@@ -95,13 +95,18 @@ def test_bad_depth_is_an_error(tmp_path, depth, message):
 
 
 def test_depth_holes_are_filled_from_neighbours(tmp_path):
-    d = np.full((20, 30), 3.0, np.float32)
+    d = np.tile(np.arange(1, 31, dtype=np.float32), (20, 1))  # depth = column + 1
     d[5:8, 5:8] = np.nan
     d[0, :] = 0.0
     d[10, 10] = np.inf
     _pair(tmp_path, "h", depth=d)
     out = RGBDFolder(tmp_path)[0].depth_m
-    np.testing.assert_allclose(out, 3.0)
+    expected = np.tile(np.arange(1, 31, dtype=np.float32), (20, 1))
+    np.testing.assert_array_equal(out[0], expected[0])  # the zero row takes the row below it
+    assert out[10, 10] in (10.0, 12.0)  # a nearest neighbour, not a global fill value
+    assert np.all((out[5:8, 5:8] >= 5) & (out[5:8, 5:8] <= 9))
+    untouched = np.isfinite(d) & (d > 0)
+    np.testing.assert_array_equal(out[untouched], d[untouched])
 
 
 def test_read_rgb_converts_modes_and_rejects_corrupt(tmp_path):

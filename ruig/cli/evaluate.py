@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Optional
 
 import hydra
 from hydra.core.config_store import ConfigStore
@@ -20,20 +20,20 @@ class SyntheticConfig:
     water_types: Any = "all"
     depths_m: list = field(default_factory=lambda: [2.0, 5.0, 10.0])
     crop_size: int = 224
-    optical_depth: Any = 1.0
+    optical_depth: Optional[float] = 1.0
 
 
 @dataclass
 class RealConfig:
-    input: Any = None
-    eval_size: Any = 256
-    limit: Any = None
+    input: Optional[str] = None
+    eval_size: Optional[int] = 256
+    limit: Optional[int] = None
     methods: dict = field(default_factory=dict)
 
 
 @dataclass
 class EvaluateConfig:
-    ckpt_path: Any = None
+    ckpt_path: Optional[str] = None
     output_dir: str = "evaluation"
     seed: int = 0
     baselines: list = field(default_factory=lambda: ["gray_world", "clahe", "udcp"])

@@ -15,7 +15,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 import hydra
 from hydra.core.config_store import ConfigStore
@@ -28,15 +28,15 @@ from ruig.errors import InvalidParameterError, RUIGError, UnknownNameError
 @dataclass
 class GenerateConfig:
     source: str = "embedded"
-    source_path: Any = None
-    splits_path: Any = None
-    split: Any = None
-    limit: Any = 8
+    source_path: Optional[str] = None
+    splits_path: Optional[str] = None
+    split: Optional[str] = None
+    limit: Optional[int] = 8
     water_types: Any = "all"
     depths_m: list = field(default_factory=lambda: [1.0, 5.0, 10.0])
     camera: str = "nikon_d90"
     k_veil: float = 1.0
-    optical_depth: Any = None
+    optical_depth: Optional[float] = None
     camera_stages: bool = False
     format: str = "png"
     seed: int = 0

@@ -18,7 +18,7 @@ from importlib import resources
 import torch
 import torch.nn.functional as F
 
-from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, quantize_8bit
+from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, to_8bit_levels
 
 CCF_CONVENTIONS = ("matlab",)
 CANNY_VARIANTS = ("octave",)
@@ -297,7 +297,7 @@ def ccf(x: torch.Tensor, convention: str = "matlab", canny: str = "octave", nan_
     """
     check_convention("ccf", convention, CCF_CONVENTIONS)
     check_convention("ccf canny", canny, CANNY_VARIANTS)
-    q = quantize_8bit(x)
+    q = to_8bit_levels(x)
     ci = colourfulness_index(q)
     coni, bad_coni = contrast_index(q)
     density, bad_fade = fade(q)

@@ -9,7 +9,7 @@ from ruig.errors import InvalidParameterError, UnknownNameError
 NAN_POLICIES = ("raise", "nan")
 
 
-def quantize_8bit(x: torch.Tensor) -> torch.Tensor:
+def to_8bit_levels(x: torch.Tensor) -> torch.Tensor:
     """(B, 3, H, W) sRGB in [0, 1] -> float64 levels 0..255, ``clip(round_half_even(255 x))``."""
     if x.dim() != 4 or x.shape[1] != 3:
         raise InvalidParameterError(f"metrics take (B, 3, H, W) sRGB images, got shape {tuple(x.shape)}")

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import torch
 
-from ruig.metrics.common import check_convention, quantize_8bit, sorted_quantile_pair
+from ruig.metrics.common import check_convention, to_8bit_levels, sorted_quantile_pair
 
 UCIQE_CONVENTIONS = ("matlab", "paper")
 SRGB_TO_XYZ = ((0.4124, 0.3576, 0.1805), (0.2126, 0.7152, 0.0722), (0.0193, 0.1192, 0.9505))
@@ -51,7 +51,7 @@ def uciqe(x: torch.Tensor, convention: str = "matlab", components: bool = False)
     0.4799
     """
     check_convention("uciqe", convention, UCIQE_CONVENTIONS)
-    q = quantize_8bit(x)
+    q = to_8bit_levels(x)
     lin = _linear(q)
     if convention == "matlab":
         xyz = torch.einsum("ck,bkhw->bchw", srgb_to_xyz_d50_matrix().to(q.device), lin)

@@ -16,7 +16,7 @@ import kornia
 import torch
 import torch.nn.functional as F
 
-from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, quantize_8bit
+from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, to_8bit_levels
 
 UIQM_CONVENTIONS = ("paper", "funiegan", "xueleichen")
 C1, C2, C3 = 0.0282, 0.2953, 3.5753
@@ -181,7 +181,7 @@ def uiqm(x: torch.Tensor, convention: str = "paper", nan_policy: str = "raise", 
     torch.Size([2])
     """
     check_convention("uiqm", convention, UIQM_CONVENTIONS)
-    q = quantize_8bit(x)
+    q = to_8bit_levels(x)
     if convention == "xueleichen":
         c1, c2, c3, undefined = _uiqm_xueleichen(q)
         value = C1 * c1 + C2 * c2 + C3 * c3
