@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from PIL import Image
 from torchmetrics.functional.image import peak_signal_noise_ratio
 
 from ruig.data import Augment, EmbeddedScenes, ParameterSampler, SamplerConfig, UnderwaterDataset
 from ruig.data.datamodule import EMBEDDED_TEST_OFFSET
+from ruig.io import write_image
 from ruig.lit import load_restorer
 from ruig.lit.inference import restore_tensor
 
@@ -41,10 +41,7 @@ def main() -> None:
         report.append({"water": water, "psnr_input": round(psnr_in, 2), "psnr_restored": round(psnr_out, 2)})
         rows.append(torch.cat([item["degraded"], restored, item["clean"]], 2))
     grid = (torch.cat(rows, 1).permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(f".{args.out.name}.tmp")
-    Image.fromarray(grid).save(tmp, format="PNG")
-    tmp.replace(args.out)
+    write_image(args.out, grid)
     mean_in = float(np.mean([r["psnr_input"] for r in report]))
     mean_out = float(np.mean([r["psnr_restored"] for r in report]))
     print(json.dumps({"images": report, "mean_psnr_input": round(mean_in, 2), "mean_psnr_restored": round(mean_out, 2),

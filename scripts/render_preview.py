@@ -17,6 +17,7 @@ from PIL import Image
 from ruig.data import Augment, motorcycle
 from ruig.data.dataset import prepare_clean
 from ruig.data.sampling import c_at_550
+from ruig.io import write_image
 from ruig.optics import WATER_TYPES
 from ruig.render import RenderParams, Stages, render
 
@@ -36,10 +37,8 @@ def main() -> None:
         tiles.append(render(levels[None], (range_m * scale)[None], params, Stages(white_balance=False, noise=False))[0])
     rows = [torch.cat(tiles[i : i + 4] + [torch.ones_like(clean)] * (4 - len(tiles[i : i + 4])), 2) for i in range(0, 12, 4)]
     grid = (torch.cat(rows, 1).permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(f".{args.out.name}.tmp")
-    Image.fromarray(grid).resize((grid.shape[1] // 2, grid.shape[0] // 2), Image.LANCZOS).save(tmp, format="PNG")
-    tmp.replace(args.out)
+    half = Image.fromarray(grid).resize((grid.shape[1] // 2, grid.shape[0] // 2), Image.LANCZOS)
+    write_image(args.out, np.asarray(half))
     print(f"wrote {args.out} (clean, then {', '.join(WATER_TYPES)} at {args.depth_m:g} m)")
 
 
