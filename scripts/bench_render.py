@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from ruig.data import Augment, EmbeddedScenes, RGBDFolder, UnderwaterDataset
+from ruig.data.dataset import median_range, worker_init_fn
 from ruig.render import NYU_INTRINSICS, RenderParams, Stages, depth_to_range, render
 
 SHARED_RGBD = Path(__file__).resolve().parents[2] / "shared" / "data" / "rgbd"
@@ -50,7 +51,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=3.0)
     args = ap.parse_args()
-    torch.set_num_threads(1)
+    worker_init_fn(0)  # as in a DataLoader worker: one thread, freed memory kept for reuse
     frames = list(RGBDFolder(SHARED_RGBD)) if SHARED_RGBD.is_dir() else [EmbeddedScenes(5)[i] for i in range(1, 5)]
     frames = [f for f in frames if f.rgb.shape[:2] == (480, 640)]
     ds = UnderwaterDataset(frames, augment=Augment(286, 256, True), stages=Stages())
@@ -62,7 +63,7 @@ def main() -> None:
     clean = [torch.from_numpy(f.rgb).permute(2, 0, 1)[None] for f in frames]  # 8-bit frames, as read
     intr = torch.tensor([NYU_INTRINSICS])
     ranges = [depth_to_range(torch.from_numpy(f.depth_m)[None], intr) for f in frames]
-    params = [ds.sampler.sample(0, 0, i, float(r.median())) for i, r in enumerate(ranges)]
+    params = [ds.sampler.sample(0, 0, i, median_range(r)) for i, r in enumerate(ranges)]
 
     def full():
         i = next(counter) % len(frames)

@@ -206,3 +206,70 @@ def test_forward_scatter_blurs_far_more_than_near():
     on = Stages(exposure=False, white_balance=False, noise=False, quantize=False, forward_scatter=True)
     r = torch.full((1, 16, 16), 2.0, dtype=torch.float64)
     torch.testing.assert_close(render(flat, r, p, on), render(flat, r, p, Stages.physics_only()))
+
+
+def _composed(clean_u8, range_m, params, quantize=True):
+    """The stage functions one after another (the reference the one-pass path must equal)."""
+    from ruig.render import auto_exposure, linear_to_srgb, quantize_8bit, sensor_noise, srgb_to_linear
+    from ruig.render.functional import underwater_linear, white_balance_error
+    from ruig.optics import batch_optics
+
+    optics = batch_optics(params.water, params.camera, params.depth_m)
+    x = underwater_linear(srgb_to_linear(clean_u8.float() / 255), range_m, optics, params.k_veil)
+    x = auto_exposure(x, params.exposure_target)
+    x = white_balance_error(x, params.wb_gains)
+    x = linear_to_srgb(sensor_noise(x, params.noise_shot, params.noise_read, params.noise_seed))
+    return quantize_8bit(x) if quantize else x
+
+
+def _camera_params():
+    from ruig.data import ParameterSampler
+
+    sampler = ParameterSampler()
+    items = [sampler.sample(0, 0, i, 2.0) for i in range(3)]
+    for it, water in zip(items, ["I", "III", "9C"]):
+        it["water"] = water
+    return RenderParams.collate(items)
+
+
+def test_one_pass_render_equals_the_composed_stages():
+    gen = torch.Generator().manual_seed(8)
+    clean = torch.randint(0, 256, (3, 3, 48, 56), dtype=torch.uint8, generator=gen)
+    range_m = torch.rand(3, 48, 56, generator=gen) * 6
+    params = _camera_params()
+    unq = render(clean, range_m, params, Stages(quantize=False))
+    torch.testing.assert_close(unq, _composed(clean, range_m, params, quantize=False), rtol=1e-5, atol=2e-6)
+    got, ref = render(clean, range_m, params), _composed(clean, range_m, params)
+    assert torch.all((got * 255).round() == got * 255)  # 8-bit levels
+    off = (got - ref).abs()
+    assert float(off.max()) <= 1 / 255 + 1e-6  # the encode table may land one level off ...
+    assert float((off > 0).float().mean()) < 0.01  # ... near level boundaries only
+    # each sample uses its own water type: a batch equals its samples rendered alone
+    alone = torch.cat([render(clean[i : i + 1], range_m[i : i + 1], RenderParams.collate([d]))
+                       for i, d in enumerate(params.to_dicts())])
+    torch.testing.assert_close(got, alone, rtol=0, atol=0)
+
+
+def test_encode_table_equals_encode_then_quantise():
+    from ruig.render import linear_to_srgb, quantize_8bit
+    from ruig.render.functional import encode_quantize
+
+    x = torch.linspace(-0.1, 1.2, 200_001).reshape(1, 1, 1, -1).expand(1, 3, 1, -1).contiguous()
+    ref, got = quantize_8bit(linear_to_srgb(x)), encode_quantize(x.clone())
+    off = (got - ref).abs()
+    assert float(off.max()) <= 1 / 255 + 1e-7
+    assert float((off > 0).float().mean()) < 2e-3
+    assert float(got[..., 0].max()) == 0.0 and float(got[..., -1].min()) == 1.0  # clipped ends
+
+
+def test_standard_normal_windows_are_seeded_and_normal():
+    from ruig.render.functional import NOISE_BANK_SIZE, standard_normal
+
+    a, b = standard_normal(300_000, 5), standard_normal(300_000, 6)
+    assert torch.equal(a, standard_normal(300_000, 5))
+    assert not torch.equal(a, b)
+    assert abs(float(a.mean())) < 0.01 and abs(float(a.std()) - 1) < 0.01
+    assert abs(float(torch.corrcoef(torch.stack([a[:-1], a[1:]]))[0, 1])) < 0.01  # neighbours independent
+    big = standard_normal(NOISE_BANK_SIZE, 5)  # beyond the bank: a seeded generator
+    assert big.shape == (NOISE_BANK_SIZE,) and torch.equal(big[:10], standard_normal(NOISE_BANK_SIZE, 5)[:10])
+    assert abs(float(big.std()) - 1) < 0.01

@@ -8,6 +8,7 @@ centre crop for an index in every epoch.
 
 from __future__ import annotations
 
+import ctypes
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -46,10 +47,11 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
     h, w = img.shape[-2:]
     if augment.load_size is not None:
         size = (augment.load_size, augment.load_size)
-        # torch's antialiased bilinear (PIL-style, as pix2pix's PIL resize) rather than
-        # kornia.geometry.resize: kornia antialiases with a Gaussian blur, measured 15x slower.
-        img = torch.nn.functional.interpolate(img.float(), size, mode="bilinear", antialias=True, align_corners=False)
-        img = img.round_().clamp_(0, 255).to(torch.uint8)
+        # torch's antialiased bilinear on 8-bit channels-last images (PIL-style and rounded to
+        # 8 bits, as pix2pix's PIL resize) rather than kornia.geometry.resize, which
+        # antialiases with a Gaussian blur on floats: measured 100x faster.
+        img = img.contiguous(memory_format=torch.channels_last)
+        img = torch.nn.functional.interpolate(img, size, mode="bilinear", antialias=True, align_corners=False)
         depth = torch.nn.functional.interpolate(depth, size, mode="nearest")
         fx, fy, cx, cy = scale_intrinsics((fx, fy, cx, cy), (h, w), size)
         h, w = size
@@ -70,6 +72,12 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
     intr = torch.tensor([[fx, fy, cx, cy]], dtype=torch.float32)
     rng_m = depth[:, 0] if frame.depth_is_range else depth_to_range(depth[:, 0], intr)
     return img[0].contiguous(), rng_m[0].contiguous()
+
+
+def median_range(range_m: torch.Tensor) -> float:
+    """Median range of a frame (H, W), from every 4th pixel of every 4th row: the range scale
+    only needs a robust statistic of the scene (30x faster than the full median at 256^2)."""
+    return float(range_m[..., ::4, ::4].median())
 
 
 class UnderwaterDataset(Dataset):
@@ -102,7 +110,7 @@ class UnderwaterDataset(Dataset):
         frame = self.source[index % len(self.source)]
         gen = None if self.fixed_params else generator_for(self.seed + 1, epoch, index)
         levels, range_m = prepare_clean(frame, self.augment, gen)
-        params = self.sampler.sample(self.seed, epoch, index, float(range_m.median()))
+        params = self.sampler.sample(self.seed, epoch, index, median_range(range_m))
         range_m = range_m * params["range_scale"]
         item = {"clean": levels.float().div_(255.0), "range_m": range_m, "params": params, "name": frame.name}
         if self.render_now:
@@ -128,10 +136,30 @@ def render_batch(batch: dict, stages: Stages = Stages()) -> torch.Tensor:
         return render(levels, batch["range_m"], RenderParams.collate(batch["params"]), stages)
 
 
+def retain_freed_memory() -> bool:
+    """Ask glibc's malloc to keep freed memory for reuse instead of handing it back to the
+    system after every large tensor (mallopt: no trimming, no mmap below 32 MiB).
+
+    A worker allocates and frees the same few large buffers per sample; with the defaults
+    every one of them is a fresh mmap whose pages fault in again, which measured up to 2x
+    slower rendering. A worker's memory stays at its peak. Returns False where malloc is
+    not glibc's (nothing changes).
+    """
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        m_trim_threshold, m_top_pad, m_mmap_threshold = -1, -2, -3
+        ok = libc.mallopt(m_mmap_threshold, 32 << 20) and libc.mallopt(m_trim_threshold, 1 << 30)
+        return bool(ok and libc.mallopt(m_top_pad, 64 << 20))
+    except (OSError, AttributeError):
+        return False
+
+
 def worker_init_fn(worker_id: int) -> None:
-    """One thread per DataLoader worker: the workers already run in parallel.
+    """One thread per DataLoader worker (the workers already run in parallel), and freed
+    memory kept for reuse (:func:`retain_freed_memory`).
 
     Streams need no per-worker seeding: every sample's randomness comes from
     (seed, epoch, index), so results do not depend on the worker that renders them.
     """
     torch.set_num_threads(1)
+    retain_freed_memory()

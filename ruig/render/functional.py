@@ -137,13 +137,41 @@ def white_balance_error(linear: torch.Tensor, gains: torch.Tensor) -> torch.Tens
     return linear * gains.to(linear.dtype).reshape(-1, 3, 1, 1)
 
 
+#: Length of the bank of standard normals that sensor noise is read from (16 MiB in float32).
+NOISE_BANK_SIZE = 1 << 22
+
+
+@lru_cache(maxsize=None)
+def _noise_bank(device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    gen = torch.Generator().manual_seed(0x5EED)
+    return torch.randn(NOISE_BANK_SIZE, generator=gen).to(device, dtype)
+
+
+def standard_normal(n: int, seed: int, device=None, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """``n`` i.i.d. N(0, 1) values for one sample, a function of ``seed`` only (any device).
+
+    Up to half the bank size they are a window of a fixed bank of standard normals,
+    starting at an offset given by the seed: drawing fresh normals costs ~4 ns each on a CPU
+    (more than the whole physics of a pixel), a window costs nothing. Values within one
+    image are independent; two images share values only at shifted positions (about 3
+    million distinct windows for a 640x480 frame). Larger images draw from a generator
+    seeded with ``seed``.
+    """
+    device = torch.device("cpu") if device is None else torch.device(device)
+    if n <= NOISE_BANK_SIZE // 2:
+        start = int(seed) % (NOISE_BANK_SIZE - n + 1)
+        return _noise_bank(device, dtype)[start : start + n]
+    gen = torch.Generator().manual_seed(int(seed))
+    return torch.randn(n, generator=gen, dtype=torch.float32).to(device, dtype)
+
+
 def sensor_noise(linear: torch.Tensor, shot: torch.Tensor, read: torch.Tensor, seeds: torch.Tensor) -> torch.Tensor:
     """Poisson-Gaussian noise, as the usual heteroscedastic Gaussian approximation:
-    ``x + sqrt(shot * x + read^2) * n``, n ~ N(0, 1) drawn from a generator seeded per sample."""
-    noise = torch.empty_like(linear)
-    for i, seed in enumerate(seeds.tolist()):
-        gen = torch.Generator(device=linear.device).manual_seed(int(seed))
-        noise[i] = torch.randn(linear.shape[1:], generator=gen, device=linear.device, dtype=linear.dtype)
+    ``x + sqrt(shot * x + read^2) * n``, n ~ N(0, 1) from :func:`standard_normal` per sample
+    (in C, H, W order)."""
+    b, c, h, w = linear.shape
+    noise = torch.stack([standard_normal(c * h * w, s, linear.device, linear.dtype) for s in seeds.tolist()])
+    noise = noise.reshape(b, c, h, w)
     shot = shot.to(linear.dtype).reshape(-1, 1, 1, 1)
     read = read.to(linear.dtype).reshape(-1, 1, 1, 1)
     sigma = torch.sqrt(shot * linear.clamp_min(0) + read * read)
@@ -197,6 +225,100 @@ def quantize_8bit(image: torch.Tensor) -> torch.Tensor:
     """Round to 1/255 steps; the gradient passes straight through."""
     q = torch.round(image.clamp(0, 1) * 255.0) / 255.0
     return image + (q - image).detach()
+
+
+#: Cells of linear [0, 1] in the table that encodes and quantises in one gather.
+ENCODE_TABLE_SIZE = 1 << 16
+
+
+@lru_cache(maxsize=None)
+def _encode_table(device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    """``round(255 srgb(x)) / 255`` (kornia's encode) at the centres of the cells
+    ``[i, i + 1) / ENCODE_TABLE_SIZE`` of linear values, i = 0..ENCODE_TABLE_SIZE."""
+    n = ENCODE_TABLE_SIZE
+    x = ((torch.arange(n + 1, dtype=torch.float64) + 0.5) / n).clamp(max=1.0)
+    enc = kornia.color.linear_rgb_to_rgb(x.reshape(1, 1, 1, -1).expand(1, 3, 1, -1))[0, 0, 0]
+    return (torch.round(enc * 255.0) / 255.0).to(device, dtype)
+
+
+def encode_quantize(linear: torch.Tensor) -> torch.Tensor:
+    """Linear -> 8-bit sRGB levels / 255 through one table gather (no gradient).
+
+    Equal to ``quantize_8bit(linear_to_srgb(x))`` except for values within half a table
+    cell (1.5e-5 in linear units) of a level boundary, which may land one level off
+    (below 0.1 % of the pixels of a natural image): 6x faster than encoding with pow.
+    """
+    return _encode_scaled(linear * ENCODE_TABLE_SIZE)
+
+
+def _encode_scaled(scaled: torch.Tensor) -> torch.Tensor:
+    """:func:`encode_quantize` of ``scaled / ENCODE_TABLE_SIZE``; clamps ``scaled`` in place."""
+    idx = scaled.clamp_(0, ENCODE_TABLE_SIZE).to(torch.int32)
+    return _encode_table(scaled.device, scaled.dtype).index_select(0, idx.reshape(-1)).reshape(scaled.shape)
+
+
+def _render_grey(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, stages: Stages,
+                 optics: Optics) -> torch.Tensor:
+    """:func:`render` for grey reflectors in uniform water, on (B, C, H*W) views.
+
+    The same model in fewer passes over memory than the composition of the stage
+    functions: one gather fetches T, k B/r and their slopes to the next range node for the
+    three channels; exposure, white balance and the noise scale fold into per-sample
+    factors; with quantisation on (and no gradient wanted), encoding and quantising is one
+    gather (:func:`encode_quantize`).
+    """
+    b, _, h, w = clean.shape
+    p = h * w
+    dev = clean.device
+    dtype = torch.float64 if clean.dtype == torch.float64 else torch.float32
+    if clean.dtype == torch.uint8:
+        table = _decode_table(dev, dtype) if stages.decode_srgb else torch.arange(256, device=dev, dtype=dtype) / 255
+        lin = table.index_select(0, clean.reshape(-1).to(torch.int32)).reshape(b, 3, p)
+    else:
+        lin = (srgb_to_linear(clean) if stages.decode_srgb else clean).reshape(b, 3, p)
+    r = _check_range(range_m).to(dev, dtype).reshape(b, 1, p)
+
+    k = params.k_veil.to(dev, dtype).reshape(-1, 1, 1)
+    tb = torch.cat([optics.transmission.to(dtype), optics.backscatter_per_m.to(dtype) * k], 1)  # (B, 6, n)
+    n = tb.shape[-1]
+    table = torch.cat([tb, torch.diff(tb, dim=2, append=tb[..., -1:])], 1)  # (B, 12, n)
+    pos = (r / optics.range_step_m.to(dev, dtype).reshape(-1, 1, 1)).clamp_(0, n - 1)
+    i0 = pos.to(torch.int32)
+    frac = pos - i0
+    rows = torch.empty((b, 12, p), device=dev, dtype=dtype)
+    for i in range(b):
+        torch.index_select(table[i], 1, i0[i, 0], out=rows[i])
+    vals = torch.addcmul(rows[:, :6], rows[:, 6:], frac)
+    veil = torch.minimum(vals[:, 3:] * r, optics.b_inf.to(dev, dtype)[..., None] * k)
+    x = torch.addcmul(veil, lin, vals[:, :3])
+
+    gain = torch.ones(b, 3, 1, device=dev, dtype=dtype)
+    if stages.exposure:
+        lum = (x.mean(2) * _GREY_WEIGHTS.to(dev, dtype)).sum(-1)
+        gain = gain * (params.exposure_target.to(dev, dtype) / lum.clamp_min(1e-8)).clamp(max=64.0).reshape(-1, 1, 1)
+    if stages.white_balance:
+        gain = gain * params.wb_gains.to(dev, dtype).reshape(-1, 3, 1)
+    table_encode = stages.decode_srgb and stages.quantize and not (torch.is_grad_enabled() and clean.requires_grad)
+    scale = ENCODE_TABLE_SIZE if table_encode else 1  # folded into the gains: the encode index is linear * scale
+    if stages.noise:
+        shot = params.noise_shot.to(dev, dtype).reshape(-1, 1, 1)
+        read2 = (params.noise_read.to(dev, dtype) * scale).square().reshape(-1, 1, 1)
+        sigma = torch.addcmul(read2, x, gain * (shot * scale * scale)).sqrt_()
+        seeds = params.noise_seed.tolist()
+        noise = (standard_normal(3 * p, seeds[0], dev, dtype)[None] if b == 1
+                 else torch.stack([standard_normal(3 * p, s, dev, dtype) for s in seeds]))
+        x = torch.addcmul(x * (gain * scale), sigma, noise.reshape(b, 3, p))
+    elif stages.exposure or stages.white_balance or scale != 1:
+        x = x * (gain * scale)
+    x = x.reshape(b, 3, h, w)
+    if table_encode:
+        return _encode_scaled(x)
+    x = linear_to_srgb(x) if stages.decode_srgb else x.clamp(0, 1)
+    return quantize_8bit(x) if stages.quantize else x
+
+
+#: Luma weights of kornia.color.rgb_to_grayscale (used by auto-exposure).
+_GREY_WEIGHTS = torch.tensor([0.299, 0.587, 0.114])
 
 
 # ----------------------------------------------------------------------------- pipeline
@@ -293,6 +415,12 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
         optics = batch_optics(params.water, params.camera, params.depth_m, with_mallett=stages.reflectance,
                               dtype=torch.float64 if clean.dtype == torch.float64 else torch.float32,
                               device=clean.device)
+    if not (stages.reflectance or stages.forward_scatter):
+        if stages.nonuniform_medium and params.medium_sigma is not None:
+            r = _check_range(range_m.to(clean.device))
+            range_m = r * medium_field(tuple(r.shape), params.medium_sigma, params.medium_seed, dtype=r.dtype,
+                                       device=r.device)
+        return _render_grey(clean, range_m.to(clean.device), params, stages, optics)
     if not stages.decode_srgb and clean.dtype == torch.uint8:
         clean = clean.float() / 255.0
     x = srgb_to_linear(clean) if stages.decode_srgb else clean
