@@ -122,3 +122,73 @@ def test_metric_classes_accumulate():
     big = torch.rand(2, 3, 64, 128, generator=gen)
     c.update(big)
     assert float(c.compute()) == pytest.approx(float(ccf(big).mean()), rel=1e-12)
+
+
+def _chain_local_mean(x):
+    """SPEC A.4 literally: 7x7 window, replicate borders, column 6..0 then row 6..0."""
+    import torch.nn.functional as F
+    from ruig.metrics.ccf import _gauss7
+
+    w, (h, wd) = _gauss7(), x.shape[-2:]
+    xp = F.pad(x.unsqueeze(1), (3, 3, 3, 3), mode="replicate").squeeze(1)
+    out = torch.zeros_like(x)
+    for c in range(6, -1, -1):
+        for r in range(6, -1, -1):
+            out = out + w[r][c] * xp[:, r : r + h, c : c + wd]
+    return out
+
+
+def test_fade_local_means_keep_the_reference_chains_signs_and_residues():
+    from ruig.metrics.ccf import _local_mean_and_square
+
+    gen = torch.Generator().manual_seed(3)
+    ramp = (torch.arange(90, dtype=torch.float64) % 7).expand(1, 60, 90) + torch.arange(60.0)[:, None].double()
+    steps = torch.randint(0, 3, (1, 6, 9), generator=gen).double().repeat_interleave(10, 1).repeat_interleave(10, 2)
+    cases = [torch.full((1, 30, 40), 77.0, dtype=torch.float64), ramp, steps,
+             torch.randint(0, 256, (2, 50, 70), generator=gen).double()]
+    for x in cases:
+        mu, sq = _local_mean_and_square(x)
+        ref_mu, ref_sq = _chain_local_mean(x), _chain_local_mean(x * x)
+        assert torch.equal(x - mu >= 0, x - ref_mu >= 0) and torch.equal(x - mu <= 0, x - ref_mu <= 0)
+        tie = (x - ref_mu).abs() < 1e-9
+        assert torch.equal(sq[tie], ref_sq[tie]) and torch.equal(mu[tie], ref_mu[tie])  # residues bit-exact
+        torch.testing.assert_close(mu, ref_mu, rtol=0, atol=1e-11)
+        torch.testing.assert_close(sq, ref_sq, rtol=1e-13, atol=1e-9)
+
+
+def test_canny_hysteresis_search_equals_repeated_dilation():
+    import torch.nn.functional as F
+    from ruig.metrics.ccf import _ALONG, _hysteresis
+
+    def dilation(candidate, visited, direction):  # the plain fixed point, whole planes per step
+        def at(t, di, dj):
+            return F.pad(t, (1, 1, 1, 1))[:, 1 + di : 1 + di + t.shape[1], 1 + dj : 1 + dj + t.shape[2]]
+        while True:
+            grown = visited.clone()
+            for k, steps in _ALONG.items():
+                src = (visited & (direction == k)).double()
+                for di, dj in steps:
+                    grown |= candidate & (at(src, -di, -dj) > 0)
+            if torch.equal(grown, visited):
+                return visited
+            visited = grown
+
+    gen = torch.Generator().manual_seed(5)
+    for density in (0.3, 0.6, 0.9):
+        value = torch.rand(6, 40, 50, generator=gen)
+        candidate = torch.rand(6, 40, 50, generator=gen) < density
+        strong = candidate & (value > 0.97)
+        direction = torch.randint(0, 4, (6, 40, 50), generator=gen)
+        got = _hysteresis(candidate, strong, direction)
+        assert torch.equal(got, dilation(candidate, strong, direction))
+        assert int(got.sum()) > int(strong.sum())  # it did grow
+
+
+def test_sobel_of_levels_equals_kornia_bit_for_bit():
+    import kornia
+    from ruig.metrics.uiqm import sobel_levels
+
+    q = torch.randint(0, 256, (2, 3, 37, 53), generator=torch.Generator().manual_seed(9)).double()
+    ref = kornia.filters.spatial_gradient(q, mode="sobel", order=1, normalized=False)
+    gx, gy = sobel_levels(q)
+    assert torch.equal(gx, ref[:, :, 0]) and torch.equal(gy, ref[:, :, 1])

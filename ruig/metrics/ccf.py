@@ -63,9 +63,16 @@ def _correlate_1d(x: torch.Tensor, taps, anchor: int, dim: int) -> torch.Tensor:
     pad = (anchor, n - 1 - anchor)
     xp = F.pad(x.unsqueeze(1), (*pad, 0, 0) if dim == -1 else (0, 0, *pad), mode="replicate").squeeze(1)
     size = x.shape[dim]
-    out = torch.zeros_like(x)
-    for k, t in enumerate(taps):
-        out = out + t * xp.narrow(dim, k, size)
+    return _ordered_sum(((t, xp.narrow(dim, k, size)) for k, t in enumerate(taps)), x)
+
+
+def _ordered_sum(terms, like: torch.Tensor) -> torch.Tensor:
+    """``((0 + t0 x0) + t1 x1) + ...`` in the given order, each product rounded before it is
+    added (what ``out = out + t * x`` computes), in place: half the allocations and passes.
+    The order is part of the spec where ties are compared (Canny) or signs taken (MSCN)."""
+    out, tmp = torch.zeros_like(like), torch.empty_like(like)
+    for t, x in terms:
+        out.add_(torch.mul(x, t, out=tmp))
     return out
 
 
@@ -88,38 +95,51 @@ def octave_canny_edges(block: torch.Tensor) -> torch.Tensor:
         delta = phi - d
         delta = torch.where(delta > math.pi / 2, delta - math.pi, delta)
         dists.append(delta.abs())
-    dists = torch.stack(dists)
-    direction = torch.zeros_like(phi, dtype=torch.long)
-    best = dists[0]
-    for k in range(1, 4):
-        better = dists[k] < best
-        direction = torch.where(better, k, direction)
-        best = torch.where(better, dists[k], best)
+    direction = torch.stack(dists).argmin(0)  # the first of equal minima, as the loop over d takes it
 
-    def at(t, di, dj):  # value of the neighbour at (i + di, j + dj); outside -> 0
-        return F.pad(t, (1, 1, 1, 1))[:, 1 + di : 1 + di + t.shape[1], 1 + dj : 1 + dj + t.shape[2]]
+    esp = F.pad(es, (1, 1, 1, 1))  # neighbours outside the plane read 0
+    h, w = es.shape[-2:]
+
+    def at(di, dj):  # the neighbour at (i + di, j + dj)
+        return esp[:, 1 + di : 1 + di + h, 1 + dj : 1 + dj + w]
 
     across = {0: ((0, 1), (0, -1)), 1: ((-1, 1), (1, -1)), 2: ((-1, 0), (1, 0)), 3: ((-1, -1), (1, 1))}
     kept = torch.zeros_like(es, dtype=torch.bool)
     for k, (a, b) in across.items():
-        kept |= (direction == k) & (es > at(es, *a)) & (es > at(es, *b))
-    interior = torch.zeros_like(kept)
-    interior[:, 1:-1, 1:-1] = True
-    kept &= interior
-    value = torch.where(kept, es, torch.zeros_like(es))
-    candidate = value > low
-    visited = value > high
-    along = {0: ((1, 0), (-1, 0)), 1: ((-1, -1), (1, 1)), 2: ((0, 1), (0, -1)), 3: ((-1, 1), (1, -1))}
-    while True:
-        grown = visited.clone()
-        for k, steps in along.items():
-            src = (visited & (direction == k)).to(es.dtype)
-            for di, dj in steps:
-                # a visited pixel at p marks p + (di, dj): read the source at (i - di, j - dj)
-                grown |= candidate & (at(src, -di, -dj) > 0)
-        if torch.equal(grown, visited):
-            return visited
-        visited = grown
+        kept |= (direction == k) & (es > at(*a)) & (es > at(*b))
+    kept[:, 0, :] = kept[:, -1, :] = kept[:, :, 0] = kept[:, :, -1] = False  # interior only
+    return _hysteresis(kept & (es > low), kept & (es > high), direction)
+
+
+#: Octave's hysteresis steps: a kept pixel of direction k marks its two neighbours along it.
+_ALONG = {0: ((1, 0), (-1, 0)), 1: ((-1, -1), (1, 1)), 2: ((0, 1), (0, -1)), 3: ((-1, 1), (1, -1))}
+
+
+def _hysteresis(candidate: torch.Tensor, strong: torch.Tensor, direction: torch.Tensor) -> torch.Tensor:
+    """Pixels reachable from ``strong`` through ``candidate`` pixels, each step going from a
+    reached pixel to one of its two neighbours along its direction, within each plane.
+
+    A breadth-first search over the frontier only (gathers of the newly reached pixels),
+    instead of dilating whole planes until nothing changes: the same closure, with work
+    proportional to the edges instead of (path length x image size).
+    """
+    n, h, w = candidate.shape
+    wp = w + 2
+
+    def padded(t):  # a one-pixel False/0 frame around each plane keeps steps inside it
+        out = torch.zeros((n, h + 2, wp), dtype=t.dtype, device=t.device)
+        out[:, 1:-1, 1:-1] = t
+        return out.flatten()
+
+    cand, reached, dirs = padded(candidate), padded(strong), padded(direction)
+    steps = torch.tensor([[di * wp + dj for di, dj in _ALONG[k]] for k in range(4)], device=dirs.device)
+    frontier = reached.nonzero().squeeze(1)
+    while frontier.numel():
+        nxt = (frontier[:, None] + steps[dirs[frontier]]).flatten()
+        nxt = nxt[cand[nxt] & ~reached[nxt]].unique()
+        reached[nxt] = True
+        frontier = nxt
+    return reached.reshape(n, h + 2, wp)[:, 1:-1, 1:-1]
 
 
 def contrast_index(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -168,17 +188,47 @@ def _gauss7() -> tuple[tuple[float, ...], ...]:
     return tuple(tuple(v / total for v in row) for row in f)
 
 
-def _mscn_filter(x: torch.Tensor) -> torch.Tensor:
-    """7x7 correlation, replicate borders, as an explicit multiply-add chain in the reference's
-    order (SPEC A.4): whether a flat patch's residues are >= 0 or <= 0 depends on it."""
+#: Where |x - local mean| is below this, the residue is a rounding residue (8-bit levels
+#: differ by at least 1, the smallest window weight is 1e-3): its sign needs the chain.
+_TIE = 1e-9
+
+
+def _local_mean_and_square(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """FADE's 7x7 local means of ``x`` and ``x * x`` (B, H, W) each, replicate borders, with
+    the values of the reference's explicit multiply-add chain (SPEC A.4: column 6 to 0,
+    row 6 to 0 within each, every product rounded before it is added).
+
+    Everywhere the separable form (7 + 7 fused multiply-adds) gives the mean to ~1e-14;
+    only where the pixel equals its local mean up to rounding (flat or evenly sloped
+    neighbourhoods, whose MSCN sign and variance residue the spec fixes by the summation
+    order) are both sums redone as the exact 49-term chain, on those pixels alone.
+    """
     w = _gauss7()
-    h, wd = x.shape[-2:]
-    xp = F.pad(x.unsqueeze(1), (3, 3, 3, 3), mode="replicate").squeeze(1)
-    out = torch.zeros_like(x)
-    for c in range(6, -1, -1):
-        for r in range(6, -1, -1):
-            out = out + w[r][c] * xp[:, r : r + h, c : c + wd]
-    return out
+    u = [sum(row) for row in w]  # w = u u^T up to rounding: the window is a normalised outer product
+    b, h, wd = x.shape
+    both = torch.stack([x, x * x], 1)  # (B, 2, H, W)
+    xp = F.pad(both, (3, 3, 3, 3), mode="replicate")
+    rows = torch.zeros((b, 2, h + 6, wd), dtype=x.dtype, device=x.device)
+    for c in range(7):
+        rows.add_(xp[..., c : c + wd], alpha=u[c])
+    sums = torch.zeros((b, 2, h, wd), dtype=x.dtype, device=x.device)
+    for r in range(7):
+        sums.add_(rows[..., r : r + h, :], alpha=u[r])
+    tie = ((x - sums[:, 0]).abs() < _TIE).flatten()
+    if bool(tie.any()):
+        k = tie.nonzero().squeeze(1)
+        img, pix = k // (h * wd), k % (h * wd)
+        base = img * ((h + 6) * (wd + 6)) + (pix // wd) * (wd + 6) + pix % wd  # window corner in xp
+        flat = xp.transpose(0, 1).reshape(2, -1)
+        exact = torch.zeros((2, k.numel()), dtype=x.dtype, device=x.device)
+        tmp = torch.empty_like(exact)
+        for c in range(6, -1, -1):
+            for r in range(6, -1, -1):
+                exact.add_(torch.mul(flat.index_select(1, base + (r * (wd + 6) + c)), w[r][c], out=tmp))
+        sums = sums.permute(1, 0, 2, 3).reshape(2, -1)
+        sums[:, k] = exact
+        sums = sums.reshape(2, b, h, wd).permute(1, 0, 2, 3)
+    return sums[:, 0], sums[:, 1]
 
 
 @lru_cache(maxsize=None)
@@ -203,12 +253,13 @@ def _copy_pad_filter(x: torch.Tensor, dim: int) -> torch.Tensor:
     head, tail = x.narrow(dim, 0, 10), x.narrow(dim, n - 10, 10)
     xp = torch.cat([head, x, tail], dim)
     out = torch.zeros_like(x)
-    for o, t in zip(range(-9, 11), ce_taps()):
-        out = out + t * xp.narrow(dim, 10 + o, n)
+    for o, t in zip(range(-9, 11), ce_taps()):  # fused multiply-adds: within 1e-14 of the chain
+        out.add_(xp.narrow(dim, 10 + o, n), alpha=t)
     return out
 
 
-def _contrast_energy(plane: torch.Tensor, tau: float) -> torch.Tensor:
+def _contrast_energy(plane: torch.Tensor, tau) -> torch.Tensor:
+    """CE.m on planes (..., H, W), ``tau`` a float or broadcastable tensor."""
     z = torch.sqrt(_copy_pad_filter(plane, -1) ** 2 + _copy_pad_filter(plane, -2) ** 2)
     zmax = z.amax(dim=(-2, -1), keepdim=True)
     rn = z * zmax / (z + 0.1 * zmax).clamp_min(1e-300)
@@ -226,6 +277,14 @@ def _var1_masked(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return torch.where(n == 0, torch.full_like(var, float("nan")), var)
 
 
+@lru_cache(maxsize=None)
+def _plogp_of_counts(device) -> torch.Tensor:
+    """``p log2 p`` with p = count / 64 for the 65 possible counts of an 8x8 patch (0 for 0):
+    a gather per histogram bin instead of a logarithm."""
+    prob = torch.arange(65, dtype=torch.float64) / 64
+    return torch.where(prob > 0, prob * torch.log2(prob.clamp_min(1e-300)), torch.zeros_like(prob)).to(device)
+
+
 def fade(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """FADE fog density ``D = Df / (Dff + 1)`` (SPEC 3.4) and a (B,) undefined mask."""
     b = q.shape[0]
@@ -239,23 +298,23 @@ def fade(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     mx, mn = torch.maximum(torch.maximum(r, g), bl), torch.minimum(torch.minimum(r, g), bl)
     sat = torch.where(mx > 0, (mx - mn) / torch.where(mx > 0, mx, torch.ones_like(mx)), torch.zeros_like(mx))
     rg, by = r - g, 0.5 * (r + g) - bl
-    mu = _mscn_filter(ig)
-    sigma = torch.sqrt((_mscn_filter(ig * ig) - mu * mu).abs())
+    mu, mean_square = _local_mean_and_square(ig)
+    sigma = torch.sqrt((mean_square - mu * mu).abs())
     mscn = (ig - mu) / (sigma + 1)
     cv = sigma / mu  # 0/0 -> NaN where the neighbourhood is black
     pair = mscn * torch.roll(mscn, shifts=1, dims=-2)  # row i-1, circular over the image
-    ce_gray = _contrast_energy(0.299 * r + 0.587 * g + 0.114 * bl, CE_TAU["gray"])
-    ce_by = _contrast_energy(0.5 * r + 0.5 * g - bl, CE_TAU["by"])
-    ce_rg = _contrast_energy(r - g, CE_TAU["rg"])
+    opponent = torch.stack([0.299 * r + 0.587 * g + 0.114 * bl, 0.5 * r + 0.5 * g - bl, r - g], 1)
+    tau = torch.tensor([CE_TAU["gray"], CE_TAU["by"], CE_TAU["rg"]], dtype=q.dtype, device=q.device)
+    ce_gray, ce_by, ce_rg = _contrast_energy(opponent, tau.reshape(1, 3, 1, 1)).unbind(1)
 
     def patches(x):
         return blocks_crop(x, 8).flatten(1, 2)  # (B, P, 64)
 
     pp = patches(pair)
     igp = patches(ig).long()
-    hist = torch.zeros(*igp.shape[:2], 256, dtype=q.dtype, device=q.device).scatter_add_(-1, igp, torch.ones_like(igp, dtype=q.dtype))
-    prob = hist / 64
-    entropy = -torch.where(prob > 0, prob * torch.log2(prob.clamp_min(1e-300)), torch.zeros_like(prob)).sum(-1)
+    hist = torch.zeros(*igp.shape[:2], 256, dtype=torch.int32, device=q.device)
+    hist.scatter_add_(-1, igp, torch.ones_like(igp, dtype=torch.int32))
+    entropy = -_plogp_of_counts(q.device).index_select(0, hist.flatten()).reshape(hist.shape).sum(-1)
     rgp, byp = patches(rg), patches(by)
     feats = torch.stack([
         patches(mscn).var(-1, correction=1),

@@ -50,3 +50,18 @@ def sorted_quantile_pair(values: torch.Tensor, low: float = 0.01, high: float = 
     n = values.shape[-1]
     s = values.sort(dim=-1).values
     return s[..., int(math.floor(low * n))], s[..., int(math.ceil(high * n)) - 1]
+
+
+def level_quantile_pair(levels: torch.Tensor, low: float = 0.01, high: float = 0.99) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`sorted_quantile_pair` of (B, N) integer levels 0..255, from a histogram: the
+    same order statistics without sorting (O(N))."""
+    import math
+
+    b, n = levels.shape
+    counts = torch.zeros(b, 256, dtype=torch.int64, device=levels.device)
+    counts.scatter_add_(1, levels.long(), torch.ones_like(levels, dtype=torch.int64))
+    below = torch.cumsum(counts, 1)  # number of values <= level
+    ranks = torch.tensor([[int(math.floor(low * n)), int(math.ceil(high * n)) - 1]], device=levels.device)
+    at = torch.searchsorted(below, ranks.expand(b, 2).contiguous(), right=True)  # first level with more values
+    at = at.to(levels.dtype)
+    return at[:, 0], at[:, 1]

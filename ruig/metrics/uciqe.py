@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import torch
 
-from ruig.metrics.common import check_convention, to_8bit_levels, sorted_quantile_pair
+from ruig.metrics.common import check_convention, level_quantile_pair, sorted_quantile_pair, to_8bit_levels
 
 UCIQE_CONVENTIONS = ("matlab", "paper")
 SRGB_TO_XYZ = ((0.4124, 0.3576, 0.1805), (0.2126, 0.7152, 0.0722), (0.0193, 0.1192, 0.9505))
@@ -24,8 +24,10 @@ EPS = 2.0**-52
 
 
 def _linear(q: torch.Tensor) -> torch.Tensor:
-    v = q / 255.0
-    return torch.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+    """sRGB decode of 8-bit levels, through a table of the 256 values (no per-pixel pow)."""
+    v = torch.arange(256, dtype=torch.float64, device=q.device) / 255.0
+    table = torch.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4).to(q.dtype)
+    return table.index_select(0, q.flatten().long()).reshape(q.shape)
 
 
 def srgb_to_xyz_d50_matrix(dtype=torch.float64) -> torch.Tensor:
@@ -65,7 +67,7 @@ def uciqe(x: torch.Tensor, convention: str = "matlab", components: bool = False)
         mu_s = (chroma / torch.sqrt(chroma**2 + lp**2)).mean(-1)
         mu_c = chroma.mean(-1, keepdim=True)
         sigma_c = torch.sqrt((1 - (mu_c / chroma) ** 2).abs().mean(-1))  # as UCIQE.m computes it
-        lo, hi = sorted_quantile_pair(L8)
+        lo, hi = level_quantile_pair(L8)
         con_l = torch.where(lo == hi, torch.ones_like(lo), (hi - lo) / 255)
     else:
         xyz = torch.einsum("ck,bkhw->bchw", torch.tensor(SRGB_TO_XYZ, dtype=q.dtype, device=q.device), lin)

@@ -65,9 +65,24 @@ def uicm(q: torch.Tensor, off_by_one: bool) -> torch.Tensor:
     return -0.0268 * torch.sqrt(mu_rg**2 + mu_yb**2) + 0.1586 * torch.sqrt(var_rg + var_yb)
 
 
+def sobel_levels(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """kornia's unnormalised Sobel (``spatial_gradient``, replicate border) of 8-bit levels,
+    (B, C, H, W) -> (gx, gy), as separable differences of shifted views.
+
+    On integer levels every sum is exact, so this equals kornia's output bit for bit (the
+    tests check it); it is written out because kornia's 1-channel convolution runs at
+    about 0.2 s per 1280x720 image here in float32 (oneDNN) or float64, the differences
+    at 10 ms.
+    """
+    xp = F.pad(q, (1, 1, 1, 1), mode="replicate")
+    d = xp[..., :, 2:] - xp[..., :, :-2]  # (H + 2, W): horizontal differences
+    s = xp[..., :, :-2] + 2 * xp[..., :, 1:-1] + xp[..., :, 2:]  # horizontal [1, 2, 1]
+    return d[..., :-2, :] + 2 * d[..., 1:-1, :] + d[..., 2:, :], s[..., 2:, :] - s[..., :-2, :]
+
+
 def _sobel_magnitude(q: torch.Tensor) -> torch.Tensor:
-    grad = kornia.filters.spatial_gradient(q, mode="sobel", order=1, normalized=False)  # (B, 3, 2, H, W)
-    return torch.sqrt(grad[:, :, 0] ** 2 + grad[:, :, 1] ** 2)
+    gx, gy = sobel_levels(q)
+    return torch.sqrt(gx**2 + gy**2)
 
 
 def _eme(edge: torch.Tensor, block: int) -> torch.Tensor:
