@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import struct
+import zlib
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -34,21 +36,62 @@ def write_text_atomic(path: Path, text: str) -> None:
         tmp.write_text(text)
 
 
+#: Pillow rawmodes of 16-bit colour data, which Pillow itself decodes to 8 bits.
+_RGB16_RAWMODES = ("RGB;16B", "RGB;16L", "RGB;16N", "RGBA;16B", "RGBA;16L", "RGBA;16N", "RGBX;16B", "RGBX;16L")
+
+
+def _orient(arr: np.ndarray, orientation: int) -> np.ndarray:
+    """Apply an EXIF orientation (1-8) to an (H, W, C) array, as ImageOps.exif_transpose does."""
+    ops = {2: lambda a: a[:, ::-1], 3: lambda a: a[::-1, ::-1], 4: lambda a: a[::-1],
+           5: lambda a: a.transpose(1, 0, 2), 6: lambda a: np.rot90(a, -1), 7: lambda a: a.transpose(1, 0, 2)[::-1, ::-1],
+           8: lambda a: np.rot90(a, 1)}
+    return np.ascontiguousarray(ops[orientation](arr)) if orientation in ops else arr
+
+
+def _read_rgb16(path: Path, im: Image.Image) -> np.ndarray:
+    """16-bit colour data Pillow cannot hold: TIFF through tifffile, PNG through OpenCV.
+    Returns (H, W, 3) uint16 in the file's orientation."""
+    if im.format == "TIFF":
+        import tifffile
+
+        arr = tifffile.imread(path)
+    else:
+        try:
+            import cv2
+        except ImportError:
+            raise InputFileError(path, "16-bit colour PNG needs OpenCV to be read at full precision "
+                                       "(pip install 'ruig[io16]'), or convert it to 16-bit TIFF") from None
+        arr = cv2.imread(str(path), cv2.IMREAD_UNCHANGED | cv2.IMREAD_IGNORE_ORIENTATION)
+        if arr is None:
+            raise InputFileError(path, "not a readable 16-bit PNG")
+        arr = arr[..., 2::-1] if arr.ndim == 3 else arr  # BGR(A) -> RGB
+    if arr.ndim != 3 or arr.shape[-1] < 3 or arr.dtype != np.uint16:
+        raise InputFileError(path, f"unexpected 16-bit layout {arr.shape} {arr.dtype}")
+    return arr[..., :3]
+
+
 def read_photo(path: Path) -> tuple[np.ndarray, int]:
     """(H, W, 3) float32 sRGB in [0, 1] and the bit depth (8 or 16) of a photograph.
 
     EXIF orientation is applied; grey, RGBA (alpha dropped), palette and 16-bit images
-    are converted. Corrupt, truncated or non-image files raise :class:`InputFileError`.
+    are converted. 16-bit colour images keep their 16 bits (TIFF via tifffile, PNG via
+    OpenCV, where Pillow would keep only the high byte). Corrupt, truncated or non-image
+    files raise :class:`InputFileError`.
     """
     try:
         with Image.open(path) as im:
+            rawmode = im.tile[0].args[0] if im.tile and isinstance(im.tile[0].args, tuple) else (
+                im.tile[0].args if im.tile else None)
+            if rawmode in _RGB16_RAWMODES:
+                orientation = im.getexif().get(0x0112, 1)
+                im.load()  # the same corrupt-file check as the 8-bit path
+                arr = _read_rgb16(Path(path), im)
+                return _orient(arr, orientation).astype(np.float32) / 65535.0, 16
             im.load()
             im = ImageOps.exif_transpose(im)
             if im.mode in ("I;16", "I;16B", "I;16L", "I"):
                 arr = np.asarray(im, dtype=np.float32) / 65535.0
                 return np.repeat(arr[..., None], 3, axis=2), 16
-            if im.mode in ("RGB;16", "RGBA;16") or (im.mode == "RGB" and im.info.get("bits") == 16):
-                return np.asarray(im, dtype=np.float32)[..., :3] / 65535.0, 16
             return np.asarray(im.convert("RGB"), dtype=np.float32) / 255.0, 8
     except FileNotFoundError:
         raise InputFileError(path, "no such file") from None
@@ -56,13 +99,46 @@ def read_photo(path: Path) -> tuple[np.ndarray, int]:
         raise InputFileError(path, f"not a readable image ({err.__class__.__name__}: {err})") from None
 
 
-def write_photo(path: Path, rgb: np.ndarray) -> None:
-    """Write (H, W, 3) float in [0, 1] as 8 bits atomically (temporary name, then rename).
+#: Suffixes written with 16 bits per channel when the input had 16.
+SIXTEEN_BIT_SUFFIXES = (".png", ".tif", ".tiff")
 
-    16-bit inputs are restored at full precision but written with 8 bits (Pillow writes no
-    16-bit RGB PNG).
-    """
+
+def write_photo(path: Path, rgb: np.ndarray, bits: int = 8) -> None:
+    """Write (H, W, 3) float in [0, 1] atomically (temporary name, then rename), with 8 bits
+    or, for ``bits=16`` and a PNG or TIFF name, 16 bits per channel."""
+    path = Path(path)
+    if bits == 16 and path.suffix.lower() in SIXTEEN_BIT_SUFFIXES:
+        levels = (np.clip(rgb, 0, 1) * 65535 + 0.5).astype(np.uint16)
+        with atomic_output(path) as tmp:
+            if path.suffix.lower() == ".png":
+                tmp.write_bytes(png16_bytes(levels))
+            else:
+                import tifffile
+
+                tifffile.imwrite(tmp, levels, photometric="rgb", compression="zlib")
+        return
     write_image(path, (np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8))
+
+
+def png16_bytes(levels: np.ndarray) -> bytes:
+    """A 16-bit RGB PNG of (H, W, 3) uint16 levels.
+
+    Written here because Pillow writes no 16-bit colour PNG: rows with PNG's "Up" filter
+    (the difference to the row above, which compresses photographs well and is one numpy
+    subtraction), zlib-compressed, in the chunks the PNG specification requires.
+    """
+    h, w, _ = levels.shape
+    data = np.ascontiguousarray(levels, dtype=">u2").view(np.uint8).reshape(h, w * 6)
+    up = data.copy()
+    up[1:] -= data[:-1]  # uint8 arithmetic wraps modulo 256, as the filter is defined
+    rows = np.concatenate([np.full((h, 1), 2, np.uint8), up], axis=1)  # filter type 2 = Up
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body) & 0xFFFFFFFF)
+
+    header = struct.pack(">IIBBBBB", w, h, 16, 2, 0, 0, 0)  # 16 bits, truecolour, no interlace
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(rows.tobytes(), 6))
+            + chunk(b"IEND", b""))
 
 
 def write_image(path: Path, array: np.ndarray) -> None:

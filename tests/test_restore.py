@@ -114,3 +114,56 @@ def test_read_photo_16bit_precision(tmp_path):
     assert bits == 16 and rgb[0, 0, 0] == pytest.approx(1000 / 65535)
     with pytest.raises(InputFileError, match="no such file"):
         read_photo(tmp_path / "nothing.png")
+
+
+def _rgb16(h=6, w=7):
+    levels = np.arange(h * w * 3, dtype=np.uint32).reshape(h, w, 3) * 1499 % 65536
+    return levels.astype(np.uint16)  # neighbouring values differ in the low byte
+
+
+def test_16bit_colour_png_and_tiff_keep_16_bits(tmp_path):
+    import cv2
+    import tifffile
+
+    from ruig.io import write_photo
+
+    levels = _rgb16()
+    cv2.imwrite(str(tmp_path / "a.png"), levels[..., ::-1])  # another writer's 16-bit PNG (BGR order)
+    tifffile.imwrite(tmp_path / "a.tif", levels, photometric="rgb")
+    for name in ("a.png", "a.tif"):
+        rgb, bits = read_photo(tmp_path / name)
+        assert bits == 16 and rgb.shape == (6, 7, 3), name
+        np.testing.assert_array_equal(np.round(rgb * 65535).astype(np.uint16), levels)
+    for name in ("b.png", "b.tif"):  # and what we write reads back exactly, by us and by OpenCV
+        write_photo(tmp_path / name, levels / 65535.0, bits=16)
+        np.testing.assert_array_equal(np.round(read_photo(tmp_path / name)[0] * 65535).astype(np.uint16), levels)
+        np.testing.assert_array_equal(cv2.imread(str(tmp_path / name), cv2.IMREAD_UNCHANGED)[..., ::-1], levels)
+    write_photo(tmp_path / "c.jpg", levels / 65535.0, bits=16)  # JPEG holds 8 bits
+    assert read_photo(tmp_path / "c.jpg")[1] == 8
+
+
+def test_16bit_orientation_matches_pillow_for_every_exif_value():
+    from ruig.io import _orient
+
+    base = np.arange(4 * 6 * 3, dtype=np.uint8).reshape(4, 6, 3)
+    ops = {2: Image.Transpose.FLIP_LEFT_RIGHT, 3: Image.Transpose.ROTATE_180, 4: Image.Transpose.FLIP_TOP_BOTTOM,
+           5: Image.Transpose.TRANSPOSE, 6: Image.Transpose.ROTATE_270, 7: Image.Transpose.TRANSVERSE,
+           8: Image.Transpose.ROTATE_90}
+    for orientation, op in ops.items():
+        np.testing.assert_array_equal(_orient(base, orientation), np.asarray(Image.fromarray(base).transpose(op)))
+    np.testing.assert_array_equal(_orient(base, 1), base)
+
+
+def test_restore_writes_16bit_output_for_16bit_input(tmp_path, smoke_ckpt):
+    import cv2
+
+    src, out = tmp_path / "in", tmp_path / "out"
+    src.mkdir()
+    cv2.imwrite(str(src / "deep.png"), _rgb16(40, 52)[..., ::-1])
+    Image.fromarray(np.full((40, 52, 3), 90, np.uint8)).save(src / "plain.png")
+    res = run(f"ckpt_path={smoke_ckpt}", f"input={src}", f"output={out}")
+    assert res.returncode == 0, res.stderr
+    deep = cv2.imread(str(out / "deep.png"), cv2.IMREAD_UNCHANGED)
+    assert deep.dtype == np.uint16 and deep.shape == (40, 52, 3)
+    assert len(np.unique(deep % 256)) > 16  # the low byte carries information, not a copy of the high byte
+    assert np.asarray(Image.open(out / "plain.png")).dtype == np.uint8

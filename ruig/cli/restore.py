@@ -86,7 +86,7 @@ def run(cfg: RestoreConfig) -> int:
                 kept += 1
                 continue
             try:
-                rgb, _ = read_photo(src)
+                rgb, bits = read_photo(src)
             except RUIGError as err:
                 failed.append(str(err))
                 progress.console.print(f"[red]skipped[/red] {err}")
@@ -94,7 +94,7 @@ def run(cfg: RestoreConfig) -> int:
             image = torch.from_numpy(rgb).permute(2, 0, 1)
             out = restore_tensor(model, image, tile=cfg.tile, overlap=cfg.overlap, tiles_per_batch=cfg.tiles_per_batch,
                                  train_mode=cfg.train_mode)
-            write_photo(dst, out.permute(1, 2, 0).numpy())
+            write_photo(dst, out.permute(1, 2, 0).numpy(), bits=bits)
             done += 1
     print(f"restored {done}, kept {kept} existing, failed {len(failed)} of {len(pairs)} -> {cfg.output}")
     exit_if_failed("ruig-restore", failed, "file(s)")
