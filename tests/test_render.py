@@ -273,3 +273,11 @@ def test_standard_normal_windows_are_seeded_and_normal():
     big = standard_normal(NOISE_BANK_SIZE, 5)  # beyond the bank: a seeded generator
     assert big.shape == (NOISE_BANK_SIZE,) and torch.equal(big[:10], standard_normal(NOISE_BANK_SIZE, 5)[:10])
     assert abs(float(big.std()) - 1) < 0.01
+
+
+def test_retain_freed_memory_applies_on_glibc():
+    import platform
+
+    from ruig.memory import retain_freed_memory
+
+    assert retain_freed_memory() is (platform.libc_ver()[0] == "glibc")

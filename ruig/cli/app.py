@@ -7,6 +7,7 @@ import sys
 from collections.abc import Callable
 
 from ruig.errors import RUIGError
+from ruig.memory import retain_freed_memory
 
 #: Hydra search path of the configs shipped inside the package (``conf/`` in the source tree).
 CONFIG_PATH = "pkg://ruig.conf"
@@ -18,6 +19,7 @@ def report_user_errors(prog: str) -> Callable:
     def wrap(task: Callable) -> Callable:
         @functools.wraps(task)
         def run(*args, **kwargs):
+            retain_freed_memory()
             try:
                 return task(*args, **kwargs)
             except RUIGError as err:

@@ -8,7 +8,6 @@ centre crop for an index in every epoch.
 
 from __future__ import annotations
 
-import ctypes
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -18,6 +17,7 @@ from torch.utils.data import Dataset
 
 from ruig.data.sampling import ParameterSampler, generator_for
 from ruig.data.sources import RGBD, scale_intrinsics
+from ruig.memory import retain_freed_memory
 from ruig.render.functional import RenderParams, Stages, depth_to_range, render
 
 
@@ -134,24 +134,6 @@ def render_batch(batch: dict, stages: Stages = Stages()) -> torch.Tensor:
     levels = (batch["clean"] * 255.0).round().to(torch.uint8)
     with torch.no_grad():
         return render(levels, batch["range_m"], RenderParams.collate(batch["params"]), stages)
-
-
-def retain_freed_memory() -> bool:
-    """Ask glibc's malloc to keep freed memory for reuse instead of handing it back to the
-    system after every large tensor (mallopt: no trimming, no mmap below 32 MiB).
-
-    A worker allocates and frees the same few large buffers per sample; with the defaults
-    every one of them is a fresh mmap whose pages fault in again, which measured up to 2x
-    slower rendering. A worker's memory stays at its peak. Returns False where malloc is
-    not glibc's (nothing changes).
-    """
-    try:
-        libc = ctypes.CDLL("libc.so.6")
-        m_trim_threshold, m_top_pad, m_mmap_threshold = -1, -2, -3
-        ok = libc.mallopt(m_mmap_threshold, 32 << 20) and libc.mallopt(m_trim_threshold, 1 << 30)
-        return bool(ok and libc.mallopt(m_top_pad, 64 << 20))
-    except (OSError, AttributeError):
-        return False
 
 
 def worker_init_fn(worker_id: int) -> None:
