@@ -153,15 +153,11 @@ def catmull_rom_weights(position: torch.Tensor, n_nodes: int) -> tuple[torch.Ten
     return idx, w
 
 
-def interp_depth(table: torch.Tensor, depth_m: torch.Tensor, depth_step_m: float) -> torch.Tensor:
-    """Blend the depth rows of ``table`` (n_depth, ...) at ``depth_m`` (B,) -> (B, ...).
-
-    Row ``i`` of every table holds depth ``(i - 1) * depth_step_m``.
-    """
-    idx, w = catmull_rom_weights(depth_m / depth_step_m + 1.0, table.shape[0])
-    rows = table[idx].to(depth_m.dtype)  # (B, 4, ...)
-    w = w.to(depth_m.dtype).reshape(w.shape + (1,) * (table.dim() - 1))
-    return (rows * w).sum(1)
+def _blend_rows(table: torch.Tensor, idx: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """Rows ``idx`` (B, 4) of a depth table (n_depth, ...) weighted by ``w`` (B, 4) and
+    summed -> (B, ...); row ``i`` of every table holds depth ``(i - 1) * depth_step_m``."""
+    rows = table[idx].to(w.dtype)  # (B, 4, ...)
+    return (rows * w.reshape(w.shape + (1,) * (table.dim() - 1))).sum(1)
 
 
 def interp_range(table: torch.Tensor, range_m: torch.Tensor, range_step_m) -> torch.Tensor:
@@ -221,17 +217,18 @@ def batch_optics(water: list[str], camera: list[str], depth_m: torch.Tensor, *,
     d64 = depth_m.detach().to("cpu", torch.float64)
     for i, lut in enumerate(luts):
         d = d64[i : i + 1]
-        t_vert = interp_depth(lut.log_t_vertical, d, lut.depth_step_m).exp()  # (1, 3)
-        b_inf = interp_depth(lut.log_b_inf, d, lut.depth_step_m).exp()
-        t = interp_depth(lut.t_ratio, d, lut.depth_step_m) * t_vert[..., None]
-        bs = interp_depth(lut.b_per_m, d, lut.depth_step_m) * b_inf[..., None]
+        idx, w = catmull_rom_weights(d / lut.depth_step_m + 1.0, lut.log_t_vertical.shape[0])  # once per sample
+        t_vert = _blend_rows(lut.log_t_vertical, idx, w).exp()  # (1, 3)
+        b_inf = _blend_rows(lut.log_b_inf, idx, w).exp()
+        t = _blend_rows(lut.t_ratio, idx, w) * t_vert[..., None]
+        bs = _blend_rows(lut.b_per_m, idx, w) * b_inf[..., None]
         binf_rows.append(b_inf)
         pad = n - lut.n_range
         t_rows.append(torch.nn.functional.pad(t, (0, pad), mode="replicate") if pad else t)
         b_rows.append(torch.nn.functional.pad(bs, (0, pad), mode="replicate") if pad else bs)
         if with_mallett:
             m_air.append(lut.m_ratio[1, :, :, 0][None].double())  # row 1 is d = 0, where t_vertical = 1
-            m = interp_depth(lut.m_ratio, d, lut.depth_step_m) * t_vert[..., None, None]
+            m = _blend_rows(lut.m_ratio, idx, w) * t_vert[..., None, None]
             m_rows.append(torch.nn.functional.pad(m.flatten(1, 2), (0, pad), mode="replicate").unflatten(1, (3, 3)) if pad else m)
     kw = dict(dtype=dtype, device=device)
     return Optics(
