@@ -228,7 +228,7 @@ def quantize_8bit(image: torch.Tensor) -> torch.Tensor:
 
 
 #: Cells of linear [0, 1] in the table that encodes and quantises in one gather.
-ENCODE_TABLE_SIZE = 1 << 16
+ENCODE_TABLE_SIZE = 1 << 17
 
 
 @lru_cache(maxsize=None)
@@ -245,8 +245,8 @@ def encode_quantize(linear: torch.Tensor) -> torch.Tensor:
     """Linear -> 8-bit sRGB levels / 255 through one table gather (no gradient).
 
     Equal to ``quantize_8bit(linear_to_srgb(x))`` except for values within half a table
-    cell (1.5e-5 in linear units) of a level boundary, which may land one level off
-    (below 0.1 % of the pixels of a natural image): 6x faster than encoding with pow.
+    cell (3.8e-6 in linear units) of a level boundary, which may land one level off
+    (about 0.1 % of the values of a rendered image): 6x faster than encoding with pow.
     """
     return _encode_scaled(linear * ENCODE_TABLE_SIZE)
 
