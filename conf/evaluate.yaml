@@ -24,6 +24,7 @@ real:
   eval_size: 256           # metrics and restoration at this square size (bicubic); null = native
   limit: null              # at most this many photographs
   methods: {}              # other methods' outputs: {name: folder}, files matched by stem
+  canny: octave            # Canny inside CCF's CONI: octave (validated) | matlab (SPEC 3.3.a)
 hydra:
   run:
     dir: .

@@ -27,12 +27,18 @@ from ruig.data.sampling import ParameterSampler, SamplerConfig
 from ruig.errors import InputFileError, RUIGError
 from ruig.io import PHOTO_SUFFIXES, atomic_output, read_photo, write_image, write_text_atomic
 from ruig.metrics import ccf, uciqe, uiqm
+from ruig.metrics.ccf import CANNY_VARIANTS
+from ruig.metrics.common import check_convention
 from ruig.optics import batch_optics
 from ruig.render import RenderParams, Stages
 
 SYNTHETIC_STAGES = Stages(exposure=False, white_balance=False, noise=False, quantize=True)
-NR_METRICS = {"UCIQE[matlab]": lambda x: uciqe(x, "matlab"), "UIQM[paper]": lambda x: uiqm(x, "paper"),
-              "CCF[matlab]": lambda x: ccf(x, "matlab", nan_policy="nan")}
+def nr_metrics(canny: str = "octave") -> dict:
+    """The no-reference metrics of the real benchmark, named with their conventions."""
+    check_convention("ccf canny", canny, CANNY_VARIANTS)
+    ccf_name = "CCF[matlab]" if canny == "octave" else "CCF[matlab, MATLAB Canny]"
+    return {"UCIQE[matlab]": lambda x: uciqe(x, "matlab"), "UIQM[paper]": lambda x: uiqm(x, "paper"),
+            ccf_name: lambda x: ccf(x, "matlab", canny=canny, nan_policy="nan")}
 
 
 def _restorers(model, baselines):
@@ -126,6 +132,7 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
     if not files:
         raise InputFileError(root, "no photographs found")
     methods = _restorers(model, baselines)
+    metrics = nr_metrics(cfg.get("canny", "octave"))
     extra = {name: Path(d) for name, d in (cfg["methods"] or {}).items()}
     rows, failed = [], []
     for f in files:
@@ -145,7 +152,7 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
         reference = _resize(torch.from_numpy(read_photo(ref_path)[0]).permute(2, 0, 1), cfg["eval_size"]) if ref_path else None
         row = {"file": f.name, "methods": {}}
         for m, o in outputs.items():
-            values = {k: float(fn(o[None])[0]) for k, fn in NR_METRICS.items()}
+            values = {k: float(fn(o[None])[0]) for k, fn in metrics.items()}
             if reference is not None and reference.shape == o.shape:
                 values["PSNR"] = float(peak_signal_noise_ratio(o[None], reference[None], data_range=1.0))
                 values["SSIM"] = float(structural_similarity_index_measure(o[None], reference[None], data_range=1.0))
@@ -157,7 +164,7 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
         means[m] = {k: float(np.nanmean([r["methods"][m][k] for r in rows if m in r["methods"] and k in r["methods"][m]]))
                     for k in sorted(keys)}
     return {"resolution": "native" if cfg["eval_size"] is None else f"{cfg['eval_size']}x{cfg['eval_size']} (bicubic)",
-            "images": rows, "mean": means, "failed": failed}
+            "canny": cfg.get("canny", "octave"), "images": rows, "mean": means, "failed": failed}
 
 
 def write_report(results: dict, out_dir: Path) -> None:
@@ -176,7 +183,9 @@ def write_report(results: dict, out_dir: Path) -> None:
     if real:
         metric_names = sorted({k for m in real["mean"].values() for k in m})
         lines += [f"## Real photographs (means over {len(real['images'])} images, evaluated at {real['resolution']})", "",
-                  "Conventions: UCIQE `matlab`, UIQM `paper`, CCF `matlab` (Octave Canny); see shared/metrics/SPEC.md.", "",
+                  f"Conventions: UCIQE `matlab`, UIQM `paper`, CCF `matlab` "
+                  f"({ {'octave': 'Octave', 'matlab': 'MATLAB'}[real.get('canny', 'octave')]} Canny); "
+                  "see shared/metrics/SPEC.md.", "",
                   "| method | " + " | ".join(metric_names) + " |", "|---|" + "---|" * len(metric_names)]
         for m, vals in real["mean"].items():
             lines.append(f"| {m} | " + " | ".join(f"{vals[k]:.4f}" if k in vals and not math.isnan(vals[k]) else "-"
@@ -194,6 +203,7 @@ def evaluate(cfg: dict) -> dict:
     from ruig.lit.checkpoint import load_restorer
     from ruig.optics.report import parse_water_types
 
+    nr_metrics(cfg["real"].get("canny", "octave"))  # a bad variant fails before any work
     torch.manual_seed(cfg["seed"])
     model = load_restorer(cfg["ckpt_path"]) if cfg["ckpt_path"] else None
     out_dir = Path(cfg["output_dir"])

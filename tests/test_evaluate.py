@@ -33,3 +33,18 @@ def test_evaluate_bad_input(tmp_path):
     res = subprocess.run([EXE, "synthetic.enabled=false", f"real.input={tmp_path / 'nope'}", f"output_dir={tmp_path}"],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "real.input must be a folder" in res.stderr.strip().splitlines()[-1]
+
+
+def test_evaluate_real_with_matlab_canny_and_a_bad_variant(tmp_path, shared_dir):
+    base = [EXE, "synthetic.enabled=false", f"real.input={shared_dir / 'data' / 'real_underwater'}", "real.limit=1",
+            "real.eval_size=128", "baselines=[]"]
+    res = subprocess.run([*base, "real.canny=matlab", f"output_dir={tmp_path / 'm'}"], capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    real = json.loads((tmp_path / "m" / "results.json").read_text())["real"]
+    assert real["canny"] == "matlab" and "CCF[matlab, MATLAB Canny]" in real["mean"]["input"]
+    assert "(MATLAB Canny)" in (tmp_path / "m" / "report.md").read_text()
+    bad = subprocess.run([*base, "real.canny=sobel", f"output_dir={tmp_path / 'x'}"], capture_output=True, text=True,
+                         timeout=120)
+    assert bad.returncode == 2 and "sobel" in bad.stderr.strip().splitlines()[-1]
+    assert not (tmp_path / "x").exists()  # failed before writing anything

@@ -192,3 +192,41 @@ def test_sobel_of_levels_equals_kornia_bit_for_bit():
     ref = kornia.filters.spatial_gradient(q, mode="sobel", order=1, normalized=False)
     gx, gy = sobel_levels(q)
     assert torch.equal(gx, ref[:, :, 0]) and torch.equal(gy, ref[:, :, 1])
+
+
+def test_matlab_canny_taps_are_the_specs():
+    from ruig.metrics.ccf import matlab_canny_taps
+
+    g, d = matlab_canny_taps()
+    spec_g = [3.48134e-05, 5.44573e-04, 5.16676e-03, 2.97327e-02, 1.03777e-01, 2.19696e-01, 2.82096e-01]
+    spec_d = [2.02998e-03, 1.02183e-02, 5.81167e-02, 1.96344e-01, 3.78239e-01, 3.55052e-01, 0.0]
+    np.testing.assert_allclose(g[:7], spec_g, rtol=2e-5)
+    np.testing.assert_allclose(g[6:], spec_g[::-1], rtol=2e-5)
+    np.testing.assert_allclose(d[:7], spec_d, rtol=2e-5, atol=1e-12)
+    np.testing.assert_allclose(d[6:], [-v for v in spec_d[::-1]], rtol=2e-5, atol=1e-12)
+
+
+def test_matlab_canny_finds_a_step_and_respects_the_spec_bounds():
+    from ruig.metrics.ccf import matlab_canny_edges
+
+    step = torch.zeros(1, 64, 64, dtype=torch.float64)
+    step[:, :, 32:] = 200.0
+    edges = matlab_canny_edges(step)[0]
+    cols = edges.any(0).nonzero().flatten().tolist()
+    assert cols and set(cols) <= {31, 32} and int(edges.sum()) >= 60  # one line along the step, interior rows
+    assert not matlab_canny_edges(torch.full((2, 64, 64), 9.0, dtype=torch.float64)).any()  # constant: none
+    blocks = torch.randint(0, 256, (3, 64, 64), generator=torch.Generator().manual_seed(4)).double()
+    blocks = torch.nn.functional.avg_pool2d(blocks[:, None], 5, 1, 2)[:, 0]
+    edges = matlab_canny_edges(blocks)
+    assert edges.any() and not edges[:, 0].any() and not edges[:, :, -1].any()
+
+
+def test_ccf_with_matlab_canny_equals_octave_where_every_block_qualifies(references):
+    from ruig.metrics.ccf import contrast_index
+
+    for name, x, ref in references[::3]:  # SPEC 3.3: every block of these images qualifies under both
+        q = x.double()
+        coni, undefined = contrast_index(q, canny="matlab")
+        assert not bool(undefined) and float(coni) == pytest.approx(ref["zhenglab_matlab_CCF"]["contrast"], rel=1e-6), name
+    with pytest.raises(UnknownNameError):
+        ccf(references[0][1], canny="sobel")

@@ -29,6 +29,7 @@ class RealConfig:
     eval_size: Optional[int] = 256
     limit: Optional[int] = None
     methods: dict = field(default_factory=dict)
+    canny: str = "octave"
 
 
 @dataclass

@@ -3,9 +3,13 @@
 
     CCF = 0.17593 CI + 0.61759 CONI + 0.33988 (10 - FADE)
 
-The Canny detector inside CONI is Octave's (``canny="octave"``, validated); kornia's Canny
-differs (other smoothing, thresholds and hysteresis), so it is written here, as are FADE's
-features, which no library provides. Everything is float64 on 8-bit levels.
+The Canny detector inside CONI is Octave's by default (``canny="octave"``, validated against
+the reference values) or MATLAB's ``edge(A, 'canny')`` as SPEC 3.3.a describes it
+(``canny="matlab"``, what the CCF authors ran; MATLAB was not available to validate it, but
+on every block of the reference images both variants qualify alike, so CCF is the same).
+kornia's Canny differs from both (other smoothing, thresholds and hysteresis), so they are
+written here, as are FADE's features, which no library provides. Everything is float64 on
+8-bit levels.
 """
 
 from __future__ import annotations
@@ -15,13 +19,14 @@ import math
 from functools import lru_cache
 from importlib import resources
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
 from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, to_8bit_levels
 
 CCF_CONVENTIONS = ("matlab",)
-CANNY_VARIANTS = ("octave",)
+CANNY_VARIANTS = ("octave", "matlab")
 CE_TAU = {"gray": 0.23525015836, "by": 0.22871578982, "rg": 0.05276674287}
 
 
@@ -142,7 +147,79 @@ def _hysteresis(candidate: torch.Tensor, strong: torch.Tensor, direction: torch.
     return reached.reshape(n, h + 2, wp)[:, 1:-1, 1:-1]
 
 
-def contrast_index(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+@lru_cache(maxsize=None)
+def matlab_canny_taps() -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """MATLAB's Gaussian ``g`` and derivative ``d`` taps at x = -6..6 (SPEC 3.3.a step 1)."""
+    sigma = math.sqrt(2.0)
+    g = [math.exp(-(x * x) / (2 * sigma * sigma)) for x in range(-6, 7)]
+    total = sum(g)
+    g = [v / total for v in g]
+    d = [g[1] - g[0]] + [(g[k + 1] - g[k - 1]) / 2 for k in range(1, 12)] + [g[12] - g[11]]
+    pos, neg = sum(v for v in d if v > 0), -sum(v for v in d if v < 0)
+    d = [v / pos if v > 0 else v / neg if v < 0 else 0.0 for v in d]
+    return tuple(g), tuple(d)
+
+
+def _convolve_1d(x: torch.Tensor, taps, dim: int) -> torch.Tensor:
+    """True convolution ``y[j] = sum_x taps[x] x[j - x]`` (x = -6..6, anchor at the centre
+    tap) along ``dim`` of (N, h, w) planes, replicate borders."""
+    half = len(taps) // 2
+    pad = (half, half, 0, 0) if dim == -1 else (0, 0, half, half)
+    xp = F.pad(x.unsqueeze(1), pad, mode="replicate").squeeze(1)
+    size = x.shape[dim]
+    # tap at offset o reads x[j - o], i.e. position (half - o) of the padded axis
+    return _ordered_sum(((t, xp.narrow(dim, half - o, size)) for o, t in zip(range(-half, half + 1), taps)), x)
+
+
+def matlab_canny_edges(block: torch.Tensor) -> torch.Tensor:
+    """MATLAB ``edge(A, 'canny')`` defaults on (N, h, w) planes -> boolean edges (SPEC 3.3.a)."""
+    from scipy import ndimage
+
+    g, d = matlab_canny_taps()
+    gx = _convolve_1d(_convolve_1d(block, g, -2), d, -1)  # ~ +d/dj
+    gy = _convolve_1d(_convolve_1d(block, g, -1), d, -2)  # ~ +d/di
+    mag = torch.hypot(gx, gy)
+    peak = mag.amax(dim=(-2, -1), keepdim=True)
+    mag = torch.where(peak > 0, mag / torch.where(peak > 0, peak, torch.ones_like(peak)), mag)
+    n, h, w = mag.shape
+    bins = torch.floor(63 * mag + 0.5).long().clamp(0, 63).flatten(1)
+    counts = torch.zeros(n, 64, dtype=torch.int64).scatter_add_(1, bins, torch.ones_like(bins))
+    kappa = (torch.cumsum(counts, 1) > 0.7 * h * w).to(torch.int64).argmax(1) + 1  # first bin past 70 %
+    high = (kappa.to(mag.dtype) / 64).reshape(n, 1, 1)
+    low = 0.4 * high
+
+    mp = F.pad(mag, (1, 1, 1, 1))
+
+    def at(di, dj):  # neighbour (i + di, j + dj); "up" is row - 1
+        return mp[:, 1 + di : 1 + di + h, 1 + dj : 1 + dj + w]
+
+    right, left, up, down = at(0, 1), at(0, -1), at(-1, 0), at(1, 0)
+    up_right, down_left, up_left, down_right = at(-1, 1), at(1, -1), at(-1, -1), at(1, 1)
+    safe = torch.where
+    tx = (gy / safe(gx == 0, torch.ones_like(gx), gx)).abs()  # |gy / gx|
+    ty = (gx / safe(gy == 0, torch.ones_like(gy), gy)).abs()  # |gx / gy|
+    sectors = [
+        (((gy <= 0) & (gx > -gy)) | ((gy >= 0) & (gx < -gy)), tx, (right, up_right), (left, down_left)),
+        (((gx > 0) & (-gy >= gx)) | ((gx < 0) & (-gy <= gx)), ty, (up, up_right), (down, down_left)),
+        (((gx <= 0) & (gx > gy)) | ((gx >= 0) & (gx < gy)), ty, (up, up_left), (down, down_right)),
+        (((gy < 0) & (gx <= gy)) | ((gy > 0) & (gx >= gy)), tx, (left, up_left), (right, down_right)),
+    ]
+    kept = torch.zeros_like(mag, dtype=torch.bool)
+    for inside, t, (a1, a2), (b1, b2) in sectors:
+        kept |= inside & (mag >= (1 - t) * a1 + t * a2) & (mag >= (1 - t) * b1 + t * b2)
+    kept &= mag > low
+    kept[:, 0, :] = kept[:, -1, :] = kept[:, :, 0] = kept[:, :, -1] = False  # interior only
+
+    # Hysteresis: 8-connected components of the kept pixels (scipy's labelling, planes apart)
+    # that contain a pixel above the high threshold.
+    structure = np.zeros((3, 3, 3), dtype=bool)
+    structure[1] = True
+    labels = torch.from_numpy(ndimage.label(kept.cpu().numpy(), structure=structure)[0]).to(kept.device)
+    strong = torch.unique(labels[kept & (mag > high)])
+    return torch.isin(labels, strong[strong > 0])
+
+
+def contrast_index(q: torch.Tensor, canny: str = "octave") -> tuple[torch.Tensor, torch.Tensor]:
     """CONI (SPEC 3.2) and a (B,) mask of undefined images (under 64 px or no qualifying block)."""
     gray = octave_gray(q)
     blocks = blocks_crop(gray, 64)  # (B, kr, kc, 4096)
@@ -150,7 +227,8 @@ def contrast_index(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     if kr * kc == 0:
         return torch.zeros(b, dtype=q.dtype), torch.ones(b, dtype=torch.bool)
     planes = blocks.reshape(-1, 64, 64)
-    edges = octave_canny_edges(planes).flatten(1).sum(-1).reshape(b, kr * kc)
+    detect = matlab_canny_edges if canny == "matlab" else octave_canny_edges
+    edges = detect(planes).flatten(1).sum(-1).reshape(b, kr * kc)
     qualifies = edges > 0.002 * 4096
     rms = blocks.reshape(b, kr * kc, -1).std(dim=-1, correction=0)
     coni = (rms * qualifies).sum(-1) / (kr * kc)
@@ -358,7 +436,7 @@ def ccf(x: torch.Tensor, convention: str = "matlab", canny: str = "octave", nan_
     check_convention("ccf canny", canny, CANNY_VARIANTS)
     q = to_8bit_levels(x)
     ci = colourfulness_index(q)
-    coni, bad_coni = contrast_index(q)
+    coni, bad_coni = contrast_index(q, canny)
     density, bad_fade = fade(q)
     value = 0.17593 * ci + 0.61759 * coni + 0.33988 * (10 - density)
     value = apply_nan_policy(value, bad_coni | bad_fade, nan_policy,

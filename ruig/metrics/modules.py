@@ -54,10 +54,12 @@ class UCIQE(_MeanOfImages):
 
 
 class CCF(_MeanOfImages):
-    """Mean CCF of (B, 3, H, W) sRGB images; convention ``matlab`` (Octave Canny) by default."""
+    """Mean CCF of (B, 3, H, W) sRGB images; convention ``matlab`` with Octave's Canny
+    (``canny="octave"``) by default, or ``canny="matlab"``."""
 
-    def __init__(self, convention: str = "matlab", **kwargs):
+    def __init__(self, convention: str = "matlab", canny: str = "octave", **kwargs):
         super().__init__(convention, **kwargs)
+        self.canny = canny
 
     def _score(self, images):
-        return ccf(images, self.convention)
+        return ccf(images, self.convention, canny=self.canny)
