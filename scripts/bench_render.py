@@ -7,7 +7,9 @@
     I = J t + A (1 - t), t = N^r with one N per channel, on the same inputs;
 (d) baseline: uint8 -> float32 plus one fused multiply-add (the memory-traffic floor).
 Ratios are of images/s measured in this run, interleaved (median of 10 rounds of short
-bursts per method). Usage: python scripts/bench_render.py [--seconds 3]
+bursts per method). ``--compiled`` adds (a) and (b) with the per-pixel render through
+torch.compile (``compiled=True``) and reports the seconds its first calls spent compiling.
+Usage: python scripts/bench_render.py [--seconds 3] [--compiled]
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ def interleaved_rates(fns: dict, seconds: float, rounds: int = 10) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--compiled", action="store_true", help="also measure compiled=True")
     args = ap.parse_args()
     worker_init_fn(0)  # as in a DataLoader worker: one thread, freed memory kept for reuse
     frames = list(RGBDFolder(SHARED_RGBD)) if SHARED_RGBD.is_dir() else [EmbeddedScenes(5)[i] for i in range(1, 5)]
@@ -85,17 +88,41 @@ def main() -> None:
         i = next(counter) % len(frames)
         return rgb_u8[i].astype(np.float32) * np.float32(1 / 255) + np.float32(0.1)
 
-    rates = interleaved_rates({"train": train_path, "full": full, "crude": crude, "floor": floor}, 4 * args.seconds)
+    fns = {"train": train_path, "full": full, "crude": crude, "floor": floor}
+    compile_s = {}
+    if args.compiled:
+        ds_c = UnderwaterDataset(frames, augment=Augment(286, 256, True), stages=Stages(), compiled=True)
+
+        def train_compiled():
+            ds_c[next(counter) % 10**6]
+
+        def full_compiled():
+            i = next(counter) % len(frames)
+            p = params[i]
+            render(clean[i], ranges[i] * p["range_scale"], RenderParams.collate([p]), Stages(), compiled=True)
+
+        for name, fn in (("train", train_compiled), ("full", full_compiled)):
+            start = time.perf_counter()
+            fn()
+            compile_s[name] = round(time.perf_counter() - start, 1)
+        fns.update(train_compiled=train_compiled, full_compiled=full_compiled)
+    rates = interleaved_rates(fns, 4 * args.seconds)
     train, full_rate, crude_rate, floor_rate = rates["train"], rates["full"], rates["crude"], rates["floor"]
 
-    print(json.dumps({
+    out = {
         "threads": torch.get_num_threads(), "frames": len(frames), "resolution": "640x480",
         "a_train_path_img_s": round(train, 2), "b_full_frame_img_s": round(full_rate, 2),
         "c_constant_coeff_numpy_img_s": round(crude_rate, 2), "d_memory_floor_img_s": round(floor_rate, 2),
         "a_over_c": round(train / crude_rate, 3), "b_over_c": round(full_rate / crude_rate, 3),
         "b_over_d": round(full_rate / floor_rate, 3),
         "targets": {"a_over_c": 1.0, "b_over_c": 1.0, "b_over_d": 0.2},
-    }, indent=1))
+    }
+    if args.compiled:
+        tc, fc = rates["train_compiled"], rates["full_compiled"]
+        out["compiled"] = {"a_train_path_img_s": round(tc, 2), "b_full_frame_img_s": round(fc, 2),
+                           "a_over_c": round(tc / crude_rate, 3), "b_over_c": round(fc / crude_rate, 3),
+                           "b_over_d": round(fc / floor_rate, 3), "first_call_s": compile_s}
+    print(json.dumps(out, indent=1))
 
 
 if __name__ == "__main__":

@@ -281,3 +281,22 @@ def test_retain_freed_memory_applies_on_glibc():
     from ruig.memory import retain_freed_memory
 
     assert retain_freed_memory() is (platform.libc_ver()[0] == "glibc")
+
+
+@pytest.mark.slow
+def test_compiled_render_equals_eager():
+    """torch.compile of the per-pixel path (one compile per shape: tens of seconds on CPU)."""
+    from ruig.data import ParameterSampler
+
+    gen = torch.Generator().manual_seed(12)
+    sampler = ParameterSampler()
+    for b in (1, 2):
+        clean = torch.randint(0, 256, (b, 3, 40, 56), dtype=torch.uint8, generator=gen)
+        range_m = torch.rand(b, 40, 56, generator=gen) * 5
+        params = RenderParams.collate([sampler.sample(0, 0, 7 + i, 2.0) for i in range(b)])
+        eager, fused = render(clean, range_m, params), render(clean, range_m, params, compiled=True)
+        off = (fused - eager).abs()
+        assert float(off.max()) <= 1 / 255 + 1e-6 and float((off > 0).float().mean()) < 0.005
+    unq = Stages(quantize=False)
+    torch.testing.assert_close(render(clean, range_m, params, unq, compiled=True), render(clean, range_m, params, unq),
+                               rtol=1e-5, atol=1e-6)

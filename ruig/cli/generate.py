@@ -38,6 +38,7 @@ class GenerateConfig:
     k_veil: float = 1.0
     optical_depth: Optional[float] = None
     camera_stages: bool = False
+    compile_render: bool = False
     format: str = "png"
     seed: int = 0
     num_workers: int = 2
@@ -109,7 +110,7 @@ def _process(index: int) -> dict:
             params.k_veil[:] = cfg["k_veil"]
             params.noise_shot[:], params.noise_read[:] = (1e-3, 2e-3) if cfg["camera_stages"] else (0.0, 0.0)
             params.noise_seed[:] = int(np.random.SeedSequence([cfg["seed"], index]).generate_state(1)[0])
-            img = render(clean[None], (range_m * scale)[None], params, stages)[0]
+            img = render(clean[None], (range_m * scale)[None], params, stages, compiled=cfg["compile_render"])[0]
             write_image(path, (img.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8))
             rows.append(row)
             done += 1
@@ -134,7 +135,8 @@ def run(cfg: GenerateConfig) -> int:
         "limit": cfg.limit, "water_types": list(parse_water_types(cfg.water_types)),
         "depths_m": [float(check_nonnegative("depths_m", d)) for d in cfg.depths_m], "camera": check_camera(cfg.camera),
         "k_veil": float(cfg.k_veil), "optical_depth": None if cfg.optical_depth is None else float(cfg.optical_depth),
-        "camera_stages": bool(cfg.camera_stages), "format": cfg.format, "seed": int(cfg.seed),
+        "camera_stages": bool(cfg.camera_stages), "compile_render": bool(cfg.compile_render), "format": cfg.format,
+        "seed": int(cfg.seed),
         "output_dir": str(Path(cfg.output_dir).resolve()),
     }
     if not plain["depths_m"]:

@@ -59,7 +59,7 @@ class UnderwaterDataModule(L.LightningDataModule):
     def __init__(self, source: str = "embedded", source_kwargs: dict | None = None,
                  sampler: SamplerConfig = SamplerConfig(), augment: Augment = Augment(),
                  stages: Stages = Stages(), batch_size: int = 4, num_workers: int = 0, seed: int = 0,
-                 train_length: int | None = None, render_on: str = "cpu"):
+                 train_length: int | None = None, render_on: str = "cpu", compile_render: bool = False):
         super().__init__()
         self.kind, self.source_kwargs = source, dict(source_kwargs or {})
         self.sampler, self.augment, self.stages = ParameterSampler(sampler), augment, stages
@@ -67,7 +67,7 @@ class UnderwaterDataModule(L.LightningDataModule):
         self.train_length = train_length
         if render_on not in ("cpu", "device"):
             raise UnknownNameError("render_on", render_on, ("cpu", "device"))
-        self.render_on = render_on
+        self.render_on, self.compile_render = render_on, bool(compile_render)
         self.train_set = self.val_set = self.test_set = None
 
     def setup(self, stage: str | None = None) -> None:
@@ -75,13 +75,11 @@ class UnderwaterDataModule(L.LightningDataModule):
             return
         train, val, test = make_sources(self.kind, **self.source_kwargs)
         centre = Augment(self.augment.load_size, self.augment.crop_size, flip=False)
+        kw = dict(stages=self.stages, render_now=self.render_on == "cpu", compiled=self.compile_render)
         self.train_set = UnderwaterDataset(train, self.sampler, seed=self.seed, augment=self.augment,
-                                           stages=self.stages, length=self.train_length,
-                                           render_now=self.render_on == "cpu")
-        self.val_set = UnderwaterDataset(val, self.sampler, seed=self.seed + 1, augment=centre,
-                                         stages=self.stages, fixed_params=True, render_now=self.render_on == "cpu")
-        self.test_set = UnderwaterDataset(test, self.sampler, seed=self.seed + 2, augment=centre,
-                                          stages=self.stages, fixed_params=True, render_now=self.render_on == "cpu")
+                                           length=self.train_length, **kw)
+        self.val_set = UnderwaterDataset(val, self.sampler, seed=self.seed + 1, augment=centre, fixed_params=True, **kw)
+        self.test_set = UnderwaterDataset(test, self.sampler, seed=self.seed + 2, augment=centre, fixed_params=True, **kw)
 
     def _loader(self, dataset, shuffle: bool) -> DataLoader:
         return DataLoader(dataset, batch_size=self.batch_size, shuffle=shuffle, num_workers=self.num_workers,
@@ -92,7 +90,7 @@ class UnderwaterDataModule(L.LightningDataModule):
         """With ``render_on="device"`` the workers only crop and sample; the same render
         functions run here, on the accelerator, after the batch transfer."""
         if self.render_on == "device" and "degraded" not in batch:
-            batch["degraded"] = render_batch(batch, self.stages)
+            batch["degraded"] = render_batch(batch, self.stages, self.compile_render)
         return batch
 
     def train_dataloader(self) -> DataLoader:

@@ -86,15 +86,16 @@ class UnderwaterDataset(Dataset):
     ``degraded``/``clean``: (3, h, w) sRGB in [0, 1]; ``range_m``: (h, w) metres after the
     sampled range scale; ``params``: the sampled parameters (enough to re-render exactly).
     ``render_now=False`` leaves ``degraded`` out, for rendering on the accelerator after the
-    batch transfer (:func:`render_batch`).
+    batch transfer (:func:`render_batch`); ``compiled`` renders through ``torch.compile``
+    (see :func:`ruig.render.render`).
     """
 
     def __init__(self, source: Sequence[RGBD], sampler: ParameterSampler | None = None, *, seed: int = 0,
                  augment: Augment = Augment(), stages: Stages = Stages(), fixed_params: bool = False,
-                 render_now: bool = True, length: int | None = None):
+                 render_now: bool = True, length: int | None = None, compiled: bool = False):
         self.source, self.sampler = source, sampler or ParameterSampler()
         self.seed, self.augment, self.stages = int(seed), augment, stages
-        self.fixed_params, self.render_now = fixed_params, render_now
+        self.fixed_params, self.render_now, self.compiled = fixed_params, render_now, compiled
         self.length = len(source) if length is None else int(length)
         self.epoch = 0
 
@@ -115,7 +116,8 @@ class UnderwaterDataset(Dataset):
         item = {"clean": levels.float().div_(255.0), "range_m": range_m, "params": params, "name": frame.name}
         if self.render_now:
             with torch.no_grad():
-                out = render(levels[None], range_m[None], RenderParams.collate([params]), self.stages)
+                out = render(levels[None], range_m[None], RenderParams.collate([params]), self.stages,
+                             compiled=self.compiled)
             item["degraded"] = out[0]
         return item
 
@@ -128,12 +130,12 @@ def collate(items: list[dict]) -> dict:
     return out
 
 
-def render_batch(batch: dict, stages: Stages = Stages()) -> torch.Tensor:
+def render_batch(batch: dict, stages: Stages = Stages(), compiled: bool = False) -> torch.Tensor:
     """Render a collated batch where it lies (e.g. on the GPU after transfer); the same
     result as rendering in the workers (the clean images hold 8-bit levels)."""
     levels = (batch["clean"] * 255.0).round().to(torch.uint8)
     with torch.no_grad():
-        return render(levels, batch["range_m"], RenderParams.collate(batch["params"]), stages)
+        return render(levels, batch["range_m"], RenderParams.collate(batch["params"]), stages, compiled=compiled)
 
 
 def worker_init_fn(worker_id: int) -> None:

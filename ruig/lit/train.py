@@ -57,7 +57,8 @@ def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trai
     dm = UnderwaterDataModule(
         source=d.source, source_kwargs=OmegaConf.to_container(d.source_kwargs, resolve=True), sampler=sampler,
         augment=Augment(d.load_size, d.crop_size, d.flip), stages=stages, batch_size=d.batch_size,
-        num_workers=d.num_workers, seed=cfg.seed, train_length=d.train_length, render_on=d.render_on)
+        num_workers=d.num_workers, seed=cfg.seed, train_length=d.train_length, render_on=d.render_on,
+        compile_render=bool(d.get("compile_render", False)))
     model = RestorationGAN(**OmegaConf.to_container(cfg.model, resolve=True))
     if cfg.data.crop_size % model.downsample_factor:
         raise InvalidParameterError(

@@ -22,7 +22,7 @@ import kornia
 import torch
 
 from ruig.errors import InvalidParameterError
-from ruig.optics.lut import Optics, backscatter_at, batch_optics, interp_range, optics_at
+from ruig.optics.lut import RANGE_NODES_CAP, Optics, backscatter_at, batch_optics, interp_range, optics_at
 
 #: NYU Depth v2 colour camera at 640x480: fx, fy, cx, cy (pixels).
 NYU_INTRINSICS = (518.8579, 519.46961, 325.58245, 253.73617)
@@ -251,74 +251,106 @@ def encode_quantize(linear: torch.Tensor) -> torch.Tensor:
     return _encode_scaled(linear * ENCODE_TABLE_SIZE)
 
 
-def _encode_scaled(scaled: torch.Tensor) -> torch.Tensor:
+def _encode_scaled(scaled: torch.Tensor, table: torch.Tensor | None = None) -> torch.Tensor:
     """:func:`encode_quantize` of ``scaled / ENCODE_TABLE_SIZE``; clamps ``scaled`` in place."""
-    idx = scaled.clamp_(0, ENCODE_TABLE_SIZE).to(torch.int32)
-    return _encode_table(scaled.device, scaled.dtype).index_select(0, idx.reshape(-1)).reshape(scaled.shape)
+    table = _encode_table(scaled.device, scaled.dtype) if table is None else table
+    return table.index_select(0, scaled.clamp_(0, ENCODE_TABLE_SIZE).to(torch.int32).reshape(-1)).reshape(scaled.shape)
 
 
 def _render_grey(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, stages: Stages,
-                 optics: Optics) -> torch.Tensor:
+                 optics: Optics, compiled: bool = False) -> torch.Tensor:
     """:func:`render` for grey reflectors in uniform water, on (B, C, H*W) views.
 
     The same model in fewer passes over memory than the composition of the stage
     functions: one gather fetches T, k B/r and their slopes to the next range node for the
     three channels; exposure, white balance and the noise scale fold into per-sample
     factors; with quantisation on (and no gradient wanted), encoding and quantising is one
-    gather (:func:`encode_quantize`).
+    gather (:func:`encode_quantize`). ``compiled`` runs the per-pixel part through
+    ``torch.compile`` (fused loops).
     """
     b, _, h, w = clean.shape
     p = h * w
     dev = clean.device
     dtype = torch.float64 if clean.dtype == torch.float64 else torch.float32
+    decode = None
     if clean.dtype == torch.uint8:
-        table = _decode_table(dev, dtype) if stages.decode_srgb else torch.arange(256, device=dev, dtype=dtype) / 255
-        lin = table.index_select(0, clean.reshape(-1).to(torch.int32)).reshape(b, 3, p)
+        decode = _decode_table(dev, dtype) if stages.decode_srgb else torch.arange(256, device=dev, dtype=dtype) / 255
+        clean = clean.contiguous()  # (e.g. a permuted H, W, 3 array): one small copy, then plain loops
     else:
-        lin = (srgb_to_linear(clean) if stages.decode_srgb else clean).reshape(b, 3, p)
+        clean = (srgb_to_linear(clean) if stages.decode_srgb else clean).reshape(b, 3, p)
     r = _check_range(range_m).to(dev, dtype).reshape(b, 1, p)
+    table_encode = stages.decode_srgb and stages.quantize and not (torch.is_grad_enabled() and clean.requires_grad)
+    scale = float(ENCODE_TABLE_SIZE) if table_encode else 1.0  # folded into the gains: the encode index is linear * scale
 
     k = params.k_veil.to(dev, dtype).reshape(-1, 1, 1)
     tb = torch.cat([optics.transmission.to(dtype), optics.backscatter_per_m.to(dtype) * k], 1)  # (B, 6, n)
-    n = tb.shape[-1]
     table = torch.cat([tb, torch.diff(tb, dim=2, append=tb[..., -1:])], 1)  # (B, 12, n)
-    pos = (r / optics.range_step_m.to(dev, dtype).reshape(-1, 1, 1)).clamp_(0, n - 1)
-    i0 = pos.to(torch.int32)
-    frac = pos - i0
-    rows = torch.empty((b, 12, p), device=dev, dtype=dtype)
-    for i in range(b):
-        torch.index_select(table[i], 1, i0[i, 0], out=rows[i])
-    vals = torch.addcmul(rows[:, :6], rows[:, 6:], frac)
-    veil = torch.minimum(vals[:, 3:] * r, optics.b_inf.to(dev, dtype)[..., None] * k)
-    x = torch.addcmul(veil, lin, vals[:, :3])
-
-    gain = torch.ones(b, 3, 1, device=dev, dtype=dtype)
-    if stages.exposure:
-        lum = (x.mean(2) * _GREY_WEIGHTS.to(dev, dtype)).sum(-1)
-        gain = gain * (params.exposure_target.to(dev, dtype) / lum.clamp_min(1e-8)).clamp(max=64.0).reshape(-1, 1, 1)
-    if stages.white_balance:
-        gain = gain * params.wb_gains.to(dev, dtype).reshape(-1, 3, 1)
-    table_encode = stages.decode_srgb and stages.quantize and not (torch.is_grad_enabled() and clean.requires_grad)
-    scale = ENCODE_TABLE_SIZE if table_encode else 1  # folded into the gains: the encode index is linear * scale
+    if compiled:  # one table length for every water type: one compiled kernel per image shape
+        table = torch.nn.functional.pad(table, (0, RANGE_NODES_CAP - table.shape[-1]), mode="replicate")
+    inv_step = 1.0 / optics.range_step_m.to(dev, dtype).reshape(-1, 1, 1)
+    binf_k = optics.b_inf.to(dev, dtype)[..., None] * k
+    target = params.exposure_target.to(dev, dtype) if stages.exposure else None
+    wb = params.wb_gains.to(dev, dtype).reshape(-1, 3, 1) if stages.white_balance else None
+    shot = read2 = noise = None
     if stages.noise:
-        shot = params.noise_shot.to(dev, dtype).reshape(-1, 1, 1)
+        shot = params.noise_shot.to(dev, dtype).reshape(-1, 1, 1) * scale
         read2 = (params.noise_read.to(dev, dtype) * scale).square().reshape(-1, 1, 1)
-        sigma = torch.addcmul(read2, x, gain * (shot * scale * scale)).sqrt_()
         seeds = params.noise_seed.tolist()
         noise = (standard_normal(3 * p, seeds[0], dev, dtype)[None] if b == 1
-                 else torch.stack([standard_normal(3 * p, s, dev, dtype) for s in seeds]))
-        x = torch.addcmul(x * (gain * scale), sigma, noise.reshape(b, 3, p))
-    elif stages.exposure or stages.white_balance or scale != 1:
-        x = x * (gain * scale)
+                 else torch.stack([standard_normal(3 * p, s, dev, dtype) for s in seeds])).reshape(b, 3, p)
+    args = (clean, r, decode, table, inv_step, binf_k, target, wb, shot, read2, noise,
+            _encode_table(dev, dtype) if table_encode else None, scale)
+    if compiled:
+        try:
+            x = _compiled_grey_pixels()(*args)
+        except Exception as err:  # inductor needs a C++ toolchain; say so in one line
+            first = str(err).strip().splitlines()[0] if str(err).strip() else err.__class__.__name__
+            raise InvalidParameterError(f"compiled rendering failed (torch.compile needs a working C++ compiler): {first}") from err
+    else:
+        x = _grey_pixels(*args)
     x = x.reshape(b, 3, h, w)
     if table_encode:
-        return _encode_scaled(x)
+        return x
     x = linear_to_srgb(x) if stages.decode_srgb else x.clamp(0, 1)
     return quantize_8bit(x) if stages.quantize else x
 
 
-#: Luma weights of kornia.color.rgb_to_grayscale (used by auto-exposure).
-_GREY_WEIGHTS = torch.tensor([0.299, 0.587, 0.114])
+def _grey_pixels(clean, r, decode, table, inv_step, binf_k, target, wb, shot, read2, noise, encode,
+                 scale: float) -> torch.Tensor:
+    """Per-pixel part of :func:`_render_grey`, (B, 3, P) out; ``None`` switches a stage off.
+
+    ``clean`` is uint8 levels (B, 3, H, W) with ``decode`` their table, or linear (B, 3, P)
+    with ``decode`` None; ``r`` (B, 1, P); ``table`` (B, 12, n) of T, k B/r and slopes.
+    """
+    b = r.shape[0]
+    lin = clean if decode is None else decode.index_select(0, clean.reshape(-1).to(torch.int32)).reshape(b, 3, -1)
+    pos = (r * inv_step).clamp_(0, table.shape[-1] - 1)
+    i0 = pos.to(torch.int32)
+    frac = pos - i0
+    rows = (table[0].index_select(1, i0[0, 0])[None] if b == 1
+            else torch.stack([table[i].index_select(1, i0[i, 0]) for i in range(b)]))
+    vals = torch.addcmul(rows[:, :6], rows[:, 6:], frac)
+    x = torch.addcmul(torch.minimum(vals[:, 3:] * r, binf_k), lin, vals[:, :3])
+    gain = None if scale == 1.0 else torch.full_like(binf_k, scale)
+    if target is not None:
+        m = x.mean(2)
+        lum = 0.299 * m[:, 0] + 0.587 * m[:, 1] + 0.114 * m[:, 2]  # kornia.color.rgb_to_grayscale's weights
+        g = (target / lum.clamp_min(1e-8)).clamp(max=64.0).reshape(-1, 1, 1)
+        gain = g * scale if gain is None else gain * g
+    if wb is not None:
+        gain = wb * scale if gain is None else gain * wb
+    if noise is not None:
+        gain = torch.full_like(binf_k, scale) if gain is None else gain
+        sigma = torch.addcmul(read2, x, gain * shot).sqrt_()
+        x = torch.addcmul(x * gain, sigma, noise)
+    elif gain is not None:
+        x = x * gain
+    return x if encode is None else _encode_scaled(x, encode)
+
+
+@lru_cache(maxsize=None)
+def _compiled_grey_pixels():
+    return torch.compile(_grey_pixels, dynamic=False)
 
 
 # ----------------------------------------------------------------------------- pipeline
@@ -401,13 +433,17 @@ class Stages:
 
 
 def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, stages: Stages = Stages(),
-           optics: Optics | None = None) -> torch.Tensor:
+           optics: Optics | None = None, compiled: bool = False) -> torch.Tensor:
     """Render underwater versions of sRGB images ``clean`` (B, 3, H, W) at ``range_m``.
 
     ``clean`` is float in [0, 1] or uint8 levels (decoded through a table, faster).
 
     Returns sRGB (B, 3, H, W) in [0, 1] (linear when ``decode_srgb`` is off).
-    ``optics`` may be passed to reuse the per-sample tables.
+    ``optics`` may be passed to reuse the per-sample tables. ``compiled=True`` runs the
+    per-pixel work of the grey-reflector path (no reflectance mode, no forward scattering)
+    through ``torch.compile``: about 2x faster once compiled, after a first call that
+    compiles for several seconds (per process and input shape; needs a C++ compiler on a
+    CPU). It equals the eager result except for rare values one 8-bit level apart.
     """
     if clean.dim() != 4 or clean.shape[1] != 3:
         raise InvalidParameterError(f"clean must be (B, 3, H, W), got {tuple(clean.shape)}")
@@ -420,7 +456,7 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
             r = _check_range(range_m.to(clean.device))
             range_m = r * medium_field(tuple(r.shape), params.medium_sigma, params.medium_seed, dtype=r.dtype,
                                        device=r.device)
-        return _render_grey(clean, range_m.to(clean.device), params, stages, optics)
+        return _render_grey(clean, range_m.to(clean.device), params, stages, optics, compiled)
     if not stages.decode_srgb and clean.dtype == torch.uint8:
         clean = clean.float() / 255.0
     x = srgb_to_linear(clean) if stages.decode_srgb else clean
