@@ -54,7 +54,11 @@ def _read_rgb16(path: Path, im: Image.Image) -> np.ndarray:
     if im.format == "TIFF":
         import tifffile
 
-        arr = tifffile.imread(path)
+        with tifffile.TiffFile(path) as tif:
+            page = tif.pages[0]
+            arr = page.asarray()
+            if page.planarconfig == tifffile.PLANARCONFIG.SEPARATE and arr.ndim == 3:
+                arr = np.moveaxis(arr, 0, -1)  # (C, H, W) planes -> (H, W, C)
     else:
         try:
             import cv2
@@ -82,7 +86,9 @@ def read_photo(path: Path) -> tuple[np.ndarray, int]:
         with Image.open(path) as im:
             rawmode = im.tile[0].args[0] if im.tile and isinstance(im.tile[0].args, tuple) else (
                 im.tile[0].args if im.tile else None)
-            if rawmode in _RGB16_RAWMODES:
+            bits = im.tag_v2.get(258, 8) if im.format == "TIFF" else 8  # BitsPerSample: planar files too
+            tiff16 = im.mode in ("RGB", "RGBA", "RGBX") and 16 in (bits if isinstance(bits, tuple) else (bits,))
+            if rawmode in _RGB16_RAWMODES or tiff16:
                 orientation = im.getexif().get(0x0112, 1)
                 im.load()  # the same corrupt-file check as the 8-bit path
                 arr = _read_rgb16(Path(path), im)

@@ -130,7 +130,8 @@ def test_16bit_colour_png_and_tiff_keep_16_bits(tmp_path):
     levels = _rgb16()
     cv2.imwrite(str(tmp_path / "a.png"), levels[..., ::-1])  # another writer's 16-bit PNG (BGR order)
     tifffile.imwrite(tmp_path / "a.tif", levels, photometric="rgb")
-    for name in ("a.png", "a.tif"):
+    tifffile.imwrite(tmp_path / "p.tif", np.moveaxis(levels, -1, 0), photometric="rgb", planarconfig="separate")
+    for name in ("a.png", "a.tif", "p.tif"):
         rgb, bits = read_photo(tmp_path / name)
         assert bits == 16 and rgb.shape == (6, 7, 3), name
         np.testing.assert_array_equal(np.round(rgb * 65535).astype(np.uint16), levels)
