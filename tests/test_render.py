@@ -300,3 +300,17 @@ def test_compiled_render_equals_eager():
     unq = Stages(quantize=False)
     torch.testing.assert_close(render(clean, range_m, params, unq, compiled=True), render(clean, range_m, params, unq),
                                rtol=1e-5, atol=1e-6)
+
+
+def test_device_check_script_runs_and_agrees_on_the_cpu():
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "check_device_render.py"
+    res = subprocess.run([sys.executable, str(script), "--device", "cpu", "--batch", "2"], capture_output=True,
+                         text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    report = json.loads(res.stdout)
+    assert report["ok"] and report["eager"]["linear_max_abs"] == 0.0

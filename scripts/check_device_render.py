@@ -1,0 +1,71 @@
+"""Same parameters, same image on the CPU and on an accelerator; prints JSON, exits 1 on a miss.
+
+Renders a batch of embedded scenes with sampled parameters (every camera stage on, every
+water type) on the CPU and on ``--device`` (default cuda), eager and, with ``--compiled``,
+through torch.compile too, and reports:
+- ``linear_max_abs``: the largest difference with quantisation off (must be <= 1e-5);
+- ``levels_off_fraction``: with 8-bit output, the fraction of values one level apart (floating
+  point rounding near a level boundary; must stay below 1e-3) and the largest difference;
+- ``render_on_device``: the DataModule's render-after-transfer path against rendering in
+  the workers, as training uses it.
+Usage: python scripts/check_device_render.py [--device cuda] [--batch 8] [--compiled]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import torch
+
+from ruig.data import EmbeddedScenes, ParameterSampler, UnderwaterDataset, collate
+from ruig.data.dataset import render_batch
+from ruig.render import RenderParams, Stages, render
+
+
+def compare(cpu: torch.Tensor, dev: torch.Tensor) -> dict:
+    diff = (cpu - dev.cpu()).abs()
+    return {"max_abs": float(diff.max()), "off_fraction": float((diff > 1e-6).float().mean())}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--device", default="cuda")
+    ap.add_argument("--batch", type=int, default=8)
+    ap.add_argument("--compiled", action="store_true")
+    args = ap.parse_args()
+    if args.device.startswith("cuda") and not torch.cuda.is_available():
+        print(json.dumps({"error": "no CUDA device"}))
+        return 2
+    ds = UnderwaterDataset(EmbeddedScenes(args.batch + 2), ParameterSampler(), render_now=False)
+    batch = collate([ds[i] for i in range(args.batch)])
+    levels = (batch["clean"] * 255).round().to(torch.uint8)
+    params = RenderParams.collate(batch["params"])
+    report, ok = {"device": str(torch.device(args.device)), "batch": args.batch,
+                  "water": params.water}, True
+    for compiled in (False, True) if args.compiled else (False,):
+        key = "compiled" if compiled else "eager"
+        with torch.no_grad():
+            lin_cpu = render(levels, batch["range_m"], params, Stages(quantize=False), compiled=compiled)
+            lin_dev = render(levels.to(args.device), batch["range_m"].to(args.device), params, Stages(quantize=False),
+                             compiled=compiled)
+            q_cpu = render(levels, batch["range_m"], params, compiled=compiled)
+            q_dev = render(levels.to(args.device), batch["range_m"].to(args.device), params, compiled=compiled)
+        lin, q = compare(lin_cpu, lin_dev), compare(q_cpu, q_dev)
+        report[key] = {"linear_max_abs": lin["max_abs"], "levels_off_fraction": q["off_fraction"],
+                       "levels_max_abs": q["max_abs"]}
+        ok &= lin["max_abs"] <= 1e-5 and q["off_fraction"] < 1e-3 and q["max_abs"] <= 1 / 255 + 1e-6
+    moved = {k: (v.to(args.device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+    on_device = render_batch(moved, Stages())
+    in_workers = torch.stack([UnderwaterDataset(EmbeddedScenes(args.batch + 2), ParameterSampler())[i]["degraded"]
+                              for i in range(args.batch)])
+    report["render_on_device"] = compare(in_workers, on_device)
+    ok &= report["render_on_device"]["off_fraction"] < 1e-3
+    report["ok"] = bool(ok)
+    print(json.dumps(report, indent=1))
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
