@@ -75,9 +75,22 @@ def _ordered_sum(terms, like: torch.Tensor) -> torch.Tensor:
     """``((0 + t0 x0) + t1 x1) + ...`` in the given order, each product rounded before it is
     added (what ``out = out + t * x`` computes), in place: half the allocations and passes.
     The order is part of the spec where ties are compared (Canny) or signs taken (MSCN)."""
-    out, tmp = torch.zeros_like(like), torch.empty_like(like)
+    terms = iter(terms)
+    t, x = next(terms)
+    out = torch.mul(x, t)  # 0 + t0 x0 is t0 x0 exactly
+    tmp = torch.empty_like(out)
     for t, x in terms:
         out.add_(torch.mul(x, t, out=tmp))
+    return out
+
+
+def _fused_sum(terms) -> torch.Tensor:
+    """``sum t_k x_k`` with fused multiply-adds in place, where the order carries no meaning."""
+    terms = iter(terms)
+    t, x = next(terms)
+    out = torch.mul(x, t)
+    for t, x in terms:
+        out.add_(x, alpha=t)
     return out
 
 
@@ -94,13 +107,17 @@ def octave_canny_edges(block: torch.Tensor) -> torch.Tensor:
     phi = math.pi - torch.remainder(torch.atan2(jy, jx) - math.pi, math.pi)
     high = es.mean(dim=(-2, -1), keepdim=True)
     low = 0.4 * high
-    # Quantise the orientation: first strict minimum over 0, pi/4, pi/2, 3pi/4.
-    dists = []
-    for d in (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4):
+    # Quantise the orientation: first strict minimum over 0, pi/4, pi/2, 3pi/4 (a running
+    # minimum: torch's argmin over a stacked leading axis measured 30x slower here).
+    direction, best = torch.zeros_like(phi, dtype=torch.long), None
+    for k, d in enumerate((0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4)):
         delta = phi - d
-        delta = torch.where(delta > math.pi / 2, delta - math.pi, delta)
-        dists.append(delta.abs())
-    direction = torch.stack(dists).argmin(0)  # the first of equal minima, as the loop over d takes it
+        dist = torch.where(delta > math.pi / 2, delta - math.pi, delta).abs_()
+        if best is None:
+            best = dist
+        else:
+            direction.masked_fill_(dist < best, k)
+            best = torch.minimum(best, dist)
 
     esp = F.pad(es, (1, 1, 1, 1))  # neighbours outside the plane read 0
     h, w = es.shape[-2:]
@@ -286,12 +303,8 @@ def _local_mean_and_square(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]
     b, h, wd = x.shape
     both = torch.stack([x, x * x], 1)  # (B, 2, H, W)
     xp = F.pad(both, (3, 3, 3, 3), mode="replicate")
-    rows = torch.zeros((b, 2, h + 6, wd), dtype=x.dtype, device=x.device)
-    for c in range(7):
-        rows.add_(xp[..., c : c + wd], alpha=u[c])
-    sums = torch.zeros((b, 2, h, wd), dtype=x.dtype, device=x.device)
-    for r in range(7):
-        sums.add_(rows[..., r : r + h, :], alpha=u[r])
+    rows = _fused_sum((u[c], xp[..., c : c + wd]) for c in range(7))
+    sums = _fused_sum((u[r], rows[..., r : r + h, :]) for r in range(7))
     tie = ((x - sums[:, 0]).abs() < _TIE).flatten()
     if bool(tie.any()):
         k = tie.nonzero().squeeze(1)
@@ -330,10 +343,8 @@ def _copy_pad_filter(x: torch.Tensor, dim: int) -> torch.Tensor:
     n = x.shape[dim]
     head, tail = x.narrow(dim, 0, 10), x.narrow(dim, n - 10, 10)
     xp = torch.cat([head, x, tail], dim)
-    out = torch.zeros_like(x)
-    for o, t in zip(range(-9, 11), ce_taps()):  # fused multiply-adds: within 1e-14 of the chain
-        out.add_(xp.narrow(dim, 10 + o, n), alpha=t)
-    return out
+    # fused multiply-adds: within 1e-14 of the reference's chain
+    return _fused_sum((t, xp.narrow(dim, 10 + o, n)) for o, t in zip(range(-9, 11), ce_taps()))
 
 
 def _contrast_energy(plane: torch.Tensor, tau) -> torch.Tensor:
