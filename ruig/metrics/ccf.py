@@ -200,7 +200,7 @@ def matlab_canny_edges(block: torch.Tensor) -> torch.Tensor:
     mag = torch.where(peak > 0, mag / torch.where(peak > 0, peak, torch.ones_like(peak)), mag)
     n, h, w = mag.shape
     bins = torch.floor(63 * mag + 0.5).long().clamp(0, 63).flatten(1)
-    counts = torch.zeros(n, 64, dtype=torch.int64).scatter_add_(1, bins, torch.ones_like(bins))
+    counts = torch.zeros(n, 64, dtype=torch.int64, device=mag.device).scatter_add_(1, bins, torch.ones_like(bins))
     kappa = (torch.cumsum(counts, 1) > 0.7 * h * w).to(torch.int64).argmax(1) + 1  # first bin past 70 %
     high = (kappa.to(mag.dtype) / 64).reshape(n, 1, 1)
     low = 0.4 * high
@@ -212,9 +212,9 @@ def matlab_canny_edges(block: torch.Tensor) -> torch.Tensor:
 
     right, left, up, down = at(0, 1), at(0, -1), at(-1, 0), at(1, 0)
     up_right, down_left, up_left, down_right = at(-1, 1), at(1, -1), at(-1, -1), at(1, 1)
-    safe = torch.where
-    tx = (gy / safe(gx == 0, torch.ones_like(gx), gx)).abs()  # |gy / gx|
-    ty = (gx / safe(gy == 0, torch.ones_like(gy), gy)).abs()  # |gx / gy|
+    # |gy / gx| and |gx / gy|; a zero denominator only occurs outside the sectors that use it
+    tx = (gy / torch.where(gx == 0, torch.ones_like(gx), gx)).abs()
+    ty = (gx / torch.where(gy == 0, torch.ones_like(gy), gy)).abs()
     sectors = [
         (((gy <= 0) & (gx > -gy)) | ((gy >= 0) & (gx < -gy)), tx, (right, up_right), (left, down_left)),
         (((gx > 0) & (-gy >= gx)) | ((gx < 0) & (-gy <= gx)), ty, (up, up_right), (down, down_left)),
@@ -242,7 +242,7 @@ def contrast_index(q: torch.Tensor, canny: str = "octave") -> tuple[torch.Tensor
     blocks = blocks_crop(gray, 64)  # (B, kr, kc, 4096)
     b, kr, kc, _ = blocks.shape
     if kr * kc == 0:
-        return torch.zeros(b, dtype=q.dtype), torch.ones(b, dtype=torch.bool)
+        return torch.zeros(b, dtype=q.dtype, device=q.device), torch.ones(b, dtype=torch.bool, device=q.device)
     planes = blocks.reshape(-1, 64, 64)
     detect = matlab_canny_edges if canny == "matlab" else octave_canny_edges
     edges = detect(planes).flatten(1).sum(-1).reshape(b, kr * kc)
@@ -379,7 +379,7 @@ def fade(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     b = q.shape[0]
     h, w = 8 * (q.shape[-2] // 8), 8 * (q.shape[-1] // 8)
     if h < 10 or w < 10:
-        return torch.full((b,), float("nan"), dtype=q.dtype), torch.ones(b, dtype=torch.bool)
+        return torch.full((b,), float("nan"), dtype=q.dtype, device=q.device), torch.ones(b, dtype=torch.bool, device=q.device)
     q = q[..., :h, :w]
     r, g, bl = q[:, 0], q[:, 1], q[:, 2]
     ig = octave_gray(q)
