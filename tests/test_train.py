@@ -169,3 +169,9 @@ def test_misspelt_key_fails_at_composition(tmp_path):
     res = subprocess.run([EXE, "experiment=smoke", "model.lamda_l1=3", f"hydra.run.dir={tmp_path}"],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode != 0 and "lamda_l1" in res.stderr
+
+
+def test_logger_none_keeps_validation_grids_in_the_run_folder(smoke_ckpt):
+    run = smoke_ckpt.parent.parent  # conftest trains with logger=none
+    assert list((run / "val_samples").glob("*.png"))
+    assert not (Path.cwd() / "val_samples").exists()

@@ -1,4 +1,5 @@
 _target_: lightning.Trainer
+default_root_dir: ${paths.output_dir}   # val grids and Lightning's files stay in the run folder, also with logger=none
 accelerator: cpu
 devices: 1
 num_nodes: 1
