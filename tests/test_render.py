@@ -314,3 +314,17 @@ def test_device_check_script_runs_and_agrees_on_the_cpu():
     assert res.returncode == 0, res.stderr[-2000:]
     report = json.loads(res.stdout)
     assert report["ok"] and report["eager"]["linear_max_abs"] == 0.0
+
+
+def test_compile_failure_is_one_clear_error(monkeypatch):
+    from torch._dynamo.exc import BackendCompilerFailed
+
+    import ruig.render.functional as fn
+
+    def broken(*args):
+        raise BackendCompilerFailed(lambda *a: None, RuntimeError("no C++ compiler found"), None)
+
+    monkeypatch.setattr(fn, "_compiled_grey_pixels", lambda: broken)
+    clean = torch.zeros(1, 3, 4, 4, dtype=torch.uint8)
+    with pytest.raises(InvalidParameterError, match="compiled rendering failed .*C\\+\\+ compiler"):
+        render(clean, torch.ones(1, 4, 4), RenderParams.plain(["I"], [1.0]), compiled=True)

@@ -122,7 +122,11 @@ def underwater_linear(linear: torch.Tensor, range_m: torch.Tensor, optics: Optic
 
 
 # ----------------------------------------------------------------------- camera stages
-def auto_exposure(linear: torch.Tensor, target_mean: torch.Tensor, max_gain: float = 64.0) -> torch.Tensor:
+#: Largest auto-exposure gain: a real camera does not record a black frame at 20 m.
+MAX_EXPOSURE_GAIN = 64.0
+
+
+def auto_exposure(linear: torch.Tensor, target_mean: torch.Tensor, max_gain: float = MAX_EXPOSURE_GAIN) -> torch.Tensor:
     """Scale each image so its mean linear luminance equals ``target_mean`` (B,).
 
     A real camera does not record a black frame at 20 m; the gain is capped at ``max_gain``.
@@ -280,31 +284,35 @@ def _render_grey(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParam
         clean = (srgb_to_linear(clean) if stages.decode_srgb else clean).reshape(b, 3, p)
     r = _check_range(range_m).to(dev, dtype).reshape(b, 1, p)
     table_encode = stages.decode_srgb and stages.quantize and not (torch.is_grad_enabled() and clean.requires_grad)
-    scale = float(ENCODE_TABLE_SIZE) if table_encode else 1.0  # folded into the gains: the encode index is linear * scale
+    # With the table encode, outputs are in table cells (linear * ENCODE_TABLE_SIZE): the
+    # factor rides on the gains and the noise levels instead of costing a pass.
+    encode_scale = float(ENCODE_TABLE_SIZE) if table_encode else 1.0
 
     k = params.k_veil.to(dev, dtype).reshape(-1, 1, 1)
     tb = torch.cat([optics.transmission.to(dtype), optics.backscatter_per_m.to(dtype) * k], 1)  # (B, 6, n)
     table = torch.cat([tb, torch.diff(tb, dim=2, append=tb[..., -1:])], 1)  # (B, 12, n)
     if compiled:  # one table length for every water type: one compiled kernel per image shape
         table = torch.nn.functional.pad(table, (0, RANGE_NODES_CAP - table.shape[-1]), mode="replicate")
-    inv_step = 1.0 / optics.range_step_m.to(dev, dtype).reshape(-1, 1, 1)
-    binf_k = optics.b_inf.to(dev, dtype)[..., None] * k
+    nodes_per_m = 1.0 / optics.range_step_m.to(dev, dtype).reshape(-1, 1, 1)
+    veil_limit = optics.b_inf.to(dev, dtype)[..., None] * k  # k_veil b_inf (B, 3, 1), linear units
     target = params.exposure_target.to(dev, dtype) if stages.exposure else None
     wb = params.wb_gains.to(dev, dtype).reshape(-1, 3, 1) if stages.white_balance else None
-    shot = read2 = noise = None
+    shot = read_var = noise = None
     if stages.noise:
-        shot = params.noise_shot.to(dev, dtype).reshape(-1, 1, 1) * scale
-        read2 = (params.noise_read.to(dev, dtype) * scale).square().reshape(-1, 1, 1)
+        shot = params.noise_shot.to(dev, dtype).reshape(-1, 1, 1) * encode_scale
+        read_var = (params.noise_read.to(dev, dtype) * encode_scale).square().reshape(-1, 1, 1)
         seeds = params.noise_seed.tolist()
         noise = (standard_normal(3 * p, seeds[0], dev, dtype)[None] if b == 1
                  else torch.stack([standard_normal(3 * p, s, dev, dtype) for s in seeds])).reshape(b, 3, p)
-    args = (clean, r, decode, table, inv_step, binf_k, target, wb, shot, read2, noise,
-            _encode_table(dev, dtype) if table_encode else None, scale)
+    args = (clean, r, decode, table, nodes_per_m, veil_limit, target, wb, shot, read_var, noise,
+            _encode_table(dev, dtype) if table_encode else None, encode_scale)
     if compiled:
+        from torch._dynamo.exc import BackendCompilerFailed
+
         try:
             x = _compiled_grey_pixels()(*args)
-        except Exception as err:  # inductor needs a C++ toolchain; say so in one line
-            first = str(err).strip().splitlines()[0] if str(err).strip() else err.__class__.__name__
+        except BackendCompilerFailed as err:  # inductor needs a C++ toolchain; say so in one line
+            first = (str(err).strip().splitlines() or [err.__class__.__name__])[0]
             raise InvalidParameterError(f"compiled rendering failed (torch.compile needs a working C++ compiler): {first}") from err
     else:
         x = _grey_pixels(*args)
@@ -315,35 +323,35 @@ def _render_grey(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParam
     return quantize_8bit(x) if stages.quantize else x
 
 
-def _grey_pixels(clean, r, decode, table, inv_step, binf_k, target, wb, shot, read2, noise, encode,
-                 scale: float) -> torch.Tensor:
+def _grey_pixels(clean, r, decode, table, nodes_per_m, veil_limit, target, wb, shot, read_var, noise, encode,
+                 encode_scale: float) -> torch.Tensor:
     """Per-pixel part of :func:`_render_grey`, (B, 3, P) out; ``None`` switches a stage off.
 
     ``clean`` is uint8 levels (B, 3, H, W) with ``decode`` their table, or linear (B, 3, P)
-    with ``decode`` None; ``r`` (B, 1, P); ``table`` (B, 12, n) of T, k B/r and slopes.
+    with ``decode`` None; ``r`` (B, 1, P) metres; ``table`` (B, 12, n) of T, k B/r and their
+    slopes per node; ``shot`` and ``read_var`` are the noise parameters in output units
+    (times ``encode_scale`` and its square).
     """
     b = r.shape[0]
     lin = clean if decode is None else decode.index_select(0, clean.reshape(-1).to(torch.int32)).reshape(b, 3, -1)
-    pos = (r * inv_step).clamp_(0, table.shape[-1] - 1)
+    pos = (r * nodes_per_m).clamp_(0, table.shape[-1] - 1)
     i0 = pos.to(torch.int32)
     frac = pos - i0
     rows = (table[0].index_select(1, i0[0, 0])[None] if b == 1
             else torch.stack([table[i].index_select(1, i0[i, 0]) for i in range(b)]))
     vals = torch.addcmul(rows[:, :6], rows[:, 6:], frac)
-    x = torch.addcmul(torch.minimum(vals[:, 3:] * r, binf_k), lin, vals[:, :3])
-    gain = None if scale == 1.0 else torch.full_like(binf_k, scale)
+    x = torch.addcmul(torch.minimum(vals[:, 3:] * r, veil_limit), lin, vals[:, :3])
+    gain = torch.full_like(veil_limit, encode_scale)  # (B, 3, 1)
     if target is not None:
         m = x.mean(2)
         lum = 0.299 * m[:, 0] + 0.587 * m[:, 1] + 0.114 * m[:, 2]  # kornia.color.rgb_to_grayscale's weights
-        g = (target / lum.clamp_min(1e-8)).clamp(max=64.0).reshape(-1, 1, 1)
-        gain = g * scale if gain is None else gain * g
+        gain = gain * (target / lum.clamp_min(1e-8)).clamp(max=MAX_EXPOSURE_GAIN).reshape(-1, 1, 1)
     if wb is not None:
-        gain = wb * scale if gain is None else gain * wb
+        gain = gain * wb
     if noise is not None:
-        gain = torch.full_like(binf_k, scale) if gain is None else gain
-        sigma = torch.addcmul(read2, x, gain * shot).sqrt_()
+        sigma = torch.addcmul(read_var, x, gain * shot).sqrt_()
         x = torch.addcmul(x * gain, sigma, noise)
-    elif gain is not None:
+    elif target is not None or wb is not None or encode_scale != 1.0:
         x = x * gain
     return x if encode is None else _encode_scaled(x, encode)
 
@@ -451,19 +459,15 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
         optics = batch_optics(params.water, params.camera, params.depth_m, with_mallett=stages.reflectance,
                               dtype=torch.float64 if clean.dtype == torch.float64 else torch.float32,
                               device=clean.device)
+    range_m = range_m.to(clean.device)
+    if stages.nonuniform_medium and params.medium_sigma is not None:
+        r = _check_range(range_m)
+        range_m = r * medium_field(tuple(r.shape), params.medium_sigma, params.medium_seed, dtype=r.dtype, device=r.device)
     if not (stages.reflectance or stages.forward_scatter):
-        if stages.nonuniform_medium and params.medium_sigma is not None:
-            r = _check_range(range_m.to(clean.device))
-            range_m = r * medium_field(tuple(r.shape), params.medium_sigma, params.medium_seed, dtype=r.dtype,
-                                       device=r.device)
-        return _render_grey(clean, range_m.to(clean.device), params, stages, optics, compiled)
+        return _render_grey(clean, range_m, params, stages, optics, compiled)
     if not stages.decode_srgb and clean.dtype == torch.uint8:
         clean = clean.float() / 255.0
     x = srgb_to_linear(clean) if stages.decode_srgb else clean
-    range_m = range_m.to(clean.device)
-    if stages.nonuniform_medium and params.medium_sigma is not None:
-        r = range_m.squeeze(1) if range_m.dim() == 4 else range_m
-        range_m = r * medium_field(tuple(r.shape), params.medium_sigma, params.medium_seed, dtype=r.dtype, device=r.device)
     if stages.forward_scatter and params.forward_scatter_px_per_m is not None:
         r = range_m.squeeze(1) if range_m.dim() == 4 else range_m
         direct, veil = direct_and_backscatter(x, r, optics, stages.reflectance)
