@@ -84,8 +84,8 @@ def read_photo(path: Path) -> tuple[np.ndarray, int]:
     """
     try:
         with Image.open(path) as im:
-            rawmode = im.tile[0].args[0] if im.tile and isinstance(im.tile[0].args, tuple) else (
-                im.tile[0].args if im.tile else None)
+            args = im.tile[0].args if im.tile else None  # a rawmode, or a tuple that starts with one
+            rawmode = args[0] if isinstance(args, tuple) else args
             bits = im.tag_v2.get(258, 8) if im.format == "TIFF" else 8  # BitsPerSample: planar files too
             tiff16 = im.mode in ("RGB", "RGBA", "RGBX") and 16 in (bits if isinstance(bits, tuple) else (bits,))
             if rawmode in _RGB16_RAWMODES or tiff16:

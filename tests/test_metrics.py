@@ -230,3 +230,14 @@ def test_ccf_with_matlab_canny_equals_octave_where_every_block_qualifies(referen
         assert not bool(undefined) and float(coni) == pytest.approx(ref["zhenglab_matlab_CCF"]["contrast"], rel=1e-6), name
     with pytest.raises(UnknownNameError):
         ccf(references[0][1], canny="sobel")
+
+
+def test_level_quantiles_equal_the_sorted_order_statistics():
+    from ruig.metrics.common import level_quantile_pair, sorted_quantile_pair
+
+    gen = torch.Generator().manual_seed(2)
+    for n in (1, 7, 100, 1001, 65536):
+        v = torch.randint(0, 256, (3, n), generator=gen).double()
+        v[1] = 17.0  # a constant image
+        got, ref = level_quantile_pair(v), sorted_quantile_pair(v)
+        assert torch.equal(got[0], ref[0]) and torch.equal(got[1], ref[1]), n

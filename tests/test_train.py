@@ -60,9 +60,7 @@ def test_every_option_composes_and_instantiates(tmp_path, shared_dir, group, opt
 
 def test_smoke_fit_writes_checkpoint_and_finite_losses(tmp_path):
     cfg = cfg_for(tmp_path, "experiment=smoke", "callbacks.progress_bar=null")
-    start = time.perf_counter()
     value = train(cfg)
-    wall = time.perf_counter() - start
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["global_step"] == 12 and metrics["batches_trained"] == 6
     for k in ("train/loss_d", "train/loss_g", "train/loss_l1"):
@@ -73,7 +71,6 @@ def test_smoke_fit_writes_checkpoint_and_finite_losses(tmp_path):
     ledger = (tmp_path / "ledger" / "train_rank0.jsonl").read_text().splitlines()
     assert len(ledger) == 12 and {"water", "depth_m", "noise_seed"} <= set(json.loads(ledger[0]))
     assert [json.loads(x)["epoch"] for x in ledger] == [0] * 4 + [1] * 4 + [2] * 4
-    print(f"smoke wall time {wall:.1f} s")
 
 
 def test_checkpoint_round_trip(tmp_path):
@@ -156,6 +153,7 @@ def test_multirun_two_jobs_two_folders(tmp_path):
                                          ("ckpt_path=/nonexistent/run.ckpt", "no such checkpoint to resume from"),
                                          ("data=nyu", "data source 'nyu' needs source_kwargs.path"),
                                          ("data.batch_size=0", "data.batch_size must be an integer >= 1"),
+                                         ("data.compile_render=maybe", "data.compile_render must be true or false"),
                                          ("data.crop_size=72", "not a multiple of the generator's downsample_factor")])
 def test_bad_config_value_one_line_error(tmp_path, arg, message):
     res = subprocess.run([EXE, "experiment=smoke", arg, f"hydra.run.dir={tmp_path}"], capture_output=True, text=True,

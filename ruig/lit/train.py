@@ -54,11 +54,14 @@ def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trai
     for key, low in (("batch_size", 1), ("num_workers", 0), ("crop_size", 1)):
         if not isinstance(d[key], int) or d[key] < low:
             raise InvalidParameterError(f"data.{key} must be an integer >= {low}, got {d[key]!r}")
+    compile_render = d.get("compile_render", False)
+    if not isinstance(compile_render, bool):
+        raise InvalidParameterError(f"data.compile_render must be true or false, got {compile_render!r}")
     dm = UnderwaterDataModule(
         source=d.source, source_kwargs=OmegaConf.to_container(d.source_kwargs, resolve=True), sampler=sampler,
         augment=Augment(d.load_size, d.crop_size, d.flip), stages=stages, batch_size=d.batch_size,
         num_workers=d.num_workers, seed=cfg.seed, train_length=d.train_length, render_on=d.render_on,
-        compile_render=bool(d.get("compile_render", False)))
+        compile_render=compile_render)
     model = RestorationGAN(**OmegaConf.to_container(cfg.model, resolve=True))
     if cfg.data.crop_size % model.downsample_factor:
         raise InvalidParameterError(
