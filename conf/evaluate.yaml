@@ -23,7 +23,7 @@ real:
   input: null              # folder of real underwater photographs
   eval_size: 256           # metrics and restoration at this square size (bicubic); null = native
   limit: null              # at most this many photographs
-  methods: {}              # other methods' outputs: {name: folder}, files matched by stem
+  methods: {}              # other methods' outputs, added as +real.methods.NAME=FOLDER; files matched by stem
   canny: octave            # Canny inside CCF's CONI: octave (validated) | matlab (SPEC 3.3.a)
 hydra:
   run:

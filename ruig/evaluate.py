@@ -100,13 +100,9 @@ def _plot_per_type(scores: dict, path: Path) -> None:
         ax.grid(alpha=0.3)
     axes[0].legend()
     fig.tight_layout()
-    _atomic_savefig(fig, path)
-    plt.close(fig)
-
-
-def _atomic_savefig(fig, path: Path) -> None:
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)
 
 
 def _save_grid(rows, path: Path) -> None:
@@ -134,22 +130,26 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
     methods = _restorers(model, baselines)
     metrics = nr_metrics(cfg.get("canny", "octave"))
     extra = {name: Path(d) for name, d in (cfg["methods"] or {}).items()}
+    for name, folder in extra.items():
+        if not folder.is_dir():
+            raise InputFileError(folder, f"real.methods.{name} must be a folder of that method's outputs")
+
+    def photo(path: Path) -> torch.Tensor:
+        return _resize(torch.from_numpy(read_photo(path)[0]).permute(2, 0, 1), cfg["eval_size"])
+
     rows, failed = [], []
     for f in files:
-        try:
-            rgb, _ = read_photo(f)
+        ref_path = next(iter(sorted(root.glob(f.stem.replace("_input", "_reference") + ".*"))), None) \
+            if "_input" in f.stem else None
+        try:  # the photograph, other methods' outputs for it and its reference: skipped together
+            x = photo(f)
+            others = {name: photo(match[0]) for name, folder in extra.items()
+                      if (match := sorted(folder.glob(f"{f.stem}.*")))}
+            reference = photo(ref_path) if ref_path else None
         except RUIGError as err:
             failed.append(str(err))
             continue
-        x = _resize(torch.from_numpy(rgb).permute(2, 0, 1), cfg["eval_size"])
-        outputs = {m: fn(x).clamp(0, 1) for m, fn in methods.items()}
-        for name, folder in extra.items():
-            match = sorted(folder.glob(f"{f.stem}.*"))
-            if match:
-                outputs[name] = _resize(torch.from_numpy(read_photo(match[0])[0]).permute(2, 0, 1), cfg["eval_size"])
-        ref_path = next(iter(sorted(root.glob(f.stem.replace("_input", "_reference") + ".*"))), None) \
-            if "_input" in f.stem else None
-        reference = _resize(torch.from_numpy(read_photo(ref_path)[0]).permute(2, 0, 1), cfg["eval_size"]) if ref_path else None
+        outputs = {m: fn(x).clamp(0, 1) for m, fn in methods.items()} | others
         row = {"file": f.name, "methods": {}}
         for m, o in outputs.items():
             values = {k: float(fn(o[None])[0]) for k, fn in metrics.items()}

@@ -48,3 +48,27 @@ def test_evaluate_real_with_matlab_canny_and_a_bad_variant(tmp_path, shared_dir)
                          timeout=120)
     assert bad.returncode == 2 and "sobel" in bad.stderr.strip().splitlines()[-1]
     assert not (tmp_path / "x").exists()  # failed before writing anything
+
+
+def test_evaluate_reports_unreadable_photographs_and_missing_method_folders(tmp_path, shared_dir):
+    import shutil
+
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    shutil.copy(shared_dir / "data" / "real_underwater" / "berman_shipwreck_input.jpg", photos / "good.jpg")
+    (photos / "broken.jpg").write_bytes(b"not a jpeg")
+    other = tmp_path / "other"
+    other.mkdir()
+    shutil.copy(photos / "good.jpg", other / "good.jpg")
+    base = [EXE, "synthetic.enabled=false", f"real.input={photos}", "real.eval_size=96", "baselines=[]"]
+    res = subprocess.run([*base, f"+real.methods.other={other}", f"output_dir={tmp_path / 'out'}"],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 1, res.stderr[-2000:]
+    assert "broken.jpg: not a readable image" in res.stderr.strip().splitlines()[-1]
+    real = json.loads((tmp_path / "out" / "results.json").read_text())["real"]
+    assert [r["file"] for r in real["images"]] == ["good.jpg"] and len(real["failed"]) == 1
+    scores = real["images"][0]["methods"]
+    assert scores["other"] == scores["input"]  # the other method's output (a copy of the input), scored alike
+    missing = subprocess.run([*base, f"+real.methods.other={tmp_path / 'nowhere'}", f"output_dir={tmp_path / 'x'}"],
+                             capture_output=True, text=True, timeout=120)
+    assert missing.returncode == 2 and "real.methods.other must be a folder" in missing.stderr.strip().splitlines()[-1]

@@ -9,7 +9,7 @@ import hydra
 from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
-from ruig.cli.app import CONFIG_PATH, report_user_errors
+from ruig.cli.app import CONFIG_PATH, exit_if_failed, report_user_errors
 
 
 @dataclass
@@ -51,6 +51,7 @@ def run(cfg) -> dict:
 
     results = evaluate(OmegaConf.to_container(cfg, resolve=True))
     print(f"wrote {cfg.output_dir}/report.md and results.json")
+    exit_if_failed("ruig-evaluate", (results.get("real") or {}).get("failed", []), "photograph(s)")
     return results
 
 
