@@ -78,13 +78,18 @@ def test_folder_run_exif_modes_bad_files_and_resume(tmp_path, smoke_ckpt):
     assert "restored 1, kept 5 existing" in res.stdout and (out / "a.png").read_bytes() == kept
 
 
-@pytest.mark.parametrize("case", ["same_folder", "empty", "missing_ckpt", "corrupt_ckpt", "other_ckpt"])
+@pytest.mark.parametrize("case", ["same_folder", "empty", "missing_ckpt", "corrupt_ckpt", "other_ckpt", "no_tiles",
+                                  "wide_overlap"])
 def test_bad_input_one_line_errors(tmp_path, smoke_ckpt, case):
     src = tmp_path / "in"
     src.mkdir()
     photo(src / "a.png")
-    ckpt, out, message = smoke_ckpt, tmp_path / "out", ""
-    if case == "same_folder":
+    ckpt, out, message, extra = smoke_ckpt, tmp_path / "out", "", []
+    if case == "no_tiles":
+        extra, message = ["tiles_per_batch=0"], "tiles_per_batch must be >= 1, got 0"
+    elif case == "wide_overlap":
+        extra, message = ["tile=64", "overlap=40"], "overlap must be in [0, tile/2), got 40 for tile 64"
+    elif case == "same_folder":
         out, message = src, "output folder equals the input folder"
     elif case == "empty":
         src = tmp_path / "empty"
@@ -100,7 +105,7 @@ def test_bad_input_one_line_errors(tmp_path, smoke_ckpt, case):
         ckpt = tmp_path / "other.ckpt"
         torch.save({"state_dict": {"w": torch.zeros(2)}, "epoch": 1}, ckpt)
         message = "other.ckpt: not a RUIG restoration checkpoint"
-    res = run(f"ckpt_path={ckpt}", f"input={src}", f"output={out}")
+    res = run(f"ckpt_path={ckpt}", f"input={src}", f"output={out}", *extra)
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], res.stderr

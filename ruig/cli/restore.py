@@ -70,13 +70,14 @@ def run(cfg: RestoreConfig) -> int:
 
     from ruig.io import read_photo, write_photo
     from ruig.lit.checkpoint import load_restorer
-    from ruig.lit.inference import restore_tensor
+    from ruig.lit.inference import check_tiling, restore_tensor
 
     if cfg.device not in ("auto", "cpu", "cuda"):
         raise InvalidParameterError(f"device must be auto, cpu or cuda, got {cfg.device!r}")
     device = ("cuda" if torch.cuda.is_available() else "cpu") if cfg.device == "auto" else cfg.device
     pairs = plan(Path(cfg.input), Path(cfg.output), cfg.recursive)
     model = load_restorer(cfg.ckpt_path, map_location="cpu").to(device)
+    check_tiling(model.downsample_factor, cfg.tile, cfg.overlap, cfg.tiles_per_batch)  # before any image
     failed, done, kept = [], 0, 0
     with Progress() as progress:
         task = progress.add_task("restoring", total=len(pairs))

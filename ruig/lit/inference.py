@@ -50,6 +50,17 @@ def _starts(length: int, tile: int, stride: int) -> list[int]:
 
 
 @torch.no_grad()
+def check_tiling(factor: int, tile: int, overlap: int, tiles_per_batch: int) -> int:
+    """Validate the tiling settings for a network of ``downsample_factor`` ``factor``;
+    returns the tile size rounded down to a multiple of it."""
+    if tiles_per_batch < 1:
+        raise InvalidParameterError(f"tiles_per_batch must be >= 1, got {tiles_per_batch}")
+    tile = max(factor, tile // factor * factor)
+    if not 0 <= overlap < tile // 2:
+        raise InvalidParameterError(f"overlap must be in [0, tile/2), got {overlap} for tile {tile}")
+    return tile
+
+
 def restore_tensor(model, image: torch.Tensor, *, tile: int = 512, overlap: int = 64, tiles_per_batch: int = 4,
                    train_mode: bool = False) -> torch.Tensor:
     """Restore one sRGB image (3, H, W) in [0, 1]; returns (3, H, W) in [0, 1] on the input's device.
@@ -60,9 +71,7 @@ def restore_tensor(model, image: torch.Tensor, *, tile: int = 512, overlap: int 
     if image.dim() != 3 or image.shape[0] != 3:
         raise InvalidParameterError(f"image must be (3, H, W), got {tuple(image.shape)}")
     factor = model.downsample_factor
-    tile = max(factor, tile // factor * factor)
-    if not 0 <= overlap < tile // 2:
-        raise InvalidParameterError(f"overlap must be in [0, tile/2), got {overlap} for tile {tile}")
+    tile = check_tiling(factor, tile, overlap, tiles_per_batch)
     device = next(model.parameters()).device
     was_training = model.training
     model.train(train_mode)
