@@ -10,6 +10,7 @@ encoding); ``paper`` uses the spec's matrix with a D65 white and no rounding.
 
 from __future__ import annotations
 
+import kornia
 import torch
 
 from ruig.metrics.common import check_convention, level_quantile_pair, sorted_quantile_pair, to_8bit_levels
@@ -24,9 +25,10 @@ EPS = 2.0**-52
 
 
 def _linear(q: torch.Tensor) -> torch.Tensor:
-    """sRGB decode of 8-bit levels, through a table of the 256 values (no per-pixel pow)."""
-    v = torch.arange(256, dtype=torch.float64, device=q.device) / 255.0
-    table = torch.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4).to(q.dtype)
+    """sRGB decode (kornia's, the spec's formula) of 8-bit levels, through a table of the 256
+    values instead of a pow per pixel."""
+    levels = (torch.arange(256, dtype=torch.float64, device=q.device) / 255.0).reshape(1, 1, 1, -1).expand(1, 3, 1, -1)
+    table = kornia.color.rgb_to_linear_rgb(levels)[0, 0, 0].to(q.dtype)
     return table.index_select(0, q.flatten().long()).reshape(q.shape)
 
 
