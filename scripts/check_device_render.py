@@ -38,7 +38,7 @@ def main() -> int:
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         print(json.dumps({"error": "no CUDA device"}))
         return 2
-    ds = UnderwaterDataset(EmbeddedScenes(args.batch + 2), ParameterSampler(), render_now=False)
+    ds = UnderwaterDataset(EmbeddedScenes(args.batch + 2), ParameterSampler())  # rendered as in the workers
     batch = collate([ds[i] for i in range(args.batch)])
     levels = (batch["clean"] * 255).round().to(torch.uint8)
     params = RenderParams.collate(batch["params"])
@@ -56,11 +56,8 @@ def main() -> int:
         report[key] = {"linear_max_abs": lin["max_abs"], "levels_off_fraction": q["off_fraction"],
                        "levels_max_abs": q["max_abs"]}
         ok &= lin["max_abs"] <= 1e-5 and q["off_fraction"] < 1e-3 and q["max_abs"] <= 1 / 255 + 1e-6
-    moved = {k: (v.to(args.device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
-    on_device = render_batch(moved, Stages())
-    in_workers = torch.stack([UnderwaterDataset(EmbeddedScenes(args.batch + 2), ParameterSampler())[i]["degraded"]
-                              for i in range(args.batch)])
-    report["render_on_device"] = compare(in_workers, on_device)
+    moved = {k: (v.to(args.device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items() if k != "degraded"}
+    report["render_on_device"] = compare(batch["degraded"], render_batch(moved, Stages()))
     ok &= report["render_on_device"]["off_fraction"] < 1e-3
     report["ok"] = bool(ok)
     print(json.dumps(report, indent=1))
