@@ -35,6 +35,7 @@ def test_odd_size_round_trip(smoke_ckpt):
     x = torch.rand(3, 257, 311)
     y = restore_tensor(model, x)
     assert y.shape == x.shape and 0 <= float(y.min()) and float(y.max()) <= 1
+    assert not y.requires_grad  # inference keeps no autograd graph
     tiny = restore_tensor(model, torch.rand(3, 5, 9))  # smaller than the downsample factor
     assert tiny.shape == (3, 5, 9)
 

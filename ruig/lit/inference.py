@@ -49,7 +49,6 @@ def _starts(length: int, tile: int, stride: int) -> list[int]:
     return sorted(set(starts))
 
 
-@torch.no_grad()
 def check_tiling(factor: int, tile: int, overlap: int, tiles_per_batch: int) -> int:
     """Validate the tiling settings for a network of ``downsample_factor`` ``factor``;
     returns the tile size rounded down to a multiple of it."""
@@ -61,6 +60,7 @@ def check_tiling(factor: int, tile: int, overlap: int, tiles_per_batch: int) -> 
     return tile
 
 
+@torch.no_grad()
 def restore_tensor(model, image: torch.Tensor, *, tile: int = 512, overlap: int = 64, tiles_per_batch: int = 4,
                    train_mode: bool = False) -> torch.Tensor:
     """Restore one sRGB image (3, H, W) in [0, 1]; returns (3, H, W) in [0, 1] on the input's device.
