@@ -285,7 +285,7 @@ def _gauss7() -> tuple[tuple[float, ...], ...]:
 
 #: Where |x - local mean| is below this, the residue is a rounding residue (8-bit levels
 #: differ by at least 1, the smallest window weight is 1e-3): its sign needs the chain.
-_TIE = 1e-9
+_TIE_LEVELS = 1e-9
 
 
 def _local_mean_and_square(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -305,7 +305,7 @@ def _local_mean_and_square(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]
     xp = F.pad(both, (3, 3, 3, 3), mode="replicate")
     rows = _fused_sum((u[c], xp[..., c : c + wd]) for c in range(7))
     sums = _fused_sum((u[r], rows[..., r : r + h, :]) for r in range(7))
-    tie = ((x - sums[:, 0]).abs() < _TIE).flatten()
+    tie = ((x - sums[:, 0]).abs() < _TIE_LEVELS).flatten()
     if bool(tie.any()):
         k = tie.nonzero().squeeze(1)
         img, pix = k // (h * wd), k % (h * wd)
