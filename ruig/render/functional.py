@@ -279,7 +279,6 @@ def _render_grey(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParam
     decode = None
     if clean.dtype == torch.uint8:
         decode = _decode_table(dev, dtype) if stages.decode_srgb else torch.arange(256, device=dev, dtype=dtype) / 255
-        clean = clean.contiguous()  # (e.g. a permuted H, W, 3 array): one small copy, then plain loops
     else:
         clean = (srgb_to_linear(clean) if stages.decode_srgb else clean).reshape(b, 3, p)
     r = _check_range(range_m).to(dev, dtype).reshape(b, 1, p)
@@ -289,11 +288,6 @@ def _render_grey(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParam
     encode_scale = float(ENCODE_TABLE_SIZE) if table_encode else 1.0
 
     k = params.k_veil.to(dev, dtype).reshape(-1, 1, 1)
-    tb = torch.cat([optics.transmission.to(dtype), optics.backscatter_per_m.to(dtype) * k], 1)  # (B, 6, n)
-    table = torch.cat([tb, torch.diff(tb, dim=2, append=tb[..., -1:])], 1)  # (B, 12, n)
-    if compiled:  # one table length for every water type: one compiled kernel per image shape
-        table = torch.nn.functional.pad(table, (0, RANGE_NODES_CAP - table.shape[-1]), mode="replicate")
-    nodes_per_m = 1.0 / optics.range_step_m.to(dev, dtype).reshape(-1, 1, 1)
     veil_limit = optics.b_inf.to(dev, dtype)[..., None] * k  # k_veil b_inf (B, 3, 1), linear units
     target = params.exposure_target.to(dev, dtype) if stages.exposure else None
     wb = params.wb_gains.to(dev, dtype).reshape(-1, 3, 1) if stages.white_balance else None
@@ -301,6 +295,28 @@ def _render_grey(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParam
     if stages.noise:
         shot = params.noise_shot.to(dev, dtype).reshape(-1, 1, 1) * encode_scale
         read_var = (params.noise_read.to(dev, dtype) * encode_scale).square().reshape(-1, 1, 1)
+    native_kernel = None
+    if not compiled and dev.type == "cpu" and dtype == torch.float32 and not (torch.is_grad_enabled() and clean.requires_grad):
+        from ruig.render import native
+
+        native_kernel = native.kernel()
+    if native_kernel is not None:
+        x = _grey_pixels_native(native_kernel, clean, decode, r, optics, k, veil_limit, target, wb, shot, read_var,
+                                params.noise_seed.tolist() if stages.noise else None,
+                                _encode_table(dev, dtype) if table_encode else None, encode_scale)
+        x = x.reshape(b, 3, h, w)
+        if table_encode:
+            return x
+        x = linear_to_srgb(x) if stages.decode_srgb else x.clamp(0, 1)
+        return quantize_8bit(x) if stages.quantize else x
+    if clean.dtype == torch.uint8:
+        clean = clean.contiguous()  # (e.g. a permuted H, W, 3 array): one small copy, then plain loops
+    tb = torch.cat([optics.transmission.to(dtype), optics.backscatter_per_m.to(dtype) * k], 1)  # (B, 6, n)
+    table = torch.cat([tb, torch.diff(tb, dim=2, append=tb[..., -1:])], 1)  # (B, 12, n)
+    if compiled:  # one table length for every water type: one compiled kernel per image shape
+        table = torch.nn.functional.pad(table, (0, RANGE_NODES_CAP - table.shape[-1]), mode="replicate")
+    nodes_per_m = 1.0 / optics.range_step_m.to(dev, dtype).reshape(-1, 1, 1)
+    if stages.noise:
         seeds = params.noise_seed.tolist()
         noise = (standard_normal(3 * p, seeds[0], dev, dtype)[None] if b == 1
                  else torch.stack([standard_normal(3 * p, s, dev, dtype) for s in seeds])).reshape(b, 3, p)
@@ -354,6 +370,42 @@ def _grey_pixels(clean, r, decode, table, nodes_per_m, veil_limit, target, wb, s
     elif target is not None or wb is not None or encode_scale != 1.0:
         x = x * gain
     return x if encode is None else _encode_scaled(x, encode)
+
+
+def _grey_pixels_native(kern, clean, decode, r, optics: Optics, k, veil_limit, target, wb, shot, read_var,
+                        seeds, encode, encode_scale: float) -> torch.Tensor:
+    """:func:`_grey_pixels` through the fused C kernel (:mod:`ruig.render.native`), (B, 3, P)."""
+    from ruig.render.native import grey_pixels
+
+    b, p = r.shape[0], r.shape[-1]
+    if clean.dtype == torch.uint8:
+        if clean.shape[2] > 1 and clean.stride(2) != clean.shape[3] * clean.stride(3):
+            clean = clean.contiguous()  # H and W must collapse to one pixel stride
+    else:
+        clean = clean.contiguous()
+    t = optics.transmission.to(torch.float32)
+    kb = optics.backscatter_per_m.to(torch.float32) * k
+    n = t.shape[-1]
+    rows = torch.zeros(b, n, 16, dtype=torch.float32)  # node-major [T 0 kB 0 dT 0 dkB 0]
+    for j, plane in enumerate((t, kb, torch.diff(t, dim=2, append=t[..., -1:]), torch.diff(kb, dim=2, append=kb[..., -1:]))):
+        rows[:, :, 4 * j:4 * j + 3] = plane.transpose(1, 2)
+    npm = (1.0 / optics.range_step_m.to(torch.float64)).tolist()
+    targets = None if target is None else target.tolist()
+    wbs = None if wb is None else wb.reshape(b, 3).tolist()
+
+    def gains(i: int, sums: list[float]) -> list[float]:  # as in _grey_pixels
+        g = encode_scale
+        if targets is not None:
+            m = [s_ / p for s_ in sums]
+            lum = 0.299 * m[0] + 0.587 * m[1] + 0.114 * m[2]
+            g *= min(targets[i] / max(lum, 1e-8), MAX_EXPOSURE_GAIN)
+        return [g * wbs[i][c] for c in range(3)] if wbs is not None else [g] * 3
+
+    noise = None if seeds is None else [standard_normal(3 * p, s_, "cpu", torch.float32) for s_ in seeds]
+    return grey_pixels(kern, clean, decode, r.reshape(b, p).contiguous(), rows, npm,
+                       veil_limit.reshape(b, 3).contiguous(), gains,
+                       None if shot is None else shot.reshape(-1).tolist(),
+                       None if read_var is None else read_var.reshape(-1).tolist(), noise, encode)
 
 
 @lru_cache(maxsize=None)

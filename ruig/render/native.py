@@ -1,0 +1,189 @@
+"""The fused CPU kernel of the grey-reflector render (``grey_kernel.c``), built on first use.
+
+On a CPU the render's cost is its table lookups (T, k B/r and their slopes at each pixel's
+range, the sRGB decode and encode tables); torch, eager or compiled, does them as separate
+gathers per channel and pass. The kernel reads one 64-byte table row per pixel and works on the
+three channels at once, measured 2-4x faster than ``torch.compile`` and 3-6x faster than eager
+on full 640x480 frames (``scripts/bench_render.py``). It computes the same model as
+:func:`ruig.render.functional._grey_pixels`, in float32, and is used for float32 renders on the
+CPU when no gradient is wanted.
+
+The library is compiled once per machine with the C compiler found as ``$CC``, ``cc``, ``gcc``
+or ``clang`` (``-O3 -march=native`` where accepted, plain ``-O3`` otherwise) into
+``$RUIG_CACHE_DIR`` (default ``$XDG_CACHE_HOME/ruig`` or ``~/.cache/ruig``), keyed by the source,
+the compiler, the flags and the CPU, and written atomically, so that DataLoader workers that
+build at once do not collide. Without a compiler, or with ``RUIG_NATIVE=0``, rendering uses the
+torch code: the same images except for rare values one 8-bit level apart.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+import warnings
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+
+import torch
+
+#: ``ruig_grey_version()`` of the source this module speaks to.
+KERNEL_VERSION = 1
+ENV_SWITCH = "RUIG_NATIVE"
+_BASE_FLAGS = ("-O3", "-shared", "-fPIC", "-fno-math-errno", "-fno-trapping-math")
+# GCC's tuning for recent Intel CPUs emulates vector gathers; the hardware ones are faster for
+# the encode table (measured 0.65 against 2.1 ms per frame).
+_X86_GATHER = ("-mtune-ctrl=use_gather_2parts,use_gather_4parts,use_gather",)
+
+
+def kernel_source() -> str:
+    return resources.files("ruig.render").joinpath("grey_kernel.c").read_text()
+
+
+def cache_dir() -> Path:
+    if os.environ.get("RUIG_CACHE_DIR"):
+        return Path(os.environ["RUIG_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or (Path.home() / ".cache")
+    return Path(base) / "ruig"
+
+
+def find_compiler() -> str | None:
+    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def flag_sets() -> list[tuple[str, ...]]:
+    """Flag sets to try, fastest first."""
+    native = ("-march=native",)
+    sets = [_BASE_FLAGS + native, _BASE_FLAGS]
+    if platform.machine().lower() in ("x86_64", "amd64"):
+        sets.insert(0, _BASE_FLAGS + native + _X86_GATHER)
+    return sets
+
+
+def _cpu_identity() -> str:
+    """What a ``-march=native`` library depends on: the machine and its CPU's feature flags."""
+    ident = platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("flags", "Features", "model name")):
+                ident += "|" + line
+    except OSError:
+        pass
+    return ident
+
+
+def build_kernel(cc: str, flags: tuple[str, ...], out_dir: Path, source: str | None = None) -> Path | None:
+    """Compile the kernel with ``cc flags`` into ``out_dir`` (reused when already there);
+    returns the library's path, or None when the compiler refused."""
+    source = kernel_source() if source is None else source
+    version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
+    key = hashlib.sha256("\0".join([source, version, " ".join(flags), _cpu_identity()]).encode()).hexdigest()[:20]
+    lib = out_dir / f"grey_kernel-{key}.so"
+    if lib.is_file():
+        return lib
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
+        src = Path(tmp) / "grey_kernel.c"
+        src.write_text(source)
+        built = Path(tmp) / "kernel.so"
+        run = subprocess.run([cc, *flags, "-o", str(built), str(src)], capture_output=True, text=True, timeout=120)
+        if run.returncode != 0 or not built.is_file():
+            return None
+        os.replace(built, lib)  # atomic: a concurrent builder's identical file may be replaced
+    return lib
+
+
+class Kernel:
+    """The loaded library with typed entry points."""
+
+    def __init__(self, path: Path):
+        lib = ctypes.CDLL(str(path))
+        if lib.ruig_grey_version() != KERNEL_VERSION:
+            raise OSError(f"{path}: kernel version {lib.ruig_grey_version()}, expected {KERNEL_VERSION}")
+        i64, f32, ptr = ctypes.c_int64, ctypes.c_float, ctypes.c_void_p
+        lib.ruig_grey_pass1.argtypes = [i64, ptr, i64, i64, ptr, ptr, ptr, ptr, i64, f32, ptr, ptr, ptr]
+        lib.ruig_grey_pass1.restype = None
+        lib.ruig_grey_pass2.argtypes = [i64, ptr, i64, f32, f32, f32, ptr, ptr, f32, ptr]
+        lib.ruig_grey_pass2.restype = None
+        self.path = path
+        self.pass1 = lib.ruig_grey_pass1
+        self.pass2 = lib.ruig_grey_pass2
+
+
+def load_kernel(out_dir: Path | None = None, cc: str | None = None,
+                flags: list[tuple[str, ...]] | None = None) -> Kernel | None:
+    """Build (or find) and load the kernel; None where no compiler or flag set works."""
+    cc = find_compiler() if cc is None else cc
+    if cc is None:
+        return None
+    dirs = [cache_dir() if out_dir is None else out_dir, Path(tempfile.gettempdir()) / f"ruig-{os.getuid()}"]
+    for d in dirs:
+        for fl in flag_sets() if flags is None else flags:
+            try:
+                path = build_kernel(cc, fl, d)
+                if path is not None:
+                    return Kernel(path)
+            except (OSError, subprocess.SubprocessError):
+                break  # this folder cannot be written (or the library not loaded): try the next
+    return None
+
+
+@lru_cache(maxsize=None)
+def kernel() -> Kernel | None:
+    """The process's kernel, built on first use; None when switched off or unavailable."""
+    if os.environ.get(ENV_SWITCH, "1").strip().lower() in ("0", "false", "no", "off"):
+        return None
+    k = load_kernel()
+    if k is None:
+        warnings.warn("ruig: no C compiler could build the fused render kernel; rendering uses "
+                      f"the slower torch code (set {ENV_SWITCH}=0 to silence this)", RuntimeWarning, stacklevel=3)
+    return k
+
+
+def _ptr(t: torch.Tensor | None) -> int | None:
+    return None if t is None else t.data_ptr()
+
+
+def grey_pixels(k: Kernel, clean: torch.Tensor, decode: torch.Tensor | None, r: torch.Tensor,
+                rows: torch.Tensor, nodes_per_m: list[float], veil: torch.Tensor, gains_fn,
+                shot: list[float] | None, read_var: list[float] | None, noise: list[torch.Tensor] | None,
+                encode: torch.Tensor | None) -> torch.Tensor:
+    """The per-pixel render of a batch, (B, 3, P) float32 out.
+
+    ``clean``: uint8 levels (B, 3, H, W) whose H, W collapse to one stride (then ``decode`` is
+    their table) or linear float32 (B, 3, P) contiguous; ``r`` (B, P) float32 contiguous;
+    ``rows`` (B, n, 16) node-major table rows; ``veil`` (B, 3) float32; ``gains_fn(i, sums)``
+    gives sample i's three channel gains from its channel sums of the physics image;
+    ``shot``/``read_var`` per sample in output units; ``noise`` per sample (3 * P,) float32
+    windows; ``encode`` the encode table or None.
+    """
+    b, p = r.shape
+    out = torch.empty(b, 3, p, dtype=torch.float32)
+    work = torch.empty(3, p, dtype=torch.float32)
+    sums = torch.zeros(3, dtype=torch.float64)
+    n = rows.shape[1]
+    enc_n = float(encode.numel() - 1) if encode is not None else 0.0
+    u8 = clean.dtype == torch.uint8
+    for i in range(b):
+        ci = clean[i]
+        if u8:
+            k.pass1(p, ci.data_ptr(), ci.stride(0), ci.stride(2), decode.data_ptr(), None, r[i].data_ptr(),
+                    rows[i].data_ptr(), n, nodes_per_m[i], veil[i].data_ptr(), work.data_ptr(), sums.data_ptr())
+        else:
+            k.pass1(p, None, 0, 0, None, ci.data_ptr(), r[i].data_ptr(),
+                    rows[i].data_ptr(), n, nodes_per_m[i], veil[i].data_ptr(), work.data_ptr(), sums.data_ptr())
+        gains = gains_fn(i, sums.tolist())
+        for c in range(3):
+            g = gains[c]
+            nz = None if noise is None else noise[i][c * p:(c + 1) * p]
+            k.pass2(p, work.data_ptr(), c, g, g * shot[i] if shot is not None else 0.0,
+                    read_var[i] if read_var is not None else 0.0, _ptr(nz), _ptr(encode), enc_n, out[i, c].data_ptr())
+    return out

@@ -1,0 +1,134 @@
+"""The fused C render kernel against the torch code it replaces, its build and its fallback."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+import torch
+
+from ruig.data import ParameterSampler
+from ruig.render import RenderParams, Stages, render
+from ruig.render import native
+
+HAVE_CC = native.find_compiler() is not None
+
+
+def _torch_render(monkeypatch, *args, **kw):
+    with monkeypatch.context() as m:
+        m.setattr(native, "kernel", lambda: None)
+        return render(*args, **kw)
+
+
+def _case(b=3, h=37, w=53, seed=3):
+    gen = torch.Generator().manual_seed(seed)
+    clean = torch.randint(0, 256, (b, 3, h, w), dtype=torch.uint8, generator=gen)
+    range_m = torch.rand(b, h, w, generator=gen) * 8
+    range_m[:, 0, 0] = 0.0  # the first node
+    range_m[:, -1, -1] = 1e4  # past the table: its last node
+    items = [ParameterSampler().sample(0, 0, 11 + i, 2.0) for i in range(b)]
+    for it, water in zip(items, ["I", "IB", "9C", "II", "5C"]):
+        it["water"] = water
+    return clean, range_m, RenderParams.collate(items)
+
+
+def test_kernel_builds_here():
+    if not HAVE_CC:
+        pytest.fail("no C compiler on this machine: the fused kernel cannot be checked")
+    k = native.kernel()
+    assert k is not None and k.path.is_file()
+
+
+STAGE_SETS = {
+    "all": Stages(),
+    "unquantised": Stages(quantize=False),
+    "no_noise": Stages(noise=False),
+    "no_exposure_wb": Stages(exposure=False, white_balance=False),
+    "linear_io": Stages(decode_srgb=False),
+    "physics_only": Stages.physics_only(),
+}
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+@pytest.mark.parametrize("name", list(STAGE_SETS))
+def test_kernel_equals_torch_path(monkeypatch, name):
+    stages = STAGE_SETS[name]
+    clean, range_m, params = _case()
+    got = render(clean, range_m, params, stages)
+    ref = _torch_render(monkeypatch, clean, range_m, params, stages)
+    assert got.shape == ref.shape == clean.shape and got.dtype == torch.float32
+    if stages.quantize:
+        assert torch.all((got * 255).round() == got * 255)
+        off = (got - ref).abs()
+        assert float(off.max()) <= 1 / 255 + 1e-6  # one level at most, where rounding differs
+        assert float((off > 0).float().mean()) < 2e-3
+    else:
+        torch.testing.assert_close(got, ref, rtol=1e-5, atol=2e-6)
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+def test_kernel_reads_strided_and_float_inputs(monkeypatch):
+    clean, range_m, params = _case(b=2)
+    unq = Stages(quantize=False)
+    ref = render(clean, range_m, params, unq)
+    hwc = clean.permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)  # channels-last, as images are read
+    torch.testing.assert_close(render(hwc, range_m, params, unq), ref, rtol=0, atol=0)
+    cropped = torch.randint(0, 256, (2, 3, 37, 60), dtype=torch.uint8)
+    cropped[..., :53] = clean
+    torch.testing.assert_close(render(cropped[..., :53], range_m, params, unq), ref, rtol=0, atol=0)
+    as_float = clean.float() / 255
+    torch.testing.assert_close(render(as_float, range_m, params, unq),
+                               _torch_render(monkeypatch, as_float, range_m, params, unq), rtol=1e-5, atol=2e-6)
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+def test_kernel_keeps_gradients_and_float64_on_torch():
+    clean, range_m, params = _case(b=1)
+    x = (clean.double() / 255).requires_grad_(True)
+    out = render(x, range_m.double(), params, Stages(quantize=False))
+    assert out.dtype == torch.float64 and out.requires_grad
+    y = (clean.float() / 255).requires_grad_(True)
+    render(y, range_m, params, Stages(quantize=False)).sum().backward()
+    assert y.grad is not None and float(y.grad.abs().sum()) > 0
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+def test_portable_build_without_march_native(tmp_path, monkeypatch):
+    """The flags used where -march=native is refused give the same images."""
+    k = native.load_kernel(tmp_path, flags=[native.flag_sets()[-1]])
+    assert k is not None and "-march" not in " ".join(native.flag_sets()[-1])
+    clean, range_m, params = _case(b=2)
+    ref = render(clean, range_m, params, Stages(quantize=False))
+    with monkeypatch.context() as m:
+        m.setattr(native, "kernel", lambda: k)
+        got = render(clean, range_m, params, Stages(quantize=False))
+    torch.testing.assert_close(got, ref, rtol=1e-6, atol=1e-7)
+    assert len(list(tmp_path.glob("grey_kernel-*.so"))) == 1
+    assert native.load_kernel(tmp_path, flags=[native.flag_sets()[-1]]).path == k.path  # built once, reused
+
+
+def test_no_compiler_falls_back_with_one_warning(tmp_path, monkeypatch):
+    monkeypatch.setattr(native, "find_compiler", lambda: None)
+    monkeypatch.setenv("RUIG_CACHE_DIR", str(tmp_path))
+    native.kernel.cache_clear()
+    try:
+        with pytest.warns(RuntimeWarning, match="no C compiler"):
+            assert native.kernel() is None
+        clean, range_m, params = _case(b=1)
+        out = render(clean, range_m, params)  # the torch code
+        assert out.shape == clean.shape
+    finally:
+        native.kernel.cache_clear()
+
+
+def test_refusing_compiler_and_switch_off(tmp_path, monkeypatch):
+    false = shutil.which("false")
+    assert native.build_kernel(false, native.flag_sets()[-1], tmp_path) is None
+    assert native.load_kernel(tmp_path, cc=false) is None
+    assert not list(tmp_path.glob("*.so"))
+    monkeypatch.setenv(native.ENV_SWITCH, "0")
+    native.kernel.cache_clear()
+    try:
+        assert native.kernel() is None
+    finally:
+        native.kernel.cache_clear()
