@@ -5,7 +5,8 @@
 else noise), median of 5 runs, against the public Python reference UIQM's time on this
 machine (0.84 s at 1280x720, figure given with the project's metrics issue; the reference
 code is not shipped, so its time is a stated constant, not re-measured);
-(b) batched throughput at 256x256, images/s per metric. Usage: python scripts/bench_metrics.py
+(b) batched throughput at 256x256, images/s per metric. The process keeps freed memory for
+reuse, as the command-line programs do (``ruig.memory``). Usage: python scripts/bench_metrics.py
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from ruig.memory import retain_freed_memory
 from ruig.metrics import ccf, uciqe, uiqm
 
 REFERENCE_UIQM_1280x720_S = 0.84
@@ -45,6 +47,7 @@ def test_image(gen: torch.Generator) -> tuple[torch.Tensor, str]:
 
 
 def main() -> None:
+    retain_freed_memory()  # as ruig-evaluate does: large buffers are reused, not page-faulted in again
     gen = torch.Generator().manual_seed(0)
     big, source = test_image(gen)
     t_uiqm, t_uciqe, t_ccf = (seconds(f, big) for f in (uiqm, uciqe, ccf))

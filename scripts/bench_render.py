@@ -9,6 +9,8 @@
 Ratios are of images/s measured in this run, interleaved (median of 10 rounds of short
 bursts per method). ``--compiled`` adds (a) and (b) with the per-pixel render through
 torch.compile (``compiled=True``) and reports the seconds its first calls spent compiling.
+The default path uses the fused C kernel of ``ruig.render.native`` where it builds
+(``"native_kernel"`` in the output says whether it did); ``RUIG_NATIVE=0`` measures the torch code.
 Usage: python scripts/bench_render.py [--seconds 3] [--compiled]
 """
 
@@ -24,7 +26,7 @@ import torch
 
 from ruig.data import Augment, EmbeddedScenes, RGBDFolder, UnderwaterDataset
 from ruig.data.dataset import median_range, worker_init_fn
-from ruig.render import NYU_INTRINSICS, RenderParams, Stages, depth_to_range, render
+from ruig.render import NYU_INTRINSICS, RenderParams, Stages, depth_to_range, native, render
 
 SHARED_RGBD = Path(__file__).resolve().parents[2] / "shared" / "data" / "rgbd"
 
@@ -111,6 +113,7 @@ def main() -> None:
 
     out = {
         "threads": torch.get_num_threads(), "frames": len(frames), "resolution": "640x480",
+        "native_kernel": native.kernel() is not None,
         "a_train_path_img_s": round(train, 2), "b_full_frame_img_s": round(full_rate, 2),
         "c_constant_coeff_numpy_img_s": round(crude_rate, 2), "d_memory_floor_img_s": round(floor_rate, 2),
         "a_over_c": round(train / crude_rate, 3), "b_over_c": round(full_rate / crude_rate, 3),

@@ -269,8 +269,9 @@ def _render_grey(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParam
     functions: one gather fetches T, k B/r and their slopes to the next range node for the
     three channels; exposure, white balance and the noise scale fold into per-sample
     factors; with quantisation on (and no gradient wanted), encoding and quantising is one
-    gather (:func:`encode_quantize`). ``compiled`` runs the per-pixel part through
-    ``torch.compile`` (fused loops).
+    gather (:func:`encode_quantize`). On the CPU, in float32 and without gradients, the
+    per-pixel part runs in the fused C kernel of :mod:`ruig.render.native` when it could be
+    built; ``compiled`` runs it through ``torch.compile`` instead (fused loops).
     """
     b, _, h, w = clean.shape
     p = h * w
@@ -501,9 +502,11 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
     Returns sRGB (B, 3, H, W) in [0, 1] (linear when ``decode_srgb`` is off).
     ``optics`` may be passed to reuse the per-sample tables. ``compiled=True`` runs the
     per-pixel work of the grey-reflector path (no reflectance mode, no forward scattering)
-    through ``torch.compile``: about 2x faster once compiled, after a first call that
-    compiles for several seconds (per process and input shape; needs a C++ compiler on a
-    CPU). It equals the eager result except for rare values one 8-bit level apart.
+    through ``torch.compile``, after a first call that compiles for several seconds (per
+    process and input shape). On the CPU the default is faster still: float32 renders
+    without gradients use the fused C kernel of :mod:`ruig.render.native` (built once per
+    machine; the torch code where no C compiler is found or ``RUIG_NATIVE=0``). Every path
+    gives the same images except for rare values one 8-bit level apart.
     """
     if clean.dim() != 4 or clean.shape[1] != 3:
         raise InvalidParameterError(f"clean must be (B, 3, H, W), got {tuple(clean.shape)}")

@@ -9,7 +9,8 @@
  *
  * Model (the same as _grey_pixels in functional.py):
  *   pass 1: x_c = min((K_c + f dK_c) r, veil_c) + lin_c (T_c + f dT_c), planar (3, P),
- *           and the per-channel sums of x (for auto-exposure) in double precision;
+ *           and the per-channel sums of x (for auto-exposure): float within blocks of 256
+ *           pixels, double across blocks;
  *   pass 2: y = x g_c [+ sqrt(read_var + x g_c shot) n], then optionally the encode table
  *           (sRGB encode and 8-bit quantisation in one lookup), planar (3, P) out.
  */
@@ -43,6 +44,7 @@ void ruig_grey_pass1(int64_t P, const uint8_t *restrict u8, int64_t sc, int64_t 
     const float top = (float)(n - 1);
     const v4f veil4 = {veil[0], veil[1], veil[2], 0.0f};
     v4d acc = {0.0, 0.0, 0.0, 0.0};
+    v4f block = {0.0f, 0.0f, 0.0f, 0.0f}; /* float sums of up to 256 pixels, then added in double */
     for (int64_t p = 0; p < P; p++) {
         const float rr = r[p];
         float pos = rr * npm;
@@ -64,8 +66,13 @@ void ruig_grey_pass1(int64_t P, const uint8_t *restrict u8, int64_t sc, int64_t 
         work[p] = x[0];
         work[P + p] = x[1];
         work[2 * P + p] = x[2];
-        acc += __builtin_convertvector(x, v4d);
+        block += x;
+        if ((p & 255) == 255) {
+            acc += __builtin_convertvector(block, v4d);
+            block = (v4f){0.0f, 0.0f, 0.0f, 0.0f};
+        }
     }
+    acc += __builtin_convertvector(block, v4d);
     sums[0] = acc[0];
     sums[1] = acc[1];
     sums[2] = acc[2];
