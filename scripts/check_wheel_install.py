@@ -1,8 +1,10 @@
 """Build RUIG's wheel, install it (no editable links) into a throwaway folder and run
-``ruig-optics`` from there, to prove the Hydra configs ship inside the package.
+``ruig-optics`` from there, to prove the Hydra configs (and the render kernel's C source)
+ship inside the package.
 
-Prints JSON: {"wheel": ..., "package_dir": ..., "configs_found": true, "rc": 0}. Exit status
-is non-zero if anything fails. Dependencies come from the running interpreter's environment.
+Prints JSON: {"wheel": ..., "package_dir": ..., "configs_found": true, "rc": 0,
+"kernel_source_found": true}. Exit status is non-zero if anything fails. Dependencies come
+from the running interpreter's environment.
 """
 
 from __future__ import annotations
@@ -32,9 +34,13 @@ def main() -> int:
         run = subprocess.run([sys.executable, "-m", "ruig.cli.optics", "water_types=I", f"output_dir={tmp / 'out'}"],
                              cwd=tmp, env=env, capture_output=True, text=True)
         ok = run.returncode == 0 and (tmp / "out" / "wideband.csv").is_file() and where.startswith(str(site))
+        # the render kernel's C source ships as package data (it is compiled on first use)
+        kernel = subprocess.run([sys.executable, "-c", "from ruig.render.native import kernel_source; "
+                                 "print(len(kernel_source()))"], cwd=tmp, env=env, capture_output=True, text=True)
+        kernel_ok = kernel.returncode == 0 and int(kernel.stdout.strip() or 0) > 1000
         print(json.dumps({"wheel": wheel.name, "package_dir": where, "configs_found": ok, "rc": run.returncode,
-                          "stderr": run.stderr[-500:]}))
-        return 0 if ok else 1
+                          "kernel_source_found": kernel_ok, "stderr": (run.stderr + kernel.stderr)[-500:]}))
+        return 0 if ok and kernel_ok else 1
 
 
 if __name__ == "__main__":

@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 EXE = str(Path(sys.executable).parent / "ruig-evaluate")
 
 
@@ -68,7 +70,10 @@ def test_evaluate_reports_unreadable_photographs_and_missing_method_folders(tmp_
     real = json.loads((tmp_path / "out" / "results.json").read_text())["real"]
     assert [r["file"] for r in real["images"]] == ["good.jpg"] and len(real["failed"]) == 1
     scores = real["images"][0]["methods"]
-    assert scores["other"] == scores["input"]  # the other method's output (a copy of the input), scored alike
+    # the other method's output (a copy of the input) is scored alike: equal up to the last bits
+    # that vectorised float64 sums may change with the buffers' memory alignment
+    assert scores["other"].keys() == scores["input"].keys()
+    assert scores["other"] == {k: pytest.approx(v, rel=1e-9) for k, v in scores["input"].items()}
     missing = subprocess.run([*base, f"+real.methods.other={tmp_path / 'nowhere'}", f"output_dir={tmp_path / 'x'}"],
                              capture_output=True, text=True, timeout=120)
     assert missing.returncode == 2 and "real.methods.other must be a folder" in missing.stderr.strip().splitlines()[-1]

@@ -16,3 +16,4 @@ def test_wheel_install_finds_configs():
     assert res.returncode == 0, res.stdout + res.stderr
     report = json.loads(res.stdout.strip().splitlines()[-1])
     assert report["configs_found"] and "/site/ruig/" in report["package_dir"]
+    assert report["kernel_source_found"]
