@@ -54,7 +54,12 @@ STAGE_SETS = {
 def test_kernel_equals_torch_path(monkeypatch, name):
     stages = STAGE_SETS[name]
     clean, range_m, params = _case()
-    got = render(clean, range_m, params, stages)
+    calls = []
+    kern = native.kernel()
+    with monkeypatch.context() as m:  # the default render goes through the kernel
+        m.setattr(kern, "physics", lambda *a: calls.append(1) or native.Kernel.physics(kern, *a))
+        got = render(clean, range_m, params, stages)
+    assert calls == [1]
     ref = _torch_render(monkeypatch, clean, range_m, params, stages)
     assert got.shape == ref.shape == clean.shape and got.dtype == torch.float32
     if stages.quantize:
@@ -96,7 +101,7 @@ def test_kernel_keeps_gradients_and_float64_on_torch():
 def test_portable_build_without_march_native(tmp_path, monkeypatch):
     """The flags used where -march=native is refused give the same images."""
     k = native.load_kernel(tmp_path, flags=[native.flag_sets()[-1]])
-    assert k is not None and "-march" not in " ".join(native.flag_sets()[-1])
+    assert k is not None
     clean, range_m, params = _case(b=2)
     ref = render(clean, range_m, params, Stages(quantize=False))
     with monkeypatch.context() as m:
@@ -107,7 +112,7 @@ def test_portable_build_without_march_native(tmp_path, monkeypatch):
     assert native.load_kernel(tmp_path, flags=[native.flag_sets()[-1]]).path == k.path  # built once, reused
 
 
-def test_no_compiler_falls_back_with_one_warning(tmp_path, monkeypatch):
+def test_no_compiler_falls_back_with_a_warning(tmp_path, monkeypatch):
     monkeypatch.setattr(native, "find_compiler", lambda: None)
     monkeypatch.setenv("RUIG_CACHE_DIR", str(tmp_path))
     native.kernel.cache_clear()

@@ -11,4 +11,4 @@ batch_size: 1    # per device; the global batch is batch_size x devices x num_no
 num_workers: 2
 train_length: null   # samples per epoch (null: one per source frame)
 render_on: cpu       # cpu (in the workers) | device (after the batch transfer)
-compile_render: false  # torch.compile the per-pixel render: ~2x faster, seconds of compiling per worker (C++ compiler)
+compile_render: false  # torch.compile the per-pixel render, for render_on=device on an accelerator (on the CPU the default C kernel is faster)

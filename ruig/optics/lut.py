@@ -160,6 +160,12 @@ def _blend_rows(table: torch.Tensor, idx: torch.Tensor, w: torch.Tensor) -> torc
     return (rows * w.reshape(w.shape + (1,) * (table.dim() - 1))).sum(1)
 
 
+def range_slopes(table: torch.Tensor) -> torch.Tensor:
+    """Differences to the next range node along the last axis (0 at the last node): with
+    them, linear interpolation is one multiply-add, ``table[i] + frac * slope[i]``."""
+    return torch.diff(table, dim=-1, append=table[..., -1:])
+
+
 def interp_range(table: torch.Tensor, range_m: torch.Tensor, range_step_m) -> torch.Tensor:
     """Linear interpolation along the last axis of ``table`` (B, C, n) at ``range_m`` (B, H, W).
 
@@ -175,8 +181,7 @@ def interp_range(table: torch.Tensor, range_m: torch.Tensor, range_step_m) -> to
     i0 = pos.floor().clamp(max=n - 2)
     frac = (pos - i0).reshape(b, 1, -1).to(table.dtype)
     idx = i0.long().reshape(b, 1, -1).expand(b, c, -1)
-    slope = torch.diff(table, dim=2, append=table[..., -1:])
-    out = torch.addcmul(table.gather(2, idx), slope.gather(2, idx), frac)
+    out = torch.addcmul(table.gather(2, idx), range_slopes(table).gather(2, idx), frac)
     return out.reshape(b, c, *range_m.shape[1:])
 
 

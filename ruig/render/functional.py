@@ -22,7 +22,7 @@ import kornia
 import torch
 
 from ruig.errors import InvalidParameterError
-from ruig.optics.lut import RANGE_NODES_CAP, Optics, backscatter_at, batch_optics, interp_range, optics_at
+from ruig.optics.lut import RANGE_NODES_CAP, Optics, backscatter_at, batch_optics, interp_range, optics_at, range_slopes
 
 #: NYU Depth v2 colour camera at 640x480: fx, fy, cx, cy (pixels).
 NYU_INTRINSICS = (518.8579, 519.46961, 325.58245, 253.73617)
@@ -261,9 +261,10 @@ def _encode_scaled(scaled: torch.Tensor, table: torch.Tensor | None = None) -> t
     return table.index_select(0, scaled.clamp_(0, ENCODE_TABLE_SIZE).to(torch.int32).reshape(-1)).reshape(scaled.shape)
 
 
-def _render_grey(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, stages: Stages,
+def _render_grey(clean: torch.Tensor, r: torch.Tensor, params: RenderParams, stages: Stages,
                  optics: Optics, compiled: bool = False) -> torch.Tensor:
-    """:func:`render` for grey reflectors in uniform water, on (B, C, H*W) views.
+    """:func:`render` for grey reflectors in uniform water, on (B, C, H*W) views; ``r`` is the
+    checked range (B, H, W) in metres.
 
     The same model in fewer passes over memory than the composition of the stage
     functions: one gather fetches T, k B/r and their slopes to the next range node for the
@@ -282,13 +283,15 @@ def _render_grey(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParam
         decode = _decode_table(dev, dtype) if stages.decode_srgb else torch.arange(256, device=dev, dtype=dtype) / 255
     else:
         clean = (srgb_to_linear(clean) if stages.decode_srgb else clean).reshape(b, 3, p)
-    r = _check_range(range_m).to(dev, dtype).reshape(b, 1, p)
-    table_encode = stages.decode_srgb and stages.quantize and not (torch.is_grad_enabled() and clean.requires_grad)
+    r = r.to(dev, dtype).reshape(b, 1, p)
+    no_grad = not (torch.is_grad_enabled() and clean.requires_grad)
+    table_encode = stages.decode_srgb and stages.quantize and no_grad
     # With the table encode, outputs are in table cells (linear * ENCODE_TABLE_SIZE): the
     # factor rides on the gains and the noise levels instead of costing a pass.
     encode_scale = float(ENCODE_TABLE_SIZE) if table_encode else 1.0
 
     k = params.k_veil.to(dev, dtype).reshape(-1, 1, 1)
+    t, kb = optics.transmission.to(dtype), optics.backscatter_per_m.to(dtype) * k  # (B, 3, n) each
     veil_limit = optics.b_inf.to(dev, dtype)[..., None] * k  # k_veil b_inf (B, 3, 1), linear units
     target = params.exposure_target.to(dev, dtype) if stages.exposure else None
     wb = params.wb_gains.to(dev, dtype).reshape(-1, 3, 1) if stages.white_balance else None
@@ -296,48 +299,58 @@ def _render_grey(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParam
     if stages.noise:
         shot = params.noise_shot.to(dev, dtype).reshape(-1, 1, 1) * encode_scale
         read_var = (params.noise_read.to(dev, dtype) * encode_scale).square().reshape(-1, 1, 1)
-    native_kernel = None
-    if not compiled and dev.type == "cpu" and dtype == torch.float32 and not (torch.is_grad_enabled() and clean.requires_grad):
+        noise = [standard_normal(3 * p, s, dev, dtype) for s in params.noise_seed.tolist()]
+    encode = _encode_table(dev, dtype) if table_encode else None
+
+    kern = None
+    if not compiled and dev.type == "cpu" and dtype == torch.float32 and no_grad:
         from ruig.render import native
 
-        native_kernel = native.kernel()
-    if native_kernel is not None:
-        x = _grey_pixels_native(native_kernel, clean, decode, r, optics, k, veil_limit, target, wb, shot, read_var,
-                                params.noise_seed.tolist() if stages.noise else None,
-                                _encode_table(dev, dtype) if table_encode else None, encode_scale)
-        x = x.reshape(b, 3, h, w)
-        if table_encode:
-            return x
-        x = linear_to_srgb(x) if stages.decode_srgb else x.clamp(0, 1)
-        return quantize_8bit(x) if stages.quantize else x
-    if clean.dtype == torch.uint8:
-        clean = clean.contiguous()  # (e.g. a permuted H, W, 3 array): one small copy, then plain loops
-    tb = torch.cat([optics.transmission.to(dtype), optics.backscatter_per_m.to(dtype) * k], 1)  # (B, 6, n)
-    table = torch.cat([tb, torch.diff(tb, dim=2, append=tb[..., -1:])], 1)  # (B, 12, n)
-    if compiled:  # one table length for every water type: one compiled kernel per image shape
-        table = torch.nn.functional.pad(table, (0, RANGE_NODES_CAP - table.shape[-1]), mode="replicate")
-    nodes_per_m = 1.0 / optics.range_step_m.to(dev, dtype).reshape(-1, 1, 1)
-    if stages.noise:
-        seeds = params.noise_seed.tolist()
-        noise = (standard_normal(3 * p, seeds[0], dev, dtype)[None] if b == 1
-                 else torch.stack([standard_normal(3 * p, s, dev, dtype) for s in seeds])).reshape(b, 3, p)
-    args = (clean, r, decode, table, nodes_per_m, veil_limit, target, wb, shot, read_var, noise,
-            _encode_table(dev, dtype) if table_encode else None, encode_scale)
-    if compiled:
-        from torch._dynamo.exc import BackendCompilerFailed
-
-        try:
-            x = _compiled_grey_pixels()(*args)
-        except BackendCompilerFailed as err:  # inductor needs a C++ toolchain; say so in one line
-            first = (str(err).strip().splitlines() or [err.__class__.__name__])[0]
-            raise InvalidParameterError(f"compiled rendering failed (torch.compile needs a working C++ compiler): {first}") from err
+        kern = native.kernel()
+    if kern is not None:
+        x = _grey_pixels_native(kern, clean, decode, r, t, kb, optics.range_step_m, veil_limit, target, wb, shot,
+                                read_var, noise, encode, encode_scale)
     else:
-        x = _grey_pixels(*args)
+        if clean.dtype == torch.uint8:
+            clean = clean.contiguous()  # (e.g. a permuted H, W, 3 array): one small copy, then plain loops
+        tb = torch.cat([t, kb], 1)  # (B, 6, n)
+        table = torch.cat([tb, range_slopes(tb)], 1)  # (B, 12, n)
+        if compiled:  # one table length for every water type: one compiled kernel per image shape
+            table = torch.nn.functional.pad(table, (0, RANGE_NODES_CAP - table.shape[-1]), mode="replicate")
+        nodes_per_m = 1.0 / optics.range_step_m.to(dev, dtype).reshape(-1, 1, 1)
+        if noise is not None:
+            noise = (noise[0][None] if b == 1 else torch.stack(noise)).reshape(b, 3, p)
+        args = (clean, r, decode, table, nodes_per_m, veil_limit, target, wb, shot, read_var, noise, encode,
+                encode_scale)
+        if compiled:
+            from torch._dynamo.exc import BackendCompilerFailed
+
+            try:
+                x = _compiled_grey_pixels()(*args)
+            except BackendCompilerFailed as err:  # inductor needs a C++ toolchain; say so in one line
+                first = (str(err).strip().splitlines() or [err.__class__.__name__])[0]
+                raise InvalidParameterError(f"compiled rendering failed (torch.compile needs a working C++ compiler): {first}") from err
+        else:
+            x = _grey_pixels(*args)
     x = x.reshape(b, 3, h, w)
     if table_encode:
         return x
     x = linear_to_srgb(x) if stages.decode_srgb else x.clamp(0, 1)
     return quantize_8bit(x) if stages.quantize else x
+
+
+def _camera_gains(mean: torch.Tensor | None, target, wb, encode_scale: float, like: torch.Tensor) -> torch.Tensor:
+    """Per-sample, per-channel gains (B, 3, 1): ``encode_scale`` x auto-exposure (mean linear
+    luminance of ``mean`` (B, 3) brought to ``target``, capped at MAX_EXPOSURE_GAIN) x the
+    white-balance gains ``wb`` (B, 3, 1); ``None`` switches a factor off. ``like`` (B, 3, 1)
+    gives dtype and device."""
+    gain = torch.full_like(like, encode_scale)
+    if target is not None:
+        lum = 0.299 * mean[:, 0] + 0.587 * mean[:, 1] + 0.114 * mean[:, 2]  # kornia.color.rgb_to_grayscale's weights
+        gain = gain * (target / lum.clamp_min(1e-8)).clamp(max=MAX_EXPOSURE_GAIN).reshape(-1, 1, 1)
+    if wb is not None:
+        gain = gain * wb
+    return gain
 
 
 def _grey_pixels(clean, r, decode, table, nodes_per_m, veil_limit, target, wb, shot, read_var, noise, encode,
@@ -358,13 +371,7 @@ def _grey_pixels(clean, r, decode, table, nodes_per_m, veil_limit, target, wb, s
             else torch.stack([table[i].index_select(1, i0[i, 0]) for i in range(b)]))
     vals = torch.addcmul(rows[:, :6], rows[:, 6:], frac)
     x = torch.addcmul(torch.minimum(vals[:, 3:] * r, veil_limit), lin, vals[:, :3])
-    gain = torch.full_like(veil_limit, encode_scale)  # (B, 3, 1)
-    if target is not None:
-        m = x.mean(2)
-        lum = 0.299 * m[:, 0] + 0.587 * m[:, 1] + 0.114 * m[:, 2]  # kornia.color.rgb_to_grayscale's weights
-        gain = gain * (target / lum.clamp_min(1e-8)).clamp(max=MAX_EXPOSURE_GAIN).reshape(-1, 1, 1)
-    if wb is not None:
-        gain = gain * wb
+    gain = _camera_gains(x.mean(2) if target is not None else None, target, wb, encode_scale, veil_limit)
     if noise is not None:
         sigma = torch.addcmul(read_var, x, gain * shot).sqrt_()
         x = torch.addcmul(x * gain, sigma, noise)
@@ -373,40 +380,27 @@ def _grey_pixels(clean, r, decode, table, nodes_per_m, veil_limit, target, wb, s
     return x if encode is None else _encode_scaled(x, encode)
 
 
-def _grey_pixels_native(kern, clean, decode, r, optics: Optics, k, veil_limit, target, wb, shot, read_var,
-                        seeds, encode, encode_scale: float) -> torch.Tensor:
-    """:func:`_grey_pixels` through the fused C kernel (:mod:`ruig.render.native`), (B, 3, P)."""
-    from ruig.render.native import grey_pixels
-
+def _grey_pixels_native(kern, clean, decode, r, t, kb, range_step_m, veil_limit, target, wb, shot, read_var,
+                        noise, encode, encode_scale: float) -> torch.Tensor:
+    """:func:`_grey_pixels` through the fused C kernel (:mod:`ruig.render.native`), (B, 3, P);
+    ``t`` and ``kb`` are the (B, 3, n) range tables of T and k B/r, ``noise`` a list of
+    per-sample (3 P,) windows."""
     b, p = r.shape[0], r.shape[-1]
     if clean.dtype == torch.uint8:
         if clean.shape[2] > 1 and clean.stride(2) != clean.shape[3] * clean.stride(3):
             clean = clean.contiguous()  # H and W must collapse to one pixel stride
     else:
         clean = clean.contiguous()
-    t = optics.transmission.to(torch.float32)
-    kb = optics.backscatter_per_m.to(torch.float32) * k
-    n = t.shape[-1]
-    rows = torch.zeros(b, n, 16, dtype=torch.float32)  # node-major [T 0 kB 0 dT 0 dkB 0]
-    for j, plane in enumerate((t, kb, torch.diff(t, dim=2, append=t[..., -1:]), torch.diff(kb, dim=2, append=kb[..., -1:]))):
+    rows = torch.zeros(b, t.shape[-1], 16, dtype=torch.float32)  # node-major [T 0 kB 0 dT 0 dkB 0]
+    for j, plane in enumerate((t, kb, range_slopes(t), range_slopes(kb))):
         rows[:, :, 4 * j:4 * j + 3] = plane.transpose(1, 2)
-    npm = (1.0 / optics.range_step_m.to(torch.float64)).tolist()
-    targets = None if target is None else target.tolist()
-    wbs = None if wb is None else wb.reshape(b, 3).tolist()
-
-    def gains(i: int, sums: list[float]) -> list[float]:  # as in _grey_pixels
-        g = encode_scale
-        if targets is not None:
-            m = [s_ / p for s_ in sums]
-            lum = 0.299 * m[0] + 0.587 * m[1] + 0.114 * m[2]
-            g *= min(targets[i] / max(lum, 1e-8), MAX_EXPOSURE_GAIN)
-        return [g * wbs[i][c] for c in range(3)] if wbs is not None else [g] * 3
-
-    noise = None if seeds is None else [standard_normal(3 * p, s_, "cpu", torch.float32) for s_ in seeds]
-    return grey_pixels(kern, clean, decode, r.reshape(b, p).contiguous(), rows, npm,
-                       veil_limit.reshape(b, 3).contiguous(), gains,
-                       None if shot is None else shot.reshape(-1).tolist(),
-                       None if read_var is None else read_var.reshape(-1).tolist(), noise, encode)
+    x, sums = kern.physics(clean, decode, r.reshape(b, p).contiguous(), rows, (1.0 / range_step_m.double()).tolist(),
+                           veil_limit.reshape(b, 3).contiguous())
+    mean = (sums / p).float() if target is not None else None
+    gain = _camera_gains(mean, target, wb, encode_scale, veil_limit)  # (B, 3, 1)
+    kern.camera(x, gain[..., 0].tolist(), None if shot is None else (gain * shot)[..., 0].tolist(),
+                None if read_var is None else read_var.reshape(-1).tolist(), noise, encode)
+    return x
 
 
 @lru_cache(maxsize=None)
@@ -514,19 +508,18 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
         optics = batch_optics(params.water, params.camera, params.depth_m, with_mallett=stages.reflectance,
                               dtype=torch.float64 if clean.dtype == torch.float64 else torch.float32,
                               device=clean.device)
-    range_m = range_m.to(clean.device)
+    range_m = _check_range(range_m.to(clean.device))  # (B, H, W); the grey path checks it only here
     if stages.nonuniform_medium and params.medium_sigma is not None:
-        r = _check_range(range_m)
-        range_m = r * medium_field(tuple(r.shape), params.medium_sigma, params.medium_seed, dtype=r.dtype, device=r.device)
+        range_m = range_m * medium_field(tuple(range_m.shape), params.medium_sigma, params.medium_seed,
+                                         dtype=range_m.dtype, device=range_m.device)
     if not (stages.reflectance or stages.forward_scatter):
         return _render_grey(clean, range_m, params, stages, optics, compiled)
     if not stages.decode_srgb and clean.dtype == torch.uint8:
         clean = clean.float() / 255.0
     x = srgb_to_linear(clean) if stages.decode_srgb else clean
     if stages.forward_scatter and params.forward_scatter_px_per_m is not None:
-        r = range_m.squeeze(1) if range_m.dim() == 4 else range_m
-        direct, veil = direct_and_backscatter(x, r, optics, stages.reflectance)
-        direct = forward_scatter(direct, r.to(x.dtype), params.forward_scatter_px_per_m.to(clean.device))
+        direct, veil = direct_and_backscatter(x, range_m, optics, stages.reflectance)
+        direct = forward_scatter(direct, range_m.to(x.dtype), params.forward_scatter_px_per_m.to(clean.device))
         x = direct + params.k_veil.to(clean.device, x.dtype).reshape(-1, 1, 1, 1) * veil
     else:
         x = underwater_linear(x, range_m, optics, params.k_veil.to(clean.device), stages.reflectance)

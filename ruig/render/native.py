@@ -3,8 +3,8 @@
 On a CPU the render's cost is its table lookups (T, k B/r and their slopes at each pixel's
 range, the sRGB decode and encode tables); torch, eager or compiled, does them as separate
 gathers per channel and pass. The kernel reads one 64-byte table row per pixel and works on the
-three channels at once, measured 2-4x faster than ``torch.compile`` and 3-6x faster than eager
-on full 640x480 frames (``scripts/bench_render.py``). It computes the same model as
+three channels at once: on full 640x480 frames it measured about 1.7x faster than
+``torch.compile`` and 4x faster than the eager torch code (``scripts/bench_render.py``). It computes the same model as
 :func:`ruig.render.functional._grey_pixels`, in float32, and is used for float32 renders on the
 CPU when no gradient is wanted.
 
@@ -33,7 +33,7 @@ from pathlib import Path
 import torch
 
 #: ``ruig_grey_version()`` of the source this module speaks to.
-KERNEL_VERSION = 1
+KERNEL_VERSION = 2
 ENV_SWITCH = "RUIG_NATIVE"
 _BASE_FLAGS = ("-O3", "-shared", "-fPIC", "-fno-math-errno", "-fno-trapping-math")
 # GCC's tuning for recent Intel CPUs emulates vector gathers; the hardware ones are faster for
@@ -109,13 +109,48 @@ class Kernel:
         if lib.ruig_grey_version() != KERNEL_VERSION:
             raise OSError(f"{path}: kernel version {lib.ruig_grey_version()}, expected {KERNEL_VERSION}")
         i64, f32, ptr = ctypes.c_int64, ctypes.c_float, ctypes.c_void_p
-        lib.ruig_grey_pass1.argtypes = [i64, ptr, i64, i64, ptr, ptr, ptr, ptr, i64, f32, ptr, ptr, ptr]
-        lib.ruig_grey_pass1.restype = None
-        lib.ruig_grey_pass2.argtypes = [i64, ptr, i64, f32, f32, f32, ptr, ptr, f32, ptr]
-        lib.ruig_grey_pass2.restype = None
+        lib.ruig_grey_physics.argtypes = [i64, ptr, i64, i64, ptr, ptr, ptr, ptr, i64, f32, ptr, ptr, ptr]
+        lib.ruig_grey_physics.restype = None
+        lib.ruig_grey_camera.argtypes = [i64, ptr, f32, f32, f32, ptr, ptr, f32]
+        lib.ruig_grey_camera.restype = None
         self.path = path
-        self.pass1 = lib.ruig_grey_pass1
-        self.pass2 = lib.ruig_grey_pass2
+        self._physics = lib.ruig_grey_physics
+        self._camera = lib.ruig_grey_camera
+
+    def physics(self, clean: torch.Tensor, decode: torch.Tensor | None, range_m: torch.Tensor, rows: torch.Tensor,
+                nodes_per_m: list[float], veil: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Linear underwater images (B, 3, P) float32 and their channel sums (B, 3) float64.
+
+        ``clean``: uint8 levels (B, 3, H, W) whose H and W collapse to one stride (``decode``
+        their 256-entry table), or linear float32 (B, 3, P) contiguous; ``range_m`` (B, P)
+        float32 contiguous; ``rows`` (B, n_nodes, 16) node-major table rows
+        [T 0 kB/r 0 dT 0 d(kB/r) 0]; ``nodes_per_m`` per sample; ``veil`` (B, 3) float32.
+        """
+        b, p = range_m.shape
+        out = torch.empty(b, 3, p, dtype=torch.float32)
+        sums = torch.zeros(b, 3, dtype=torch.float64)
+        u8 = clean.dtype == torch.uint8
+        for i in range(b):
+            ci = clean[i]
+            self._physics(p, ci.data_ptr() if u8 else None, ci.stride(0) if u8 else 0, ci.stride(2) if u8 else 0,
+                          decode.data_ptr() if u8 else None, None if u8 else ci.data_ptr(), range_m[i].data_ptr(),
+                          rows[i].data_ptr(), rows.shape[1], nodes_per_m[i], veil[i].data_ptr(), out[i].data_ptr(),
+                          sums[i].data_ptr())
+        return out, sums
+
+    def camera(self, x: torch.Tensor, gain: list[list[float]], gain_shot: list[list[float]] | None,
+               read_var: list[float] | None, noise: list[torch.Tensor] | None, encode: torch.Tensor | None) -> None:
+        """In place on ``x`` (B, 3, P) float32: per-channel gains (B x 3), the noise (``gain_shot``
+        B x 3, ``read_var`` per sample in output units, ``noise`` (3 P,) float32 per sample),
+        then the encode table when given."""
+        b, _, p = x.shape
+        enc_last = float(encode.numel() - 1) if encode is not None else 0.0
+        enc = None if encode is None else encode.data_ptr()
+        for i in range(b):
+            for c in range(3):
+                nz = None if noise is None else noise[i][c * p:(c + 1) * p].data_ptr()
+                self._camera(p, x[i, c].data_ptr(), gain[i][c], 0.0 if gain_shot is None else gain_shot[i][c],
+                             0.0 if read_var is None else read_var[i], nz, enc, enc_last)
 
 
 def load_kernel(out_dir: Path | None = None, cc: str | None = None,
@@ -124,8 +159,12 @@ def load_kernel(out_dir: Path | None = None, cc: str | None = None,
     cc = find_compiler() if cc is None else cc
     if cc is None:
         return None
-    dirs = [cache_dir() if out_dir is None else out_dir, Path(tempfile.gettempdir()) / f"ruig-{os.getuid()}"]
-    for d in dirs:
+    try:
+        first = cache_dir() if out_dir is None else out_dir
+    except RuntimeError:  # no home folder to cache in
+        first = None
+    dirs = [first, Path(tempfile.gettempdir()) / f"ruig-{getattr(os, 'getuid', lambda: 'user')()}"]
+    for d in filter(None, dirs):
         for fl in flag_sets() if flags is None else flags:
             try:
                 path = build_kernel(cc, fl, d)
@@ -146,44 +185,3 @@ def kernel() -> Kernel | None:
         warnings.warn("ruig: no C compiler could build the fused render kernel; rendering uses "
                       f"the slower torch code (set {ENV_SWITCH}=0 to silence this)", RuntimeWarning, stacklevel=3)
     return k
-
-
-def _ptr(t: torch.Tensor | None) -> int | None:
-    return None if t is None else t.data_ptr()
-
-
-def grey_pixels(k: Kernel, clean: torch.Tensor, decode: torch.Tensor | None, r: torch.Tensor,
-                rows: torch.Tensor, nodes_per_m: list[float], veil: torch.Tensor, gains_fn,
-                shot: list[float] | None, read_var: list[float] | None, noise: list[torch.Tensor] | None,
-                encode: torch.Tensor | None) -> torch.Tensor:
-    """The per-pixel render of a batch, (B, 3, P) float32 out.
-
-    ``clean``: uint8 levels (B, 3, H, W) whose H, W collapse to one stride (then ``decode`` is
-    their table) or linear float32 (B, 3, P) contiguous; ``r`` (B, P) float32 contiguous;
-    ``rows`` (B, n, 16) node-major table rows; ``veil`` (B, 3) float32; ``gains_fn(i, sums)``
-    gives sample i's three channel gains from its channel sums of the physics image;
-    ``shot``/``read_var`` per sample in output units; ``noise`` per sample (3 * P,) float32
-    windows; ``encode`` the encode table or None.
-    """
-    b, p = r.shape
-    out = torch.empty(b, 3, p, dtype=torch.float32)
-    work = torch.empty(3, p, dtype=torch.float32)
-    sums = torch.zeros(3, dtype=torch.float64)
-    n = rows.shape[1]
-    enc_n = float(encode.numel() - 1) if encode is not None else 0.0
-    u8 = clean.dtype == torch.uint8
-    for i in range(b):
-        ci = clean[i]
-        if u8:
-            k.pass1(p, ci.data_ptr(), ci.stride(0), ci.stride(2), decode.data_ptr(), None, r[i].data_ptr(),
-                    rows[i].data_ptr(), n, nodes_per_m[i], veil[i].data_ptr(), work.data_ptr(), sums.data_ptr())
-        else:
-            k.pass1(p, None, 0, 0, None, ci.data_ptr(), r[i].data_ptr(),
-                    rows[i].data_ptr(), n, nodes_per_m[i], veil[i].data_ptr(), work.data_ptr(), sums.data_ptr())
-        gains = gains_fn(i, sums.tolist())
-        for c in range(3):
-            g = gains[c]
-            nz = None if noise is None else noise[i][c * p:(c + 1) * p]
-            k.pass2(p, work.data_ptr(), c, g, g * shot[i] if shot is not None else 0.0,
-                    read_var[i] if read_var is not None else 0.0, _ptr(nz), _ptr(encode), enc_n, out[i, c].data_ptr())
-    return out
