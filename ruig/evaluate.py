@@ -33,6 +33,8 @@ from ruig.optics import batch_optics
 from ruig.render import RenderParams, Stages
 
 SYNTHETIC_STAGES = Stages(exposure=False, white_balance=False, noise=False, quantize=True)
+
+
 def nr_metrics(canny: str = "octave") -> dict:
     """The no-reference metrics of the real benchmark, named with their conventions."""
     check_convention("ccf canny", canny, CANNY_VARIANTS)

@@ -129,9 +129,11 @@ def write_photo(path: Path, rgb: np.ndarray, bits: int = 8) -> None:
 def png16_bytes(levels: np.ndarray) -> bytes:
     """A 16-bit RGB PNG of (H, W, 3) uint16 levels.
 
-    Written here because Pillow writes no 16-bit colour PNG: rows with PNG's "Up" filter
-    (the difference to the row above, which compresses photographs well and is one numpy
-    subtraction), zlib-compressed, in the chunks the PNG specification requires.
+    Written here because Pillow writes no 16-bit colour PNG and OpenCV, which does, is an
+    optional extra (16-bit grey PNGs are read without it and restored in colour). Rows use
+    PNG's "Up" filter (the difference to the row above, which compresses photographs well
+    and is one numpy subtraction), zlib-compressed, in the chunks the PNG specification
+    requires.
     """
     h, w, _ = levels.shape
     data = np.ascontiguousarray(levels, dtype=">u2").view(np.uint8).reshape(h, w * 6)

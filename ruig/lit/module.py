@@ -183,8 +183,7 @@ class RestorationGAN(L.LightningModule):
         rows = [torch.cat([g["degraded"][i], g["restored"][i], g["clean"][i]], 2) for i in range(len(g["clean"]))]
         grid = (torch.cat(rows, 1).permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
         path = root / "val_samples" / f"epoch{self.current_epoch:04d}_step{self.global_step:08d}.png"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        write_image(path, grid)
+        write_image(path, grid)  # makes the folder
 
     # ----------------------------------------------------------------- checkpoints
     def on_save_checkpoint(self, checkpoint: dict) -> None:

@@ -68,10 +68,10 @@ def _correlate_1d(x: torch.Tensor, taps, anchor: int, dim: int) -> torch.Tensor:
     pad = (anchor, n - 1 - anchor)
     xp = F.pad(x.unsqueeze(1), (*pad, 0, 0) if dim == -1 else (0, 0, *pad), mode="replicate").squeeze(1)
     size = x.shape[dim]
-    return _ordered_sum(((t, xp.narrow(dim, k, size)) for k, t in enumerate(taps)), x)
+    return _ordered_sum((t, xp.narrow(dim, k, size)) for k, t in enumerate(taps))
 
 
-def _ordered_sum(terms, like: torch.Tensor) -> torch.Tensor:
+def _ordered_sum(terms) -> torch.Tensor:
     """``((0 + t0 x0) + t1 x1) + ...`` in the given order, each product rounded before it is
     added (what ``out = out + t * x`` computes), in place: half the allocations and passes.
     The order is part of the spec where ties are compared (Canny) or signs taken (MSCN)."""
@@ -185,7 +185,7 @@ def _convolve_1d(x: torch.Tensor, taps, dim: int) -> torch.Tensor:
     xp = F.pad(x.unsqueeze(1), pad, mode="replicate").squeeze(1)
     size = x.shape[dim]
     # tap at offset o reads x[j - o], i.e. position (half - o) of the padded axis
-    return _ordered_sum(((t, xp.narrow(dim, half - o, size)) for o, t in zip(range(-half, half + 1), taps)), x)
+    return _ordered_sum((t, xp.narrow(dim, half - o, size)) for o, t in zip(range(-half, half + 1), taps))
 
 
 def matlab_canny_edges(block: torch.Tensor) -> torch.Tensor:

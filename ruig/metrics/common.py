@@ -47,7 +47,6 @@ def blocks_crop(plane: torch.Tensor, size: int) -> torch.Tensor:
 
 def sorted_quantile_pair(values: torch.Tensor, low: float = 0.01, high: float = 0.99) -> tuple[torch.Tensor, torch.Tensor]:
     """``s[floor(low N)]`` and ``s[ceil(high N) - 1]`` of the ascending sorted (B, N) values."""
-
     n = values.shape[-1]
     s = values.sort(dim=-1).values
     return s[..., int(math.floor(low * n))], s[..., int(math.ceil(high * n)) - 1]
@@ -56,7 +55,6 @@ def sorted_quantile_pair(values: torch.Tensor, low: float = 0.01, high: float = 
 def level_quantile_pair(levels: torch.Tensor, low: float = 0.01, high: float = 0.99) -> tuple[torch.Tensor, torch.Tensor]:
     """:func:`sorted_quantile_pair` of (B, N) integer levels 0..255, from a histogram: the
     same order statistics without sorting (O(N))."""
-
     b, n = levels.shape
     counts = torch.zeros(b, 256, dtype=torch.int64, device=levels.device)
     counts.scatter_add_(1, levels.long(), torch.ones_like(levels, dtype=torch.int64))
