@@ -3,7 +3,7 @@
 On a CPU the render's cost is its table lookups (T, k B/r and their slopes at each pixel's
 range, the sRGB decode and encode tables); torch, eager or compiled, does them as separate
 gathers per channel and pass. The kernel reads one 64-byte table row per pixel and works on the
-three channels at once: on full 640x480 frames it measured about 1.7x faster than
+three channels at once: on full 640x480 frames it measured about 2x faster than
 ``torch.compile`` and 4x faster than the eager torch code (``scripts/bench_render.py``). It computes the same model as
 :func:`ruig.render.functional._grey_pixels`, in float32, and is used for float32 renders on the
 CPU when no gradient is wanted.
