@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 
 from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, to_8bit_levels
+from ruig.metrics.native import levels_for_kernel
 
 CCF_CONVENTIONS = ("matlab",)
 CANNY_VARIANTS = ("octave", "matlab")
@@ -50,6 +51,10 @@ def colourfulness_index(q: torch.Tensor) -> torch.Tensor:
     mu_a, mu_b = alpha.mean(dim=(-2, -1)), beta.mean(dim=(-2, -1))
     var_a = alpha.var(dim=-2, correction=1).var(dim=-1, correction=1)
     var_b = beta.var(dim=-2, correction=1).var(dim=-1, correction=1)
+    return _ci_of(mu_a, mu_b, var_a, var_b)
+
+
+def _ci_of(mu_a, mu_b, var_a, var_b) -> torch.Tensor:
     return 1000 * (torch.sqrt(var_a + var_b) + 0.3 * torch.sqrt(mu_a**2 + mu_b**2)) / 85.59
 
 
@@ -246,9 +251,13 @@ def contrast_index(q: torch.Tensor, canny: str = "octave") -> tuple[torch.Tensor
     planes = blocks.reshape(-1, 64, 64)
     detect = matlab_canny_edges if canny == "matlab" else octave_canny_edges
     edges = detect(planes).flatten(1).sum(-1).reshape(b, kr * kc)
+    return _coni_of_blocks(edges, blocks.reshape(b, kr * kc, -1).std(dim=-1, correction=0))
+
+
+def _coni_of_blocks(edges: torch.Tensor, rms: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """CONI and its undefined mask from the blocks' edge counts and grey-level spreads (B, n)."""
     qualifies = edges > 0.002 * 4096
-    rms = blocks.reshape(b, kr * kc, -1).std(dim=-1, correction=0)
-    coni = (rms * qualifies).sum(-1) / (kr * kc)
+    coni = (rms * qualifies).sum(-1) / edges.shape[-1]
     return coni, ~qualifies.any(-1)
 
 
@@ -417,13 +426,18 @@ def fade(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         patches(sat).mean(-1),
         torch.sqrt(rgp.var(-1, correction=1) + byp.var(-1, correction=1)) + 0.3 * torch.sqrt(rgp.mean(-1) ** 2 + byp.mean(-1) ** 2),
     ], -1)  # (B, P, 12)
+    return _fade_density(feats)
+
+
+def _fade_density(feats: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """FADE's density and undefined mask (B,) from the (B, P, 12) patch features."""
     feat = torch.log1p(feats)
     valid = torch.isfinite(feat).all(-1)  # patches with a NaN feature drop out
     s = torch.where(valid, feat.var(-1, correction=1), torch.zeros_like(feat[..., 0]))
     dists = {}
-    ones = torch.ones(12, dtype=q.dtype, device=q.device)
+    ones = torch.ones(12, dtype=feats.dtype, device=feats.device)
     for name, (nu, cov) in fade_models().items():
-        qinv = torch.linalg.inv(cov.to(q.device))
+        qinv = torch.linalg.inv(cov.to(feats.device))
         d = torch.where(valid[..., None], nu - feat, torch.zeros_like(feat))
         dqd = torch.einsum("bpi,ij,bpj->bp", d, qinv, d)
         oqd = torch.einsum("i,ij,bpj->bp", ones, qinv, d)
@@ -436,6 +450,42 @@ def fade(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return dists["fogfree"] / (dists["foggy"] + 1), undefined
 
 
+@lru_cache(maxsize=None)
+def _native_tables() -> dict[str, torch.Tensor]:
+    """The constants the C kernel reads, float64: ln(level + 1e-5), the three rgb2gray
+    products per level, the Canny and FADE windows, CE's taps and thresholds, p log2 p."""
+    levels = torch.arange(256, dtype=torch.float64)
+    window = _gauss7()
+    return {
+        "log": torch.log(levels + 1e-5),
+        "gray": torch.stack([wt * (levels / 255) for wt in (0.298936, 0.587043, 0.114021)]).contiguous(),
+        "gauss16": torch.tensor(_octave_gauss16(), dtype=torch.float64),
+        "u7": torch.tensor([sum(row) for row in window], dtype=torch.float64),
+        "w49": torch.tensor(window, dtype=torch.float64).contiguous(),
+        "ce": torch.tensor(ce_taps(), dtype=torch.float64),
+        "tau": torch.tensor([CE_TAU["gray"], CE_TAU["by"], CE_TAU["rg"]], dtype=torch.float64),
+        "plogp": _plogp_of_counts(torch.device("cpu")).contiguous(),
+    }
+
+
+def _ccf_parts_native(kern, q8: torch.Tensor):
+    """(CI, CONI, FADE) (B,) each and the CONI and FADE undefined masks through the C kernel
+    (:mod:`ruig.metrics.native`), finished by the same functions as the torch code."""
+    b, _, h, w = q8.shape
+    tabs = _native_tables()
+    ci = _ci_of(*torch.stack([kern.ccf_ci(img, tabs["log"]) for img in q8]).unbind(1))
+    if h < 64 or w < 64:
+        coni, bad_coni = torch.zeros(b, dtype=torch.float64), torch.ones(b, dtype=torch.bool)
+    else:
+        edges, rms = (torch.stack(v) for v in zip(*(kern.coni_octave(img, tabs["gray"], tabs["gauss16"]) for img in q8)))
+        coni, bad_coni = _coni_of_blocks(edges, rms)
+    if 8 * (h // 8) < 10 or 8 * (w // 8) < 10:
+        density, bad_fade = torch.full((b,), float("nan"), dtype=torch.float64), torch.ones(b, dtype=torch.bool)
+    else:
+        density, bad_fade = _fade_density(torch.stack([kern.fade_features(img, tabs, _TIE_LEVELS) for img in q8]))
+    return (ci, coni, density), bad_coni, bad_fade
+
+
 def ccf(x: torch.Tensor, convention: str = "matlab", canny: str = "octave", nan_policy: str = "raise",
         components: bool = False):
     """CCF of (B, 3, H, W) sRGB in [0, 1] (or uint8) -> (B,) float64, at the given resolution.
@@ -445,10 +495,14 @@ def ccf(x: torch.Tensor, convention: str = "matlab", canny: str = "octave", nan_
     """
     check_convention("ccf", convention, CCF_CONVENTIONS)
     check_convention("ccf canny", canny, CANNY_VARIANTS)
-    q = to_8bit_levels(x)
-    ci = colourfulness_index(q)
-    coni, bad_coni = contrast_index(q, canny)
-    density, bad_fade = fade(q)
+    fast = levels_for_kernel(x) if canny == "octave" else None
+    if fast is not None:
+        (ci, coni, density), bad_coni, bad_fade = _ccf_parts_native(*fast)
+    else:
+        q = to_8bit_levels(x)
+        ci = colourfulness_index(q)
+        coni, bad_coni = contrast_index(q, canny)
+        density, bad_fade = fade(q)
     value = 0.17593 * ci + 0.61759 * coni + 0.33988 * (10 - density)
     value = apply_nan_policy(value, bad_coni | bad_fade, nan_policy,
                              "ccf[matlab]: undefined, image under 64 px, no 64x64 block with edges, or no valid FADE patch")

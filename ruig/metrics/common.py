@@ -58,8 +58,15 @@ def level_quantile_pair(levels: torch.Tensor, low: float = 0.01, high: float = 0
     b, n = levels.shape
     counts = torch.zeros(b, 256, dtype=torch.int64, device=levels.device)
     counts.scatter_add_(1, levels.long(), torch.ones_like(levels, dtype=torch.int64))
+    return tuple(v.to(levels.dtype) for v in quantile_pair_of_counts(counts, n, low, high))
+
+
+def quantile_pair_of_counts(counts: torch.Tensor, n: int, low: float = 0.01,
+                            high: float = 0.99) -> tuple[torch.Tensor, torch.Tensor]:
+    """The levels ``s[floor(low N)]`` and ``s[ceil(high N) - 1]`` (float64, (B,) each) of the
+    values counted by ``counts`` (B, 256) over levels 0..255, N values in all."""
     below = torch.cumsum(counts, 1)  # number of values <= level
-    ranks = torch.tensor([[int(math.floor(low * n)), int(math.ceil(high * n)) - 1]], device=levels.device)
-    at = torch.searchsorted(below, ranks.expand(b, 2).contiguous(), right=True)  # first level with more values
-    at = at.to(levels.dtype)
+    ranks = torch.tensor([[int(math.floor(low * n)), int(math.ceil(high * n)) - 1]], device=counts.device)
+    at = torch.searchsorted(below, ranks.expand(counts.shape[0], 2).contiguous(), right=True)  # first level with more values
+    at = at.to(torch.float64)
     return at[:, 0], at[:, 1]

@@ -10,10 +10,13 @@ encoding); ``paper`` uses the spec's matrix with a D65 white and no rounding.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import kornia
 import torch
 
-from ruig.metrics.common import check_convention, level_quantile_pair, sorted_quantile_pair, to_8bit_levels
+from ruig.metrics.common import check_convention, level_quantile_pair, quantile_pair_of_counts, sorted_quantile_pair, to_8bit_levels
+from ruig.metrics.native import levels_for_kernel
 
 UCIQE_CONVENTIONS = ("matlab", "paper")
 SRGB_TO_XYZ = ((0.4124, 0.3576, 0.1805), (0.2126, 0.7152, 0.0722), (0.0193, 0.1192, 0.9505))
@@ -46,6 +49,38 @@ def _lab(xyz: torch.Tensor, white) -> tuple[torch.Tensor, torch.Tensor, torch.Te
     return 116 * f[:, 1] - 16, 500 * (f[:, 0] - f[:, 1]), 200 * (f[:, 1] - f[:, 2])
 
 
+def _stretch_contrast(lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
+    """``matlab`` con_l from the 1 % and 99 % levels of L8 (``stretchlim``: 1 when they meet)."""
+    return torch.where(lo == hi, torch.ones_like(lo), (hi - lo) / 255)
+
+
+@lru_cache(maxsize=None)
+def _matlab_tables() -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The decode table, the adapted matrix (row-major), the D50 white and the chroma of
+    every (a8, b8) pair (256, 256), for the C kernel."""
+    lin = _linear(torch.arange(256, dtype=torch.float64).reshape(1, 1, 1, -1).expand(1, 3, 1, -1))[0, 0, 0]
+    ab = torch.arange(256, dtype=torch.float64) / 255
+    chroma = torch.sqrt(ab[:, None] ** 2 + ab[None, :] ** 2)
+    return (lin.contiguous(), srgb_to_xyz_d50_matrix().contiguous(), torch.tensor(WHITE_D50, dtype=torch.float64),
+            chroma)
+
+
+def _uciqe_matlab_native(kern, q8: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``matlab`` (sigma_c, con_l, mu_s) (B,) each from the C kernel's lab8 histograms
+    (:mod:`ruig.metrics.native`): the same sums as the torch code, taken over the 65536
+    (a8, b8) pairs instead of the pixels."""
+    lin, matrix, white, chroma = _matlab_tables()
+    n = q8.shape[-2] * q8.shape[-1]
+    parts = [kern.uciqe_matlab(img, lin, matrix, white, EPS) for img in q8]
+    hist_l = torch.stack([p[0] for p in parts])
+    counts = torch.stack([p[1] for p in parts]).double()  # (B, 256, 256)
+    mu_s = torch.tensor([p[2] for p in parts], dtype=torch.float64) / n
+    mu_c = (counts * chroma).sum(dim=(-2, -1)) / n
+    spread = (1 - (mu_c[:, None, None] / chroma) ** 2).abs()
+    sigma_c = torch.sqrt(torch.where(counts > 0, counts * spread, torch.zeros_like(counts)).sum(dim=(-2, -1)) / n)
+    return sigma_c, _stretch_contrast(*quantile_pair_of_counts(hist_l, n)), mu_s
+
+
 def uciqe(x: torch.Tensor, convention: str = "matlab", components: bool = False):
     """UCIQE of (B, 3, H, W) sRGB in [0, 1] (or uint8) -> (B,) float64; always finite.
 
@@ -55,6 +90,11 @@ def uciqe(x: torch.Tensor, convention: str = "matlab", components: bool = False)
     0.4799
     """
     check_convention("uciqe", convention, UCIQE_CONVENTIONS)
+    fast = levels_for_kernel(x) if convention == "matlab" else None
+    if fast is not None:
+        sigma_c, con_l, mu_s = _uciqe_matlab_native(*fast)
+        value = 0.4680 * sigma_c + 0.2745 * con_l + 0.2576 * mu_s
+        return (value, (sigma_c, con_l, mu_s)) if components else value
     q = to_8bit_levels(x)
     lin = _linear(q)
     if convention == "matlab":
@@ -69,8 +109,7 @@ def uciqe(x: torch.Tensor, convention: str = "matlab", components: bool = False)
         mu_s = (chroma / torch.sqrt(chroma**2 + lp**2)).mean(-1)
         mu_c = chroma.mean(-1, keepdim=True)
         sigma_c = torch.sqrt((1 - (mu_c / chroma) ** 2).abs().mean(-1))  # as UCIQE.m computes it
-        lo, hi = level_quantile_pair(L8)
-        con_l = torch.where(lo == hi, torch.ones_like(lo), (hi - lo) / 255)
+        con_l = _stretch_contrast(*level_quantile_pair(L8))
     else:
         xyz = torch.einsum("ck,bkhw->bchw", torch.tensor(SRGB_TO_XYZ, dtype=q.dtype, device=q.device), lin)
         L, a, b = (v.flatten(1) for v in _lab(xyz, WHITE_D65))

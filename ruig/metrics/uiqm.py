@@ -17,6 +17,7 @@ import torch
 import torch.nn.functional as F
 
 from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, to_8bit_levels
+from ruig.metrics.native import levels_for_kernel
 
 UIQM_CONVENTIONS = ("paper", "funiegan", "xueleichen")
 C1, C2, C3 = 0.0282, 0.2953, 3.5753
@@ -48,12 +49,19 @@ def _trimmed_mean(values: torch.Tensor, off_by_one: bool, step: float) -> torch.
     statistics come exactly from a histogram instead of a sort (O(K)).
     ``off_by_one`` (funiegan): the sum starts one past T_L but the divisor counts it.
     """
-    k = values.shape[-1]
+    counts, levels = _histogram(values, step)
+    return _trimmed_mean_of_counts(counts, levels, values.shape[-1], off_by_one)
+
+
+def _trimmed_mean_of_counts(counts: torch.Tensor, levels: torch.Tensor, k: int, off_by_one: bool) -> torch.Tensor:
     t_l, t_r = math.ceil(0.1 * k), math.floor(0.1 * k)
     start = t_l + 1 if off_by_one else t_l
-    counts, levels = _histogram(values, step)
     total = _sum_of_smallest(counts, levels, k - t_r) - _sum_of_smallest(counts, levels, start)
     return total / (k - t_l - t_r)
+
+
+def _uicm_of(mu_rg, mu_yb, var_rg, var_yb) -> torch.Tensor:
+    return -0.0268 * torch.sqrt(mu_rg**2 + mu_yb**2) + 0.1586 * torch.sqrt(var_rg + var_yb)
 
 
 def uicm(q: torch.Tensor, off_by_one: bool) -> torch.Tensor:
@@ -62,7 +70,19 @@ def uicm(q: torch.Tensor, off_by_one: bool) -> torch.Tensor:
     mu_rg, mu_yb = _trimmed_mean(rg, off_by_one, 1.0), _trimmed_mean(yb, off_by_one, 0.5)
     var_rg = ((rg - mu_rg[:, None]) ** 2).mean(-1)
     var_yb = ((yb - mu_yb[:, None]) ** 2).mean(-1)
-    return -0.0268 * torch.sqrt(mu_rg**2 + mu_yb**2) + 0.1586 * torch.sqrt(var_rg + var_yb)
+    return _uicm_of(mu_rg, mu_yb, var_rg, var_yb)
+
+
+def _uicm_of_histograms(hist_rg: torch.Tensor, hist_yb: torch.Tensor, k: int, off_by_one: bool) -> torch.Tensor:
+    """UICM from the (B, 511) counts of R - G (levels -255..255) and the (B, 1021) counts of
+    R + G - 2B (YB = half of it, levels -255..255 in steps of 0.5)."""
+    stats = []
+    for counts, levels in ((hist_rg.double(), torch.arange(-255, 256, dtype=torch.float64)),
+                           (hist_yb.double(), torch.arange(-510, 511, dtype=torch.float64) / 2)):
+        mu = _trimmed_mean_of_counts(counts, levels, k, off_by_one)
+        stats.append((mu, (counts * (levels - mu[:, None]) ** 2).sum(-1) / k))
+    (mu_rg, var_rg), (mu_yb, var_yb) = stats
+    return _uicm_of(mu_rg, mu_yb, var_rg, var_yb)
 
 
 def sobel_levels(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -88,10 +108,14 @@ def _sobel_magnitude(q: torch.Tensor) -> torch.Tensor:
 def _eme(edge: torch.Tensor, block: int) -> torch.Tensor:
     """(B, 3, H, W) -> (B, 3): (2 / n) sum ln(max / min) over crop-tiled blocks; 0 where max or min is 0."""
     blocks = blocks_crop(edge, block)
-    mx, mn = blocks.amax(-1), blocks.amin(-1)
+    return _eme_of_extrema(blocks.amax(-1), blocks.amin(-1))
+
+
+def _eme_of_extrema(mx: torch.Tensor, mn: torch.Tensor) -> torch.Tensor:
+    """EME from the block maxima and minima (..., k_r, k_c)."""
     ok = (mx != 0) & (mn != 0)
     term = torch.where(ok, torch.log(mx.clamp_min(1e-300) / mn.clamp_min(1e-300)), torch.zeros_like(mx))
-    n = blocks.shape[-3] * blocks.shape[-2]
+    n = mx.shape[-2] * mx.shape[-1]
     return 2.0 / n * term.sum(dim=(-2, -1))
 
 
@@ -122,7 +146,11 @@ def uiconm(q: torch.Tensor, convention: str) -> torch.Tensor:
         return -term.sum(dim=(-2, -1)) / n
     y = 0.299 * q[:, 0] + 0.587 * q[:, 1] + 0.114 * q[:, 2]
     blocks = blocks_crop(y, 8)
-    mx, mn = blocks.amax(-1), blocks.amin(-1)
+    return _uiconm_paper_of_extrema(blocks.amax(-1), blocks.amin(-1))
+
+
+def _uiconm_paper_of_extrema(mx: torch.Tensor, mn: torch.Tensor) -> torch.Tensor:
+    """UIConM ``paper`` from the luma's block maxima and minima (B, k_r, k_c)."""
     g = PLIP_GAMMA
     minus = g * (mx - mn) / (g - mn)  # PLIP subtraction (k = gamma)
     plus = mx + mn - mx * mn / g  # PLIP addition
@@ -183,6 +211,17 @@ def _uiqm_xueleichen(q: torch.Tensor):
     return c1, c2, c3, black.flatten(1).any(-1)
 
 
+def _uiqm_paper_native(kern, q8: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``paper`` UICM, UISM and UIConM (B,) each from the C kernel's histograms and block
+    extrema (:mod:`ruig.metrics.native`), finished by the same functions as the torch code."""
+    parts = [kern.uiqm_paper(img, 8) for img in q8]
+    hist_rg, hist_yb, emax, emin, ymax, ymin = (torch.stack(p) for p in zip(*parts))
+    c1 = _uicm_of_histograms(hist_rg, hist_yb, q8.shape[-2] * q8.shape[-1], off_by_one=False)
+    eme = _eme_of_extrema(emax, emin)
+    c2 = sum(w * eme[:, i] for i, w in enumerate((0.299, 0.587, 0.114)))
+    return c1, c2, _uiconm_paper_of_extrema(ymax, ymin)
+
+
 def uiqm(x: torch.Tensor, convention: str = "paper", nan_policy: str = "raise", components: bool = False):
     """UIQM of (B, 3, H, W) sRGB in [0, 1] (or uint8) -> (B,) float64.
 
@@ -196,6 +235,11 @@ def uiqm(x: torch.Tensor, convention: str = "paper", nan_policy: str = "raise", 
     torch.Size([2])
     """
     check_convention("uiqm", convention, UIQM_CONVENTIONS)
+    fast = levels_for_kernel(x) if convention == "paper" else None
+    if fast is not None:
+        c1, c2, c3 = _uiqm_paper_native(*fast)
+        value = C1 * c1 + C2 * c2 + C3 * c3
+        return (value, (c1, c2, c3)) if components else value
     q = to_8bit_levels(x)
     if convention == "xueleichen":
         c1, c2, c3, undefined = _uiqm_xueleichen(q)

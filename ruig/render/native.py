@@ -19,12 +19,6 @@ torch code: the same images except for rare values one 8-bit level apart.
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import platform
-import shutil
-import subprocess
-import tempfile
 import warnings
 from functools import lru_cache
 from importlib import resources
@@ -32,73 +26,23 @@ from pathlib import Path
 
 import torch
 
+from ruig.native import ENV_SWITCH, build_library, cache_dir, find_compiler, flag_sets, load_library, switched_off
+
+__all__ = ["ENV_SWITCH", "KERNEL_VERSION", "Kernel", "build_kernel", "cache_dir", "find_compiler", "flag_sets",
+           "kernel", "kernel_source", "load_kernel"]
+
 #: ``ruig_grey_version()`` of the source this module speaks to.
 KERNEL_VERSION = 2
-ENV_SWITCH = "RUIG_NATIVE"
-_BASE_FLAGS = ("-O3", "-shared", "-fPIC", "-fno-math-errno", "-fno-trapping-math")
-# GCC's tuning for recent Intel CPUs emulates vector gathers; the hardware ones are faster for
-# the encode table (measured 0.65 against 2.1 ms per frame).
-_X86_GATHER = ("-mtune-ctrl=use_gather_2parts,use_gather_4parts,use_gather",)
 
 
 def kernel_source() -> str:
     return resources.files("ruig.render").joinpath("grey_kernel.c").read_text()
 
 
-def cache_dir() -> Path:
-    if os.environ.get("RUIG_CACHE_DIR"):
-        return Path(os.environ["RUIG_CACHE_DIR"])
-    base = os.environ.get("XDG_CACHE_HOME") or (Path.home() / ".cache")
-    return Path(base) / "ruig"
-
-
-def find_compiler() -> str | None:
-    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
-        if name and shutil.which(name):
-            return shutil.which(name)
-    return None
-
-
-def flag_sets() -> list[tuple[str, ...]]:
-    """Flag sets to try, fastest first."""
-    native = ("-march=native",)
-    sets = [_BASE_FLAGS + native, _BASE_FLAGS]
-    if platform.machine().lower() in ("x86_64", "amd64"):
-        sets.insert(0, _BASE_FLAGS + native + _X86_GATHER)
-    return sets
-
-
-def _cpu_identity() -> str:
-    """What a ``-march=native`` library depends on: the machine and its CPU's feature flags."""
-    ident = platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith(("flags", "Features", "model name")):
-                ident += "|" + line
-    except OSError:
-        pass
-    return ident
-
-
 def build_kernel(cc: str, flags: tuple[str, ...], out_dir: Path, source: str | None = None) -> Path | None:
     """Compile the kernel with ``cc flags`` into ``out_dir`` (reused when already there);
     returns the library's path, or None when the compiler refused."""
-    source = kernel_source() if source is None else source
-    version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
-    key = hashlib.sha256("\0".join([source, version, " ".join(flags), _cpu_identity()]).encode()).hexdigest()[:20]
-    lib = out_dir / f"grey_kernel-{key}.so"
-    if lib.is_file():
-        return lib
-    out_dir.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
-        src = Path(tmp) / "grey_kernel.c"
-        src.write_text(source)
-        built = Path(tmp) / "kernel.so"
-        run = subprocess.run([cc, *flags, "-o", str(built), str(src)], capture_output=True, text=True, timeout=120)
-        if run.returncode != 0 or not built.is_file():
-            return None
-        os.replace(built, lib)  # atomic: a concurrent builder's identical file may be replaced
-    return lib
+    return build_library(cc, flags, out_dir, "grey_kernel", kernel_source() if source is None else source)
 
 
 class Kernel:
@@ -156,29 +100,13 @@ class Kernel:
 def load_kernel(out_dir: Path | None = None, cc: str | None = None,
                 flags: list[tuple[str, ...]] | None = None) -> Kernel | None:
     """Build (or find) and load the kernel; None where no compiler or flag set works."""
-    cc = find_compiler() if cc is None else cc
-    if cc is None:
-        return None
-    try:
-        first = cache_dir() if out_dir is None else out_dir
-    except RuntimeError:  # no home folder to cache in
-        first = None
-    dirs = [first, Path(tempfile.gettempdir()) / f"ruig-{getattr(os, 'getuid', lambda: 'user')()}"]
-    for d in filter(None, dirs):
-        for fl in flag_sets() if flags is None else flags:
-            try:
-                path = build_kernel(cc, fl, d)
-                if path is not None:
-                    return Kernel(path)
-            except (OSError, subprocess.SubprocessError):
-                break  # this folder cannot be written (or the library not loaded): try the next
-    return None
+    return load_library("grey_kernel", kernel_source(), Kernel, find_compiler() if cc is None else cc, out_dir, flags)
 
 
 @lru_cache(maxsize=None)
 def kernel() -> Kernel | None:
     """The process's kernel, built on first use; None when switched off or unavailable."""
-    if os.environ.get(ENV_SWITCH, "1").strip().lower() in ("0", "false", "no", "off"):
+    if switched_off():
         return None
     k = load_kernel()
     if k is None:

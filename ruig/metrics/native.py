@@ -1,0 +1,159 @@
+"""The C kernel of the metrics' per-pixel passes (``metric_kernel.c``), built on first use.
+
+It serves the default conventions (UIQM ``paper``, UCIQE ``matlab``, CCF ``matlab`` with
+Octave's Canny) on CPU tensors: each entry point reduces one 8-bit image to what the torch
+code in :mod:`ruig.metrics` needs to finish the metric, so both paths share every formula
+after the pixels. On a 1280x720 photograph the three metrics together measured about 8x
+faster than the torch code (``scripts/bench_metrics.py``). Build, cache and switch
+(``RUIG_NATIVE=0``) as :mod:`ruig.native`; without a compiler the torch code runs, with one
+warning.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import warnings
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+
+import torch
+
+from ruig.native import ENV_SWITCH, find_compiler, load_library, switched_off
+
+#: ``ruig_metrics_version()`` of the source this module speaks to.
+KERNEL_VERSION = 1
+#: The spec's Canny and FADE sums are ordered: no fused multiply-adds.
+EXTRA_FLAGS = ("-ffp-contract=off",)
+
+
+def kernel_source() -> str:
+    return resources.files("ruig.metrics").joinpath("metric_kernel.c").read_text()
+
+
+def _ptr(t: torch.Tensor | None):
+    return None if t is None else t.data_ptr()
+
+
+class MetricKernel:
+    """The loaded library; every method takes one image's 8-bit planes (3, H, W) uint8, contiguous."""
+
+    def __init__(self, path: Path):
+        lib = ctypes.CDLL(str(path))
+        lib.ruig_metrics_version.restype = ctypes.c_int
+        if lib.ruig_metrics_version() != KERNEL_VERSION:
+            raise OSError(f"{path}: metric kernel version {lib.ruig_metrics_version()}, expected {KERNEL_VERSION}")
+        i64, f64, ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
+        sig = {
+            "ruig_levels_f32": ([i64, ptr, ptr], i64),
+            "ruig_uiqm_paper": ([i64, i64, ptr, ptr, ptr, i64, ptr, ptr, ptr, ptr, ptr, ptr], None),
+            "ruig_uciqe_matlab": ([i64, ptr, ptr, ptr, ptr, ptr, ptr, f64, ptr, ptr, ptr], None),
+            "ruig_ccf_ci": ([i64, i64, ptr, ptr, ptr, ptr, ptr], None),
+            "ruig_coni_octave": ([i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr], None),
+            "ruig_fade_features": ([i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, f64, ptr], i64),
+        }
+        for name, (args, res) in sig.items():
+            fn = getattr(lib, name)
+            fn.argtypes, fn.restype = args, res
+        self.path = path
+        self._lib = lib
+
+    @staticmethod
+    def _planes(q: torch.Tensor):
+        h, w = q.shape[-2:]
+        return h, w, q[0].data_ptr(), q[1].data_ptr(), q[2].data_ptr()
+
+    def levels(self, x: torch.Tensor) -> torch.Tensor | None:
+        """(B, 3, H, W) float32 in [0, 1] -> uint8 levels ``clip(round_half_even(255 x))``;
+        None when a value is not finite (the torch code then decides)."""
+        x = x.contiguous()
+        out = torch.empty(x.shape, dtype=torch.uint8)
+        bad = self._lib.ruig_levels_f32(x.numel(), x.data_ptr(), out.data_ptr())
+        return None if bad else out
+
+    def uiqm_paper(self, q: torch.Tensor, block: int) -> tuple[torch.Tensor, ...]:
+        """Histograms of R-G (511) and R+G-2B (1021), block maxima/minima (3, kr, kc) of
+        |Sobel C| C and (kr, kc) of the luma."""
+        h, w, r, g, b = self._planes(q)
+        kr, kc = h // block, w // block
+        hist_rg, hist_yb = torch.zeros(511, dtype=torch.int64), torch.zeros(1021, dtype=torch.int64)
+        emax, emin = torch.empty(3, kr, kc, dtype=torch.float64), torch.empty(3, kr, kc, dtype=torch.float64)
+        ymax, ymin = torch.empty(kr, kc, dtype=torch.float64), torch.empty(kr, kc, dtype=torch.float64)
+        self._lib.ruig_uiqm_paper(h, w, r, g, b, block, *map(_ptr, (hist_rg, hist_yb, emax, emin, ymax, ymin)))
+        return hist_rg, hist_yb, emax, emin, ymax, ymin
+
+    def uciqe_matlab(self, q: torch.Tensor, lin: torch.Tensor, matrix: torch.Tensor, white: torch.Tensor,
+                     eps: float) -> tuple[torch.Tensor, torch.Tensor, float]:
+        """Histogram of L8 (256), joint histogram of (a8, b8) (256, 256), sum of the saturation."""
+        h, w, r, g, b = self._planes(q)
+        hist_l, hist_ab = torch.zeros(256, dtype=torch.int64), torch.zeros(256, 256, dtype=torch.int64)
+        total = ctypes.c_double()
+        self._lib.ruig_uciqe_matlab(h * w, r, g, b, *map(_ptr, (lin, matrix, white)), eps, hist_l.data_ptr(),
+                                    hist_ab.data_ptr(), ctypes.addressof(total))
+        return hist_l, hist_ab, total.value
+
+    def ccf_ci(self, q: torch.Tensor, log_table: torch.Tensor) -> torch.Tensor:
+        """(mean alpha, mean beta, var of column variances of alpha, the same of beta)."""
+        h, w, r, g, b = self._planes(q)
+        out = torch.empty(4, dtype=torch.float64)
+        self._lib.ruig_ccf_ci(h, w, r, g, b, log_table.data_ptr(), out.data_ptr())
+        return out
+
+    def coni_octave(self, q: torch.Tensor, gray_tables: torch.Tensor, gauss: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per 64x64 block (kr * kc,): Canny edge count and grey-level standard deviation."""
+        h, w, r, g, b = self._planes(q)
+        n = (h // 64) * (w // 64)
+        edges, rms = torch.empty(n, dtype=torch.int64), torch.empty(n, dtype=torch.float64)
+        self._lib.ruig_coni_octave(h, w, r, g, b, gray_tables.data_ptr(), gauss.data_ptr(), edges.data_ptr(),
+                                   rms.data_ptr())
+        return edges, rms
+
+    def fade_features(self, q: torch.Tensor, tables: dict, tie: float) -> torch.Tensor:
+        """FADE's (P, 12) patch features of the top-left 8-multiple crop."""
+        h, w, r, g, b = self._planes(q)
+        hc, wc = 8 * (h // 8), 8 * (w // 8)
+        feats = torch.empty((hc // 8) * (wc // 8), 12, dtype=torch.float64)
+        status = self._lib.ruig_fade_features(hc, wc, w, r, g, b, *(tables[k].data_ptr() for k in
+                                              ("gray", "u7", "w49", "ce", "tau", "plogp")), tie, feats.data_ptr())
+        if status != 0:
+            raise MemoryError(f"FADE features of a {h}x{w} image: out of memory")
+        return feats
+
+
+def load_kernel(out_dir: Path | None = None, cc: str | None = None,
+                flags: list[tuple[str, ...]] | None = None) -> MetricKernel | None:
+    """Build (or find) and load the kernel; None where no compiler or flag set works."""
+    return load_library("metric_kernel", kernel_source(), MetricKernel, find_compiler() if cc is None else cc,
+                        out_dir, flags, EXTRA_FLAGS)
+
+
+@lru_cache(maxsize=None)
+def kernel() -> MetricKernel | None:
+    """The process's kernel, built on first use; None when switched off or unavailable."""
+    if switched_off():
+        return None
+    k = load_kernel()
+    if k is None:
+        warnings.warn("ruig: no C compiler could build the metric kernel; UIQM, UCIQE and CCF use "
+                      f"the slower torch code (set {ENV_SWITCH}=0 to silence this)", RuntimeWarning, stacklevel=3)
+    return k
+
+
+def levels_for_kernel(x: torch.Tensor) -> tuple[MetricKernel, torch.Tensor] | None:
+    """The kernel and the (B, 3, H, W) uint8 levels of ``x`` when the kernel serves it
+    (a CPU tensor, uint8 or float32/float64 with finite values); else None."""
+    if x.device.type != "cpu" or x.dim() != 4 or x.shape[1] != 3 or x.requires_grad:
+        return None
+    if x.dtype not in (torch.uint8, torch.float32, torch.float64):
+        return None
+    k = kernel()
+    if k is None:
+        return None
+    if x.dtype == torch.uint8:
+        return k, x.contiguous()
+    if x.dtype == torch.float32:
+        q = k.levels(x)
+    else:
+        q = torch.round(x * 255.0).clamp(0, 255)
+        q = q.to(torch.uint8) if bool(torch.isfinite(q).all()) else None
+    return None if q is None else (k, q)

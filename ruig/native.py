@@ -1,0 +1,110 @@
+"""Building and loading RUIG's C kernels (the render's and the metrics'), shared by both.
+
+A kernel is one C source shipped as package data, compiled on first use with the C compiler
+found as ``$CC``, ``cc``, ``gcc`` or ``clang`` (``-O3 -march=native`` where accepted, plain
+``-O3`` otherwise) into ``$RUIG_CACHE_DIR`` (default ``$XDG_CACHE_HOME/ruig`` or
+``~/.cache/ruig``), keyed by the source, the compiler, the flags and the CPU, and written
+atomically, so that processes that build at once do not collide. ``RUIG_NATIVE=0`` switches
+every kernel off (the torch code runs instead).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Callable, TypeVar
+
+ENV_SWITCH = "RUIG_NATIVE"
+BASE_FLAGS = ("-O3", "-shared", "-fPIC", "-fno-math-errno", "-fno-trapping-math")
+# GCC's tuning for recent Intel CPUs emulates vector gathers; the hardware ones are faster for
+# the render's encode table (measured 0.65 against 2.1 ms per frame).
+X86_GATHER = ("-mtune-ctrl=use_gather_2parts,use_gather_4parts,use_gather",)
+
+T = TypeVar("T")
+
+
+def switched_off() -> bool:
+    return os.environ.get(ENV_SWITCH, "1").strip().lower() in ("0", "false", "no", "off")
+
+
+def cache_dir() -> Path:
+    if os.environ.get("RUIG_CACHE_DIR"):
+        return Path(os.environ["RUIG_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or (Path.home() / ".cache")
+    return Path(base) / "ruig"
+
+
+def find_compiler() -> str | None:
+    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def flag_sets() -> list[tuple[str, ...]]:
+    """Flag sets to try, fastest first."""
+    native = ("-march=native",)
+    sets = [BASE_FLAGS + native, BASE_FLAGS]
+    if platform.machine().lower() in ("x86_64", "amd64"):
+        sets.insert(0, BASE_FLAGS + native + X86_GATHER)
+    return sets
+
+
+def _cpu_identity() -> str:
+    """What a ``-march=native`` library depends on: the machine and its CPU's feature flags."""
+    ident = platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("flags", "Features", "model name")):
+                ident += "|" + line
+    except OSError:
+        pass
+    return ident
+
+
+def build_library(cc: str, flags: tuple[str, ...], out_dir: Path, name: str, source: str) -> Path | None:
+    """Compile ``source`` with ``cc flags`` into ``out_dir/name-KEY.so`` (reused when already
+    there); returns the library's path, or None when the compiler refused."""
+    version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
+    key = hashlib.sha256("\0".join([source, version, " ".join(flags), _cpu_identity()]).encode()).hexdigest()[:20]
+    lib = out_dir / f"{name}-{key}.so"
+    if lib.is_file():
+        return lib
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
+        src = Path(tmp) / f"{name}.c"
+        src.write_text(source)
+        built = Path(tmp) / "kernel.so"
+        run = subprocess.run([cc, *flags, "-o", str(built), str(src)], capture_output=True, text=True, timeout=120)
+        if run.returncode != 0 or not built.is_file():
+            return None
+        os.replace(built, lib)  # atomic: a concurrent builder's identical file may be replaced
+    return lib
+
+
+def load_library(name: str, source: str, loader: Callable[[Path], T], cc: str | None,
+                 out_dir: Path | None = None, flags: list[tuple[str, ...]] | None = None,
+                 extra_flags: tuple[str, ...] = ()) -> T | None:
+    """Build (or find) ``source`` and open it with ``loader``; None where there is no compiler
+    or no flag set works. The cache folder is tried first, then a per-user temp folder."""
+    if cc is None:
+        return None
+    try:
+        first = cache_dir() if out_dir is None else out_dir
+    except RuntimeError:  # no home folder to cache in
+        first = None
+    dirs = [first, Path(tempfile.gettempdir()) / f"ruig-{getattr(os, 'getuid', lambda: 'user')()}"]
+    for d in filter(None, dirs):
+        for fl in flag_sets() if flags is None else flags:
+            try:
+                path = build_library(cc, tuple(fl) + tuple(extra_flags), d, name, source)
+                if path is not None:
+                    return loader(path)
+            except (OSError, subprocess.SubprocessError):
+                break  # this folder cannot be written (or the library not loaded): try the next
+    return None
