@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F
 
 from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, to_8bit_levels
-from ruig.metrics.native import levels_for_kernel
+from ruig.metrics.native import in_parallel, levels_for_kernel, per_image
 
 CCF_CONVENTIONS = ("matlab",)
 CANNY_VARIANTS = ("octave", "matlab")
@@ -473,16 +473,32 @@ def _ccf_parts_native(kern, q8: torch.Tensor):
     (:mod:`ruig.metrics.native`), finished by the same functions as the torch code."""
     b, _, h, w = q8.shape
     tabs = _native_tables()
-    ci = _ci_of(*torch.stack([kern.ccf_ci(img, tabs["log"]) for img in q8]).unbind(1))
-    if h < 64 or w < 64:
+    with_coni = h >= 64 and w >= 64
+    with_fade = 8 * (h // 8) >= 10 and 8 * (w // 8) >= 10
+
+    def one(img, parts):
+        def ci_coni():
+            ci = kern.ccf_ci(img, tabs["log"])
+            return ci, kern.coni_octave(img, tabs["gray"], tabs["gauss16"]) if with_coni else None
+
+        def feats():
+            return kern.fade_features(img, tabs, _TIE_LEVELS) if with_fade else None
+
+        if parts > 1:
+            return in_parallel([ci_coni, feats])
+        return [ci_coni(), feats()]
+
+    results = per_image(one, q8)
+    ci = _ci_of(*torch.stack([r[0][0] for r in results]).unbind(1))
+    if with_coni:
+        coni, bad_coni = _coni_of_blocks(torch.stack([r[0][1][0] for r in results]),
+                                         torch.stack([r[0][1][1] for r in results]))
+    else:
         coni, bad_coni = torch.zeros(b, dtype=torch.float64), torch.ones(b, dtype=torch.bool)
+    if with_fade:
+        density, bad_fade = _fade_density(torch.stack([r[1] for r in results]))
     else:
-        edges, rms = (torch.stack(v) for v in zip(*(kern.coni_octave(img, tabs["gray"], tabs["gauss16"]) for img in q8)))
-        coni, bad_coni = _coni_of_blocks(edges, rms)
-    if 8 * (h // 8) < 10 or 8 * (w // 8) < 10:
         density, bad_fade = torch.full((b,), float("nan"), dtype=torch.float64), torch.ones(b, dtype=torch.bool)
-    else:
-        density, bad_fade = _fade_density(torch.stack([kern.fade_features(img, tabs, _TIE_LEVELS) for img in q8]))
     return (ci, coni, density), bad_coni, bad_fade
 
 

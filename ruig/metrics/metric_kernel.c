@@ -31,86 +31,122 @@ int64_t ruig_levels_f32(int64_t n, const float *restrict x, uint8_t *restrict ou
 
 /* ---------------------------------------------------------------------------- UIQM paper */
 /* Histograms of R - G (+255, 511 bins) and R + G - 2B (+510, 1021 bins: YB on its half-level
- * grid); per crop-tiled block x block: max and min of E_c = |Sobel C| * C per channel
- * (kr x kc each, channel-major) and of Y = 0.299 R + 0.587 G + 0.114 B. Sobel with replicate
- * borders on the whole image, in integers (exact). */
+ * grid) over rows [row0, row1); for the crop-tiled block x block blocks of block rows
+ * [brow0, brow1): max and min of E_c = |Sobel C| * C per channel (3 x kr x kc, channel-major)
+ * and of Y = 0.299 R + 0.587 G + 0.114 B (kr x kc). Sobel with replicate borders on the whole
+ * image, in integers (exact). Disjoint ranges can run in parallel into the same outputs
+ * (histograms apart). */
 void ruig_uiqm_paper(int64_t h, int64_t w, const uint8_t *restrict r, const uint8_t *restrict g,
-                     const uint8_t *restrict b, int64_t block, int64_t *restrict hist_rg,
-                     int64_t *restrict hist_yb, double *restrict emax, double *restrict emin,
-                     double *restrict ymax, double *restrict ymin) {
-    int64_t n = h * w;
-    for (int64_t i = 0; i < n; i++) {
-        hist_rg[(int)r[i] - (int)g[i] + 255]++;
-        hist_yb[(int)r[i] + (int)g[i] - 2 * (int)b[i] + 510]++;
+                     const uint8_t *restrict b, int64_t block, int64_t row0, int64_t row1, int64_t brow0,
+                     int64_t brow1, int64_t *restrict hist_rg, int64_t *restrict hist_yb,
+                     double *restrict emax, double *restrict emin, double *restrict ymax, double *restrict ymin) {
+    {  /* four interleaved histograms: repeated levels do not wait on each other's stores */
+        int32_t (*hrg)[512] = calloc(4, sizeof *hrg), (*hyb)[1024] = calloc(4, sizeof *hyb);
+        int64_t i = row0 * w, end = row1 * w;
+        for (; i + 4 <= end; i += 4)
+            for (int l = 0; l < 4; l++) {
+                int rv = r[i + l], gv = g[i + l], bv = b[i + l];
+                hrg[l][rv - gv + 255]++, hyb[l][rv + gv - 2 * bv + 510]++;
+            }
+        for (; i < end; i++) hrg[0][(int)r[i] - (int)g[i] + 255]++, hyb[0][(int)r[i] + (int)g[i] - 2 * (int)b[i] + 510]++;
+        for (int l = 0; l < 4; l++) {
+            for (int k = 0; k < 511; k++) hist_rg[k] += hrg[l][k];
+            for (int k = 0; k < 1021; k++) hist_yb[k] += hyb[l][k];
+        }
+        free(hrg);
+        free(hyb);
     }
     int64_t kr = h / block, kc = w / block, cw = kc * block;
-    if (kr == 0 || kc == 0) return;
-    int32_t *pad = malloc(sizeof(int32_t) * 3 * (size_t)(w + 2));
-    double *e = malloc(sizeof(double) * (size_t)w);
+    if (kr == 0 || kc == 0 || brow0 >= brow1) return;
+    /* per channel, rows i-1, i, i+1 as int32 with one replicated column each side, slid down */
+    int32_t *pad = malloc(sizeof(int32_t) * 9 * (size_t)(w + 2));
+    int64_t *e = malloc(sizeof(int64_t) * (size_t)w), *cmax = malloc(sizeof(int64_t) * 3 * (size_t)w),
+            *cmin = malloc(sizeof(int64_t) * 3 * (size_t)w);
+    double *ye = malloc(sizeof(double) * (size_t)w), *ycmax = malloc(sizeof(double) * (size_t)w),
+           *ycmin = malloc(sizeof(double) * (size_t)w);
     const uint8_t *planes[3] = {r, g, b};
-    for (int64_t c = 0; c < 3; c++)
-        for (int64_t k = 0; k < kr * kc; k++) emax[c * kr * kc + k] = -INFINITY, emin[c * kr * kc + k] = INFINITY;
-    for (int64_t k = 0; k < kr * kc; k++) ymax[k] = -INFINITY, ymin[k] = INFINITY;
-    for (int64_t i = 0; i < kr * block; i++) {
+    int32_t *slot[3][3];
+    for (int c = 0; c < 3; c++)
+        for (int t = 0; t < 3; t++) slot[c][t] = pad + (3 * c + t) * (w + 2);
+    for (int64_t i = brow0 * block; i < brow1 * block; i++) {
         int64_t bi = i / block;
-        for (int64_t c = 0; c < 3; c++) {
-            const uint8_t *p = planes[c];
-            const uint8_t *rows[3] = {p + (i > 0 ? i - 1 : 0) * w, p + i * w, p + (i + 1 < h ? i + 1 : h - 1) * w};
-            for (int t = 0; t < 3; t++) {  /* rows i-1, i, i+1 with one replicated column each side */
-                int32_t *q = pad + t * (w + 2);
-                q[0] = rows[t][0];
-                for (int64_t j = 0; j < w; j++) q[j + 1] = rows[t][j];
-                q[w + 1] = rows[t][w - 1];
+        if (i % block == 0) {
+            for (int64_t j = 0; j < 3 * w; j++) cmax[j] = -1, cmin[j] = INT64_MAX;
+            for (int64_t j = 0; j < w; j++) ycmax[j] = -INFINITY, ycmin[j] = INFINITY;
+        }
+        for (int c = 0; c < 3; c++) {
+            for (int t = i == brow0 * block ? 0 : 2; t < 3; t++) {
+                if (t == 2 && i != brow0 * block) {  /* slide: the new row below */
+                    int32_t *old = slot[c][0];
+                    slot[c][0] = slot[c][1], slot[c][1] = slot[c][2], slot[c][2] = old;
+                }
+                int64_t src = i + t - 1;
+                const uint8_t *row = planes[c] + (src < 0 ? 0 : src >= h ? h - 1 : src) * w;
+                int32_t *q = slot[c][t];
+                q[0] = row[0];
+                for (int64_t j = 0; j < w; j++) q[j + 1] = row[j];
+                q[w + 1] = row[w - 1];
             }
-            const int32_t *up = pad, *mid = pad + (w + 2), *dn = pad + 2 * (w + 2);
-            const uint8_t *cur = rows[1];
+            const int32_t *up = slot[c][0], *mid = slot[c][1], *dn = slot[c][2];
+            const uint8_t *cur = planes[c] + i * w;
+            /* E^2 = (gx^2 + gy^2) C^2 exactly, in integers: it orders the pixels as E does,
+             * so the block extrema need no square root per pixel */
             for (int64_t j = 0; j < cw; j++) {
                 int32_t gx = (up[j + 2] - up[j]) + 2 * (mid[j + 2] - mid[j]) + (dn[j + 2] - dn[j]);
                 int32_t gy = (dn[j] + 2 * dn[j + 1] + dn[j + 2]) - (up[j] + 2 * up[j + 1] + up[j + 2]);
-                e[j] = sqrt((double)gx * gx + (double)gy * gy) * (double)cur[j];
+                int64_t cc = cur[j];
+                e[j] = (int64_t)(gx * gx + gy * gy) * (cc * cc);
             }
-            double *mx = emax + c * kr * kc + bi * kc, *mn = emin + c * kr * kc + bi * kc;
-            for (int64_t bj = 0; bj < kc; bj++) {
-                double hi = mx[bj], lo = mn[bj];
-                for (int64_t j = bj * block; j < (bj + 1) * block; j++) {
-                    hi = e[j] > hi ? e[j] : hi;
-                    lo = e[j] < lo ? e[j] : lo;
-                }
-                mx[bj] = hi, mn[bj] = lo;
-            }
+            int64_t *hi = cmax + c * w, *lo = cmin + c * w;
+            for (int64_t j = 0; j < cw; j++) hi[j] = e[j] > hi[j] ? e[j] : hi[j], lo[j] = e[j] < lo[j] ? e[j] : lo[j];
         }
         const uint8_t *rr = r + i * w, *gg = g + i * w, *bb = b + i * w;
-        for (int64_t j = 0; j < cw; j++) e[j] = (0.299 * rr[j] + 0.587 * gg[j]) + 0.114 * bb[j];
-        double *mx = ymax + bi * kc, *mn = ymin + bi * kc;
-        for (int64_t bj = 0; bj < kc; bj++) {
-            double hi = mx[bj], lo = mn[bj];
-            for (int64_t j = bj * block; j < (bj + 1) * block; j++) {
-                hi = e[j] > hi ? e[j] : hi;
-                lo = e[j] < lo ? e[j] : lo;
-            }
-            mx[bj] = hi, mn[bj] = lo;
+        for (int64_t j = 0; j < cw; j++) {
+            ye[j] = (0.299 * rr[j] + 0.587 * gg[j]) + 0.114 * bb[j];
+            ycmax[j] = ye[j] > ycmax[j] ? ye[j] : ycmax[j], ycmin[j] = ye[j] < ycmin[j] ? ye[j] : ycmin[j];
         }
+        if (i % block == block - 1)  /* the block row is complete: reduce each block's columns */
+            for (int64_t bj = 0; bj < kc; bj++) {
+                for (int c = 0; c < 3; c++) {
+                    int64_t vh = -1, vl = INT64_MAX;
+                    for (int64_t j = bj * block; j < (bj + 1) * block; j++) {
+                        vh = cmax[c * w + j] > vh ? cmax[c * w + j] : vh;
+                        vl = cmin[c * w + j] < vl ? cmin[c * w + j] : vl;
+                    }
+                    /* E of the extreme pixels: sqrt(E^2), within an ulp of |Sobel| C */
+                    emax[c * kr * kc + bi * kc + bj] = sqrt((double)vh);
+                    emin[c * kr * kc + bi * kc + bj] = sqrt((double)vl);
+                }
+                double yh = -INFINITY, yl = INFINITY;
+                for (int64_t j = bj * block; j < (bj + 1) * block; j++)
+                    yh = ycmax[j] > yh ? ycmax[j] : yh, yl = ycmin[j] < yl ? ycmin[j] : yl;
+                ymax[bi * kc + bj] = yh, ymin[bi * kc + bj] = yl;
+            }
     }
     free(pad);
     free(e);
+    free(cmax);
+    free(cmin);
+    free(ye);
+    free(ycmax);
+    free(ycmin);
 }
 
 /* -------------------------------------------------------------------------- UCIQE matlab */
-/* Lab's f(t) (SPEC 2.1): the cube root above 216/24389, branch-free so that it vectorises:
- * t reduced into [1/8, 1.25) by at most two factors of 8, a quintic seed (within 0.4 %), two
- * Halley steps (full precision), the scale restored; the linear part below. */
+/* Lab's f(t) (SPEC 2.1): the cube root above 216/24389, without a division and branch-free
+ * so that it vectorises: t reduced into [1/8, 1.25) by at most two factors of 8, a degree-6
+ * seed of t^(-1/3) (within 0.8 %), three Newton steps r <- r (4 - t r^3) / 3 (within 3e-15),
+ * then t r^2 with the scale restored; the linear part below. Within a few ulp of the pow()
+ * of the torch code: an 8-bit level of Lab could differ only on a tie to that precision. */
 static inline double lab_f(double t) {
-    double lin = (24389.0 / 27.0 * t + 16.0) / 116.0;
+    double lin = (24389.0 / 27.0 * t + 16.0) * (1.0 / 116.0);
     double u = t < 0.125 ? t * 8.0 : t, s = t < 0.125 ? 0.5 : 1.0;
     s = u < 0.125 ? s * 0.5 : s;
     u = u < 0.125 ? u * 8.0 : u;
-    double y = 0.3140876333114871 + u * (1.827982635918072 + u * (-3.0017757543093584 + u * (3.454778073530945
-               + u * (-2.11261608610513 + u * 0.5177420216270875))));
-    for (int k = 0; k < 2; k++) {
-        double y3 = y * y * y;
-        y = y * (y3 + 2.0 * u) / (2.0 * y3 + u);
-    }
-    return t > 216.0 / 24389.0 ? y * s : lin;
+    double y = 2.802030116005288 + u * (-9.142005474783891 + u * (25.594328149715377 + u * (-42.799245862226456
+               + u * (40.99816367532262 + u * (-20.74206874829173 + u * 4.289711464318069)))));
+    for (int k = 0; k < 3; k++) y = y * (4.0 - u * (y * y * y)) * (1.0 / 3.0);
+    return t > 216.0 / 24389.0 ? u * y * y * s : lin;
 }
 
 static inline double round_level(double v) {  /* clip to 0..255, round half up (v >= 0) */
@@ -128,26 +164,27 @@ void ruig_uciqe_matlab(int64_t n, const uint8_t *restrict r, const uint8_t *rest
                        int64_t *restrict hist_ab, double *restrict sum_sat) {
     enum { CHUNK = 256 };
     double f[3][CHUNK], part[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+    const double inv_white[3] = {1.0 / white[0], 1.0 / white[1], 1.0 / white[2]};
     int32_t l8[CHUNK], ab[CHUNK];
     for (int64_t start = 0; start < n; start += CHUNK) {
         int64_t len = n - start < CHUNK ? n - start : CHUNK;
         const uint8_t *rr = r + start, *gg = g + start, *bb = b + start;
         for (int64_t k = 0; k < len; k++) {
             double lr = lin[rr[k]], lg = lin[gg[k]], lb = lin[bb[k]];
-            f[0][k] = ((m[0] * lr + m[1] * lg) + m[2] * lb) / white[0];
-            f[1][k] = ((m[3] * lr + m[4] * lg) + m[5] * lb) / white[1];
-            f[2][k] = ((m[6] * lr + m[7] * lg) + m[8] * lb) / white[2];
+            f[0][k] = ((m[0] * lr + m[1] * lg) + m[2] * lb) * inv_white[0];
+            f[1][k] = ((m[3] * lr + m[4] * lg) + m[5] * lb) * inv_white[1];
+            f[2][k] = ((m[6] * lr + m[7] * lg) + m[8] * lb) * inv_white[2];
         }
         for (int c = 0; c < 3; c++)
             for (int64_t k = 0; k < len; k++) f[c][k] = lab_f(f[c][k]);
         for (int64_t k = 0; k < len; k++) {
             double fx = f[0][k], fy = f[1][k], fz = f[2][k];
-            double L8 = round_level((116.0 * fy - 16.0) * 255.0 / 100.0);
+            double L8 = round_level((116.0 * fy - 16.0) * 2.55);
             double a8 = round_level(500.0 * (fx - fy) + 128.0);
             double b8 = round_level(200.0 * (fy - fz) + 128.0);
-            double ap = a8 / 255.0, bp = b8 / 255.0, lp = L8 / 255.0 + eps;
-            double chroma = sqrt(ap * ap + bp * bp);
-            f[0][k] = chroma / sqrt(chroma * chroma + lp * lp);  /* the saturation */
+            double ap = a8 * (1.0 / 255.0), bp = b8 * (1.0 / 255.0), lp = L8 * (1.0 / 255.0) + eps;
+            double c2 = ap * ap + bp * bp;
+            f[0][k] = sqrt(c2 / (c2 + lp * lp));  /* the saturation chroma / sqrt(chroma^2 + lp^2) */
             l8[k] = (int32_t)L8;
             ab[k] = (int32_t)a8 * 256 + (int32_t)b8;
         }
@@ -212,70 +249,122 @@ void ruig_ccf_ci(int64_t h, int64_t w, const uint8_t *restrict r, const uint8_t 
     free(col);
 }
 
+/* Eight doubles as one vector (GCC/clang vector extension; without AVX-512 the compiler
+ * splits it): the filters below keep 32 accumulators in registers. */
+typedef double v8d __attribute__((vector_size(64)));
+static inline v8d load8(const double *p) { v8d v; memcpy(&v, p, sizeof v); return v; }
+static inline void store8(double *p, v8d v) { memcpy(p, &v, sizeof v); }
+typedef int64_t v8l __attribute__((vector_size(64)));
+typedef uint8_t v8u8 __attribute__((vector_size(8)));
+static inline v8d u8_to_v8d(const uint8_t *p) { v8u8 v; memcpy(&v, p, sizeof v); return __builtin_convertvector(v, v8d); }
+static inline v8d vmax(v8d a, v8d b) { v8l m = a > b; return (v8d)((m & (v8l)a) | (~m & (v8l)b)); }
+static inline v8d vmin(v8d a, v8d b) { v8l m = a < b; return (v8d)((m & (v8l)a) | (~m & (v8l)b)); }
+/* The sum of the 8 lanes, pairwise in a fixed order. */
+static inline double hsum(v8d v) { return ((v[0] + v[1]) + (v[2] + v[3])) + ((v[4] + v[5]) + (v[6] + v[7])); }
+
+/* out[j] = ((taps[0] rows[0][j] + taps[1] rows[1][j]) + ...) for j < n: taps in order, each
+ * product rounded before it is added. */
+static void filter_rows(int64_t n, int ntaps, const double *const *rows, const double *taps, double *restrict out) {
+    int64_t j = 0;
+    for (; j + 32 <= n; j += 32) {
+        v8d t = (v8d){0, 0, 0, 0, 0, 0, 0, 0} + taps[0];
+        const double *x = rows[0] + j;
+        v8d a0 = t * load8(x), a1 = t * load8(x + 8), a2 = t * load8(x + 16), a3 = t * load8(x + 24);
+        for (int k = 1; k < ntaps; k++) {
+            t = (v8d){0, 0, 0, 0, 0, 0, 0, 0} + taps[k];
+            x = rows[k] + j;
+            a0 = a0 + t * load8(x), a1 = a1 + t * load8(x + 8), a2 = a2 + t * load8(x + 16), a3 = a3 + t * load8(x + 24);
+        }
+        store8(out + j, a0), store8(out + j + 8, a1), store8(out + j + 16, a2), store8(out + j + 24, a3);
+    }
+    for (; j < n; j++) {
+        double a = taps[0] * rows[0][j];
+        for (int k = 1; k < ntaps; k++) a = a + taps[k] * rows[k][j];
+        out[j] = a;
+    }
+}
+
+/* The largest of n values >= 0 (0 for none): for such doubles the order of the bit patterns
+ * as integers is the numeric order, and an integer maximum vectorises. */
+static double max_nonnegative(int64_t n, const double *restrict x) {
+    int64_t m = 0;
+    for (int64_t j = 0; j < n; j++) {
+        int64_t bits;
+        memcpy(&bits, x + j, sizeof bits);
+        m = bits > m ? bits : m;
+    }
+    double v;
+    memcpy(&v, &m, sizeof v);
+    return v;
+}
+
 #define CB 64  /* CONI block side */
 
 /* Octave's edge(A, "canny") on one 64x64 block of grey levels (SPEC 3.3.b): the number of
- * edge pixels. ``gauss``: the 16 smoothing taps (anchor 7), summed in order, unfused. */
+ * edge pixels. ``gauss``: the 16 smoothing taps (anchor 7), summed in order, unfused.
+ * Branch-free where the image decides (directions, suppression), so that it vectorises. */
 static int64_t octave_canny_count(const double *restrict x, const double *restrict gauss) {
-    static const int across[4][4] = {{0, 1, 0, -1}, {-1, 1, 1, -1}, {-1, 0, 1, 0}, {-1, -1, 1, 1}};
     static const int along[4][4] = {{1, 0, -1, 0}, {-1, -1, 1, 1}, {0, 1, 0, -1}, {-1, 1, 1, -1}};
     double hz[CB * CB], sm[CB * CB], es[CB * CB], pad[CB + 15];
-    uint8_t dir[CB * CB], cand[CB * CB], reached[CB * CB];
+    int32_t dir[CB * CB];
+    uint8_t cand[CB * CB], reached[CB * CB];
     int32_t stack[CB * CB];
+    const double *rows[16];
     for (int i = 0; i < CB; i++) {  /* horizontal pass, replicate borders */
         for (int k = 0; k < 7; k++) pad[k] = x[i * CB];
         memcpy(pad + 7, x + i * CB, CB * sizeof(double));
         for (int k = 0; k < 8; k++) pad[CB + 7 + k] = x[i * CB + CB - 1];
-        double *o = hz + i * CB;
-        for (int j = 0; j < CB; j++) o[j] = gauss[0] * pad[j];
-        for (int k = 1; k < 16; k++)
-            for (int j = 0; j < CB; j++) o[j] = o[j] + gauss[k] * pad[j + k];
+        for (int k = 0; k < 16; k++) rows[k] = pad + k;
+        filter_rows(CB, 16, rows, gauss, hz + i * CB);
     }
     for (int i = 0; i < CB; i++) {  /* vertical pass */
-        double *o = sm + i * CB;
         for (int k = 0; k < 16; k++) {
             int src = i + k - 7;
-            src = src < 0 ? 0 : src > CB - 1 ? CB - 1 : src;
-            const double *row = hz + src * CB;
-            if (k == 0)
-                for (int j = 0; j < CB; j++) o[j] = gauss[0] * row[j];
-            else
-                for (int j = 0; j < CB; j++) o[j] = o[j] + gauss[k] * row[j];
+            rows[k] = hz + (src < 0 ? 0 : src > CB - 1 ? CB - 1 : src) * CB;
         }
+        filter_rows(CB, 16, rows, gauss, sm + i * CB);
     }
-    double peak = 0.0;
     const double t1 = 0.41421356237309503, t3 = 2.414213562373095;  /* tan(pi/8), tan(3pi/8) */
     for (int i = 0; i < CB; i++) {
         const double *up = sm + (i > 0 ? i - 1 : 0) * CB, *dn = sm + (i < CB - 1 ? i + 1 : CB - 1) * CB;
         const double *row = sm + i * CB;
+        double left[CB], right[CB];
+        left[0] = row[0], right[CB - 1] = row[CB - 1];
+        memcpy(left + 1, row, (CB - 1) * sizeof(double));
+        memcpy(right, row + 1, (CB - 1) * sizeof(double));
         for (int j = 0; j < CB; j++) {
-            double jx = (row[j > 0 ? j - 1 : 0] - row[j < CB - 1 ? j + 1 : CB - 1]) / 2;
-            double jy = (up[j] - dn[j]) / 2;
-            double e = sqrt(jx * jx + jy * jy);
-            es[i * CB + j] = e;
-            peak = e > peak ? e : peak;
+            double jx = (left[j] - right[j]) / 2, jy = (up[j] - dn[j]) / 2;
+            es[i * CB + j] = sqrt(jx * jx + jy * jy);
             /* the nearest of 0, pi/4, pi/2, 3pi/4 to pi - (atan2(jy, jx) mod pi), as tangents */
             double ax = fabs(jx), ay = fabs(jy);
-            dir[i * CB + j] = ay <= t1 * ax ? 0 : ay >= t3 * ax ? 2 : (jx * jy < 0 ? 1 : 3);
+            int32_t diag = jx * jy < 0 ? 1 : 3;
+            int32_t off_axis = ay >= t3 * ax ? 2 : diag;
+            dir[i * CB + j] = ay <= t1 * ax ? 0 : off_axis;
         }
     }
-    double mean = 0.0;
+    double peak = max_nonnegative(CB * CB, es), mean = 0.0;
     if (peak > 0)
         for (int k = 0; k < CB * CB; k++) es[k] = es[k] / peak;
-    for (int k = 0; k < CB * CB; k++) mean += es[k];
+    double lanes[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+    for (int k = 0; k < CB * CB; k += 8)
+        for (int l = 0; l < 8; l++) lanes[l] += es[k + l];
+    for (int l = 0; l < 8; l++) mean += lanes[l];
     double high = mean / (CB * CB), low = 0.4 * high;
-    int top = 0;
     memset(cand, 0, sizeof cand);
     memset(reached, 0, sizeof reached);
-    for (int i = 1; i < CB - 1; i++)
-        for (int j = 1; j < CB - 1; j++) {  /* interior only; the neighbours are inside */
-            int k = i * CB + j, d = dir[k];
-            double e = es[k];
-            int kept = e > es[(i + across[d][0]) * CB + j + across[d][1]] &&
-                       e > es[(i + across[d][2]) * CB + j + across[d][3]];
-            cand[k] = kept && e > low;
-            if (kept && e > high) reached[k] = 1, stack[top++] = k;
+    for (int i = 1; i < CB - 1; i++) {  /* interior only; the neighbours are inside */
+        const double *e = es + i * CB, *up = e - CB, *dn = e + CB;
+        const int32_t *d = dir + i * CB;
+        for (int j = 1; j < CB - 1; j++) {  /* across the edge: (0,+-1), (-1,+1)/(+1,-1), (-+1,0), (-1,-1)/(+1,+1) */
+            double a = d[j] == 0 ? e[j + 1] : d[j] == 1 ? up[j + 1] : d[j] == 2 ? up[j] : up[j - 1];
+            double c = d[j] == 0 ? e[j - 1] : d[j] == 1 ? dn[j - 1] : d[j] == 2 ? dn[j] : dn[j + 1];
+            int kept = (e[j] > a) & (e[j] > c);
+            cand[i * CB + j] = (uint8_t)(kept & (e[j] > low));
+            reached[i * CB + j] = (uint8_t)(kept & (e[j] > high));
         }
+    }
+    int top = 0;
+    for (int k = 0; k < CB * CB; k++) stack[top] = k, top += reached[k];
     int64_t count = top;
     while (top) {  /* hysteresis: each reached pixel reaches its two neighbours along its direction */
         int k = stack[--top], d = dir[k];
@@ -313,42 +402,11 @@ void ruig_coni_octave(int64_t h, int64_t w, const uint8_t *restrict r, const uin
 }
 
 /* ------------------------------------------------------------------------------- FADE */
-/* Eight doubles as one vector (GCC/clang vector extension; without AVX-512 the compiler
- * splits it): the filters below keep 32 accumulators in registers. */
-typedef double v8d __attribute__((vector_size(64)));
-static inline v8d load8(const double *p) { v8d v; memcpy(&v, p, sizeof v); return v; }
-static inline void store8(double *p, v8d v) { memcpy(p, &v, sizeof v); }
+enum { FADE_TILE = 256 };
 
-/* out[j] = ((taps[0] rows[0][j] + taps[1] rows[1][j]) + ...) for j < n: taps in order, each
- * product rounded before it is added. */
-static void filter_rows(int64_t n, int ntaps, const double *const *rows, const double *taps, double *restrict out) {
-    int64_t j = 0;
-    for (; j + 32 <= n; j += 32) {
-        v8d t = (v8d){0, 0, 0, 0, 0, 0, 0, 0} + taps[0];
-        const double *x = rows[0] + j;
-        v8d a0 = t * load8(x), a1 = t * load8(x + 8), a2 = t * load8(x + 16), a3 = t * load8(x + 24);
-        for (int k = 1; k < ntaps; k++) {
-            t = (v8d){0, 0, 0, 0, 0, 0, 0, 0} + taps[k];
-            x = rows[k] + j;
-            a0 = a0 + t * load8(x), a1 = a1 + t * load8(x + 8), a2 = a2 + t * load8(x + 16), a3 = a3 + t * load8(x + 24);
-        }
-        store8(out + j, a0), store8(out + j + 8, a1), store8(out + j + 16, a2), store8(out + j + 24, a3);
-    }
-    for (; j < n; j++) {
-        double a = taps[0] * rows[0][j];
-        for (int k = 1; k < ntaps; k++) a = a + taps[k] * rows[k][j];
-        out[j] = a;
-    }
-}
-
-/* Sums over each 8-wide patch of the per-column sums ``col`` (w) -> ``out`` (w / 8), in a
- * fixed order: the rows were added first, then the 8 columns left to right. */
-static inline void patch_sums(int64_t w, const double *restrict col, double *restrict out) {
-    for (int64_t v = 0; v < w / 8; v++) {
-        double s = 0.0;
-        for (int j = 0; j < 8; j++) s += col[8 * v + j];
-        out[v] = s;
-    }
+/* The scratch ``ruig_fade_features`` needs for an h x w crop, in doubles. */
+int64_t ruig_fade_scratch(int64_t h, int64_t w) {
+    return 9 * h * w + (w + 20) + 3 * FADE_TILE;
 }
 
 /* FADE's 12 features of every 8x8 patch (SPEC 3.4), patches row-major, into ``feats``
@@ -357,20 +415,18 @@ static inline void patch_sums(int64_t w, const double *restrict col, double *res
  * the exact chain at tie pixels; ``taps``: CE's 20 weights; ``tau``: CE's thresholds (grey,
  * yb, rg); ``plogp``: p log2 p for the 65 counts of an 8x8 patch. Every pass is over whole
  * rows (or column tiles of them) so that it vectorises; patch statistics are column sums
- * over the patch's 8 rows, then sums of 8 columns. Returns 0, or -1 when out of memory. */
-int64_t ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restrict r,
+ * over the patch's 8 rows, then sums of 8 columns. ``buf``: ruig_fade_scratch(h, w) doubles. */
+void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restrict r,
                            const uint8_t *restrict g, const uint8_t *restrict b,
                            const double *restrict gray_tables, const double *restrict u7,
                            const double *restrict w49, const double *restrict taps,
                            const double *restrict tau, const double *restrict plogp, double tie,
-                           double *restrict feats) {
-    enum { NSUM = 19, TILE = 256 };
+                           double *restrict buf, double *restrict feats) {
+    enum { TILE = FADE_TILE };
     int64_t n = h * w, kc = w / 8, kr = h / 8;
-    double *buf = malloc(sizeof(double) * (size_t)(9 * n + (w + 20) + NSUM * w + 2 * NSUM * kc + 6 * TILE));
-    if (!buf) return -1;
     double *ig = buf, *t1 = buf + n, *t2 = buf + 2 * n, *sig = buf + 3 * n, *mscn = buf + 4 * n,
            *cv = buf + 5 * n, *ce = buf + 6 * n /* 3 planes */, *line = buf + 9 * n,
-           *col = line + (w + 20), *psum = col + NSUM * w, *pmean = psum + NSUM * kc, *mu = pmean + NSUM * kc,
+           *mu = line + (w + 20),
            *ms = mu + TILE, *vert = ms + TILE;
     const double *tr = gray_tables, *tg = gray_tables + 256, *tb = gray_tables + 512;
     /* grey levels, and the rows of the 7x7 local means of ig and ig^2 (replicate borders) */
@@ -452,7 +508,6 @@ int64_t ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *rest
                 o[j] = a * a;
             }
         }
-        double lanes[8] = {0, 0, 0, 0, 0, 0, 0, 0};
         for (int64_t jt = 0; jt < w; jt += TILE)  /* vertical, by column tiles: rows i-9..i+10, the 10 at each end copied */
             for (int64_t i = 0; i < h; i++) {
                 int64_t jn = w - jt < TILE ? w - jt : TILE;
@@ -463,99 +518,58 @@ int64_t ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *rest
                 }
                 filter_rows(jn, 20, rows, taps, vert);
                 double *o = zc + i * w + jt;
-                for (int64_t j = 0; j < jn; j++) {
-                    double z = sqrt(o[j] + vert[j] * vert[j]);
-                    o[j] = z;
-                    lanes[j % 8] = z > lanes[j % 8] ? z : lanes[j % 8];
-                }
+                for (int64_t j = 0; j < jn; j++) o[j] = sqrt(o[j] + vert[j] * vert[j]);
             }
-        zmax[c] = 0.0;
-        for (int l = 0; l < 8; l++) zmax[c] = lanes[l] > zmax[c] ? lanes[l] : zmax[c];
+        zmax[c] = max_nonnegative(n, zc);
     }
-    /* per strip of 8 rows: column sums, patch means, then the column sums of squared deviations */
-    enum { MSCN, SIG, CV, CE0, CE1, CE2, DARK, SAT, RG, BY, PPOS, NPOS, PNEG, NNEG,
-           Q_MSCN, Q_PPOS, Q_PNEG, Q_RG, Q_BY };
-    double *dark = t1, *sat = t1 + w, *rgv = t1 + 2 * w, *byv = t1 + 3 * w, *pair = t1 + 4 * w,
-           *cev = t1 + 5 * w /* 3 rows */, *mexp = t2;
+    /* per 8x8 patch, in registers: one vector per patch row; sums in a fixed order (the 8
+     * rows lane-wise, then the 8 lanes pairwise), then the squared deviations from the means */
     int32_t hist[256];
     memset(hist, 0, sizeof hist);
-    for (int64_t u = 0; u < kr; u++) {
-        memset(col, 0, sizeof(double) * NSUM * (size_t)w);
-        for (int pass = 0; pass < 2; pass++) {
-            for (int64_t i = 8 * u; i < 8 * u + 8; i++) {
-                const uint8_t *rr = r + i * ld, *gg = g + i * ld, *bb = b + i * ld;
-                const double *m = mscn + i * w, *above = mscn + (i > 0 ? i - 1 : h - 1) * w;  /* circular */
-                for (int64_t j = 0; j < w; j++) {
-                    double rv = rr[j], gv = gg[j], bv = bb[j];
-                    rgv[j] = rv - gv;
-                    byv[j] = 0.5 * (rv + gv) - bv;
-                    pair[j] = m[j] * above[j];
-                }
-                if (pass == 0) {
-                    for (int64_t j = 0; j < w; j++) {
-                        double rv = rr[j], gv = gg[j], bv = bb[j];
-                        double mx = rv > gv ? rv : gv, mn = rv < gv ? rv : gv;
-                        mx = bv > mx ? bv : mx, mn = bv < mn ? bv : mn;
-                        dark[j] = mn / 255.0;
-                        sat[j] = mx > 0 ? (mx - mn) / (mx > 0 ? mx : 1.0) : 0.0;
-                    }
-                    for (int c = 0; c < 3; c++) {  /* CE.m: rn = z zmax / (z + 0.1 zmax), less tau where above 1e-7 */
-                        const double *zr = ce + c * n + i * w;
-                        double *o = cev + c * w, zm = zmax[c], lim = 0.1 * zm, t = tau[c];
-                        for (int64_t j = 0; j < w; j++) {
-                            double d = zr[j] + lim, rn = zr[j] * zm / (d > 1e-300 ? d : 1e-300) - t;
-                            o[j] = zm > 0 && rn > 1e-7 ? rn : 0.0;
-                        }
-                    }
-                    const double *srcs[10] = {m, sig + i * w, cv + i * w, cev, cev + w, cev + 2 * w, dark, sat, rgv, byv};
-                    for (int f = 0; f < 10; f++) {
-                        double *cs = col + f * w;
-                        const double *x = srcs[f];
-                        for (int64_t j = 0; j < w; j++) cs[j] += x[j];
-                    }
-                    for (int64_t j = 0; j < w; j++) {
-                        double p = pair[j];
-                        col[PPOS * w + j] += p >= 0 ? p : 0.0, col[NPOS * w + j] += p >= 0 ? 1.0 : 0.0;
-                        col[PNEG * w + j] += p <= 0 ? p : 0.0, col[NNEG * w + j] += p <= 0 ? 1.0 : 0.0;
-                    }
-                } else {
-                    const double *srcs[3] = {m, rgv, byv};
-                    const int which[3] = {MSCN, RG, BY}, into[3] = {Q_MSCN, Q_RG, Q_BY};
-                    for (int f = 0; f < 3; f++) {
-                        double *cs = col + into[f] * w;
-                        const double *x = srcs[f], *me = mexp + which[f] * w;
-                        for (int64_t j = 0; j < w; j++) cs[j] += (x[j] - me[j]) * (x[j] - me[j]);
-                    }
-                    const double *mp = mexp + PPOS * w, *mq = mexp + PNEG * w;
-                    for (int64_t j = 0; j < w; j++) {
-                        double p = pair[j];
-                        col[Q_PPOS * w + j] += p >= 0 ? (p - mp[j]) * (p - mp[j]) : 0.0;
-                        col[Q_PNEG * w + j] += p <= 0 ? (p - mq[j]) * (p - mq[j]) : 0.0;
-                    }
-                }
-            }
-            if (pass == 0) {  /* patch means, spread over their 8 columns */
-                for (int f = 0; f < Q_MSCN; f++) patch_sums(w, col + f * w, psum + f * kc);
-                for (int64_t v = 0; v < kc; v++) {
-                    for (int f = 0; f < Q_MSCN; f++) pmean[f * kc + v] = psum[f * kc + v] / 64.0;
-                    double np = psum[NPOS * kc + v], nq = psum[NNEG * kc + v];
-                    pmean[PPOS * kc + v] = psum[PPOS * kc + v] / (np > 1 ? np : 1.0);
-                    pmean[PNEG * kc + v] = psum[PNEG * kc + v] / (nq > 1 ? nq : 1.0);
-                    for (int f = 0; f < Q_MSCN; f++)
-                        for (int j = 0; j < 8; j++) mexp[f * w + 8 * v + j] = pmean[f * kc + v];
-                }
-            }
-        }
-        for (int f = Q_MSCN; f < NSUM; f++) patch_sums(w, col + f * w, psum + f * kc);
+    const v8d zero = {0, 0, 0, 0, 0, 0, 0, 0}, one = zero + 1.0;
+    for (int64_t u = 0; u < kr; u++)
         for (int64_t v = 0; v < kc; v++) {
+            v8d s_m = zero, s_sig = zero, s_cv = zero, s_ce[3] = {zero, zero, zero}, s_mn = zero, s_sat = zero,
+                s_rg = zero, s_by = zero, s_pp = zero, n_pp = zero, s_pn = zero, n_pn = zero;
+            for (int i = 0; i < 8; i++) {
+                int64_t row = 8 * u + i, k = row * w + 8 * v, kk = row * ld + 8 * v;
+                int64_t above = (row > 0 ? row - 1 : h - 1) * w + 8 * v;  /* circular over the image */
+                v8d m = load8(mscn + k), pair = m * load8(mscn + above);
+                s_m += m, s_sig += load8(sig + k), s_cv += load8(cv + k);
+                for (int c = 0; c < 3; c++) {
+                    if (zmax[c] > 0) {  /* CE.m: z zmax / (z + 0.1 zmax) - tau, kept above 1e-7 */
+                        v8d z = load8(ce + c * n + k), rn = z * zmax[c] / (z + 0.1 * zmax[c]) - tau[c];
+                        s_ce[c] += (v8d)((v8l)rn & (rn > 1e-7));
+                    }
+                }
+                v8d rv = u8_to_v8d(r + kk), gv = u8_to_v8d(g + kk), bv = u8_to_v8d(b + kk);
+                v8d mx = vmax(vmax(rv, gv), bv), mn = vmin(vmin(rv, gv), bv);
+                s_mn += mn;
+                s_sat += (mx - mn) / (mx + (v8d)((v8l)one & (mx == 0)));  /* 0 where the pixel is black */
+                s_rg += rv - gv, s_by += 0.5 * (rv + gv) - bv;
+                v8l pos = pair >= 0, neg = pair <= 0;
+                s_pp += (v8d)((v8l)pair & pos), n_pp += (v8d)((v8l)one & pos);
+                s_pn += (v8d)((v8l)pair & neg), n_pn += (v8d)((v8l)one & neg);
+            }
+            double mean_m = hsum(s_m) / 64, mrg = hsum(s_rg) / 64, mby = hsum(s_by) / 64;
+            double np = hsum(n_pp), nq = hsum(n_pn), mp = hsum(s_pp) / (np > 1 ? np : 1.0), mq = hsum(s_pn) / (nq > 1 ? nq : 1.0);
+            v8d q_m = zero, q_rg = zero, q_by = zero, q_pp = zero, q_pn = zero;
+            for (int i = 0; i < 8; i++) {
+                int64_t row = 8 * u + i, k = row * w + 8 * v, kk = row * ld + 8 * v;
+                int64_t above = (row > 0 ? row - 1 : h - 1) * w + 8 * v;
+                v8d m = load8(mscn + k), pair = m * load8(mscn + above);
+                v8d rv = u8_to_v8d(r + kk), gv = u8_to_v8d(g + kk), bv = u8_to_v8d(b + kk);
+                v8d dm = m - mean_m, drg = (rv - gv) - mrg, dby = (0.5 * (rv + gv) - bv) - mby;
+                v8d dp = pair - mp, dq = pair - mq;
+                q_m += dm * dm, q_rg += drg * drg, q_by += dby * dby;
+                q_pp += (v8d)((v8l)(dp * dp) & (pair >= 0)), q_pn += (v8d)((v8l)(dq * dq) & (pair <= 0));
+            }
             double *ft = feats + (u * kc + v) * 12;
-            const double *mean = pmean;
-            ft[0] = psum[Q_MSCN * kc + v] / 63.0;
-            double np = psum[NPOS * kc + v], nq = psum[NNEG * kc + v];
-            ft[1] = np == 0 ? NAN : np == 1 ? 0.0 : psum[Q_PPOS * kc + v] / (np - 1);
-            ft[2] = nq == 0 ? NAN : nq == 1 ? 0.0 : psum[Q_PNEG * kc + v] / (nq - 1);
-            ft[3] = mean[SIG * kc + v], ft[4] = mean[CV * kc + v];
-            ft[5] = mean[CE0 * kc + v], ft[6] = mean[CE1 * kc + v], ft[7] = mean[CE2 * kc + v];
+            ft[0] = hsum(q_m) / 63.0;
+            ft[1] = np == 0 ? NAN : np == 1 ? 0.0 : hsum(q_pp) / (np - 1);
+            ft[2] = nq == 0 ? NAN : nq == 1 ? 0.0 : hsum(q_pn) / (nq - 1);
+            ft[3] = hsum(s_sig) / 64, ft[4] = hsum(s_cv) / 64;
+            for (int c = 0; c < 3; c++) ft[5 + c] = hsum(s_ce[c]) / 64;
             double ent = 0.0;
             for (int i = 0; i < 8; i++) {
                 const double *x = ig + (8 * u + i) * w + 8 * v;
@@ -569,11 +583,7 @@ int64_t ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *rest
                 }
             }
             ft[8] = -ent;
-            ft[9] = mean[DARK * kc + v], ft[10] = mean[SAT * kc + v];
-            double mrg = mean[RG * kc + v], mby = mean[BY * kc + v];
-            ft[11] = sqrt(psum[Q_RG * kc + v] / 63.0 + psum[Q_BY * kc + v] / 63.0) + 0.3 * sqrt(mrg * mrg + mby * mby);
+            ft[9] = hsum(s_mn) / 255.0 / 64, ft[10] = hsum(s_sat) / 64;
+            ft[11] = sqrt(hsum(q_rg) / 63.0 + hsum(q_by) / 63.0) + 0.3 * sqrt(mrg * mrg + mby * mby);
         }
-    }
-    free(buf);
-    return 0;
 }

@@ -12,7 +12,9 @@ warning.
 from __future__ import annotations
 
 import ctypes
+import threading
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
@@ -25,6 +27,8 @@ from ruig.native import ENV_SWITCH, find_compiler, load_library, switched_off
 KERNEL_VERSION = 1
 #: The spec's Canny and FADE sums are ordered: no fused multiply-adds.
 EXTRA_FLAGS = ("-ffp-contract=off",)
+#: Working memory kept per thread between images (FADE needs 9 float64 planes: 66 MB at 1280x720).
+SCRATCH_KEPT = 256 << 20
 
 
 def kernel_source() -> str:
@@ -33,6 +37,37 @@ def kernel_source() -> str:
 
 def _ptr(t: torch.Tensor | None):
     return None if t is None else t.data_ptr()
+
+
+def _spans(n: int, parts: int) -> list[tuple[int, int]]:
+    """``parts`` contiguous ranges covering 0..n."""
+    cuts = [n * p // parts for p in range(parts + 1)]
+    return list(zip(cuts[:-1], cuts[1:]))
+
+
+_POOL: ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def parallel_parts() -> int:
+    """How many threads the kernel's calls may use: torch's intra-op thread count (1 in
+    DataLoader workers, which set it so)."""
+    return max(1, torch.get_num_threads())
+
+
+def in_parallel(tasks: list) -> list:
+    """Results of the callables ``tasks``, run on up to :func:`parallel_parts` threads. The
+    kernel's functions are reentrant and ctypes releases the GIL while they run."""
+    global _POOL
+    n = min(len(tasks), parallel_parts())
+    if n <= 1:
+        return [t() for t in tasks]
+    with _POOL_LOCK:
+        if _POOL is None or _POOL._max_workers < n - 1:
+            _POOL = ThreadPoolExecutor(n - 1, thread_name_prefix="ruig-metrics")
+        pool = _POOL
+    rest = [pool.submit(t) for t in tasks[1:]]
+    return [tasks[0]()] + [f.result() for f in rest]
 
 
 class MetricKernel:
@@ -46,17 +81,19 @@ class MetricKernel:
         i64, f64, ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
         sig = {
             "ruig_levels_f32": ([i64, ptr, ptr], i64),
-            "ruig_uiqm_paper": ([i64, i64, ptr, ptr, ptr, i64, ptr, ptr, ptr, ptr, ptr, ptr], None),
+            "ruig_uiqm_paper": ([i64, i64, ptr, ptr, ptr, i64, i64, i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr], None),
             "ruig_uciqe_matlab": ([i64, ptr, ptr, ptr, ptr, ptr, ptr, f64, ptr, ptr, ptr], None),
             "ruig_ccf_ci": ([i64, i64, ptr, ptr, ptr, ptr, ptr], None),
             "ruig_coni_octave": ([i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr], None),
-            "ruig_fade_features": ([i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, f64, ptr], i64),
+            "ruig_fade_scratch": ([i64, i64], i64),
+            "ruig_fade_features": ([i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, f64, ptr, ptr], None),
         }
         for name, (args, res) in sig.items():
             fn = getattr(lib, name)
             fn.argtypes, fn.restype = args, res
         self.path = path
         self._lib = lib
+        self._local = threading.local()
 
     @staticmethod
     def _planes(q: torch.Tensor):
@@ -68,29 +105,47 @@ class MetricKernel:
         None when a value is not finite (the torch code then decides)."""
         x = x.contiguous()
         out = torch.empty(x.shape, dtype=torch.uint8)
-        bad = self._lib.ruig_levels_f32(x.numel(), x.data_ptr(), out.data_ptr())
-        return None if bad else out
+        n = x.numel()
+        spans = _spans(n, parallel_parts())
+        bad = in_parallel([lambda a=a, e=e: self._lib.ruig_levels_f32(e - a, x.data_ptr() + 4 * a, out.data_ptr() + a)
+                           for a, e in spans])
+        return None if any(bad) else out
 
-    def uiqm_paper(self, q: torch.Tensor, block: int) -> tuple[torch.Tensor, ...]:
+    def uiqm_paper(self, q: torch.Tensor, block: int, parts: int = 1) -> tuple[torch.Tensor, ...]:
         """Histograms of R-G (511) and R+G-2B (1021), block maxima/minima (3, kr, kc) of
-        |Sobel C| C and (kr, kc) of the luma."""
+        |Sobel C| C and (kr, kc) of the luma; in ``parts`` row ranges at once."""
         h, w, r, g, b = self._planes(q)
         kr, kc = h // block, w // block
-        hist_rg, hist_yb = torch.zeros(511, dtype=torch.int64), torch.zeros(1021, dtype=torch.int64)
+        hists = torch.zeros(parts, 511 + 1021, dtype=torch.int64)
         emax, emin = torch.empty(3, kr, kc, dtype=torch.float64), torch.empty(3, kr, kc, dtype=torch.float64)
         ymax, ymin = torch.empty(kr, kc, dtype=torch.float64), torch.empty(kr, kc, dtype=torch.float64)
-        self._lib.ruig_uiqm_paper(h, w, r, g, b, block, *map(_ptr, (hist_rg, hist_yb, emax, emin, ymax, ymin)))
-        return hist_rg, hist_yb, emax, emin, ymax, ymin
+        outs = [t.data_ptr() for t in (emax, emin, ymax, ymin)]
+
+        def part(p, rows, brows):
+            hp = hists[p]
+            self._lib.ruig_uiqm_paper(h, w, r, g, b, block, *rows, *brows, hp.data_ptr(), hp.data_ptr() + 8 * 511, *outs)
+
+        in_parallel([lambda p=p, rows=rows, brows=brows: part(p, rows, brows)
+                     for p, (rows, brows) in enumerate(zip(_spans(h, parts), _spans(kr, parts)))])
+        hist = hists.sum(0)
+        return hist[:511], hist[511:], emax, emin, ymax, ymin
 
     def uciqe_matlab(self, q: torch.Tensor, lin: torch.Tensor, matrix: torch.Tensor, white: torch.Tensor,
-                     eps: float) -> tuple[torch.Tensor, torch.Tensor, float]:
-        """Histogram of L8 (256), joint histogram of (a8, b8) (256, 256), sum of the saturation."""
+                     eps: float, parts: int = 1) -> tuple[torch.Tensor, torch.Tensor, float]:
+        """Histogram of L8 (256), joint histogram of (a8, b8) (256, 256), sum of the saturation;
+        in ``parts`` pixel ranges at once."""
         h, w, r, g, b = self._planes(q)
-        hist_l, hist_ab = torch.zeros(256, dtype=torch.int64), torch.zeros(256, 256, dtype=torch.int64)
-        total = ctypes.c_double()
-        self._lib.ruig_uciqe_matlab(h * w, r, g, b, *map(_ptr, (lin, matrix, white)), eps, hist_l.data_ptr(),
-                                    hist_ab.data_ptr(), ctypes.addressof(total))
-        return hist_l, hist_ab, total.value
+        hists = torch.zeros(parts, 256 + 65536, dtype=torch.int64)
+        totals = (ctypes.c_double * parts)()
+
+        def part(p, a, e):
+            hp = hists[p]
+            self._lib.ruig_uciqe_matlab(e - a, r + a, g + a, b + a, *map(_ptr, (lin, matrix, white)), eps, hp.data_ptr(),
+                                        hp.data_ptr() + 8 * 256, ctypes.addressof(totals) + 8 * p)
+
+        in_parallel([lambda p=p, a=a, e=e: part(p, a, e) for p, (a, e) in enumerate(_spans(h * w, parts))])
+        hist = hists.sum(0)
+        return hist[:256], hist[256:].reshape(256, 256), sum(totals)
 
     def ccf_ci(self, q: torch.Tensor, log_table: torch.Tensor) -> torch.Tensor:
         """(mean alpha, mean beta, var of column variances of alpha, the same of beta)."""
@@ -113,11 +168,21 @@ class MetricKernel:
         h, w, r, g, b = self._planes(q)
         hc, wc = 8 * (h // 8), 8 * (w // 8)
         feats = torch.empty((hc // 8) * (wc // 8), 12, dtype=torch.float64)
-        status = self._lib.ruig_fade_features(hc, wc, w, r, g, b, *(tables[k].data_ptr() for k in
-                                              ("gray", "u7", "w49", "ce", "tau", "plogp")), tie, feats.data_ptr())
-        if status != 0:
-            raise MemoryError(f"FADE features of a {h}x{w} image: out of memory")
+        scratch = self._scratch(self._lib.ruig_fade_scratch(hc, wc))
+        self._lib.ruig_fade_features(hc, wc, w, r, g, b, *(tables[k].data_ptr() for k in
+                                     ("gray", "u7", "w49", "ce", "tau", "plogp")), tie, scratch.data_ptr(), feats.data_ptr())
         return feats
+
+    def _scratch(self, n: int) -> torch.Tensor:
+        """n float64 of working memory for this thread, kept for the next image of up to
+        SCRATCH_KEPT bytes (a fresh buffer of this size costs its page faults again: about
+        as much as the work at 1280x720)."""
+        kept = getattr(self._local, "scratch", None)
+        if kept is not None and kept.numel() >= n:
+            return kept
+        buf = torch.empty(n, dtype=torch.float64)
+        self._local.scratch = buf if 8 * n <= SCRATCH_KEPT else None
+        return buf
 
 
 def load_kernel(out_dir: Path | None = None, cc: str | None = None,
@@ -137,6 +202,15 @@ def kernel() -> MetricKernel | None:
         warnings.warn("ruig: no C compiler could build the metric kernel; UIQM, UCIQE and CCF use "
                       f"the slower torch code (set {ENV_SWITCH}=0 to silence this)", RuntimeWarning, stacklevel=3)
     return k
+
+
+def per_image(fn, q8: torch.Tensor) -> list:
+    """``fn(image, parts)`` for each image of ``q8``: the threads spread over the images of a
+    batch, or within each image (``parts`` of them) when the batch is smaller."""
+    t = parallel_parts()
+    if len(q8) >= t:
+        return in_parallel([lambda img=img: fn(img, 1) for img in q8])
+    return [fn(img, t) for img in q8]
 
 
 def levels_for_kernel(x: torch.Tensor) -> tuple[MetricKernel, torch.Tensor] | None:

@@ -16,7 +16,7 @@ import kornia
 import torch
 
 from ruig.metrics.common import check_convention, level_quantile_pair, quantile_pair_of_counts, sorted_quantile_pair, to_8bit_levels
-from ruig.metrics.native import levels_for_kernel
+from ruig.metrics.native import levels_for_kernel, per_image
 
 UCIQE_CONVENTIONS = ("matlab", "paper")
 SRGB_TO_XYZ = ((0.4124, 0.3576, 0.1805), (0.2126, 0.7152, 0.0722), (0.0193, 0.1192, 0.9505))
@@ -71,7 +71,7 @@ def _uciqe_matlab_native(kern, q8: torch.Tensor) -> tuple[torch.Tensor, torch.Te
     (a8, b8) pairs instead of the pixels."""
     lin, matrix, white, chroma = _matlab_tables()
     n = q8.shape[-2] * q8.shape[-1]
-    parts = [kern.uciqe_matlab(img, lin, matrix, white, EPS) for img in q8]
+    parts = per_image(lambda img, n_parts: kern.uciqe_matlab(img, lin, matrix, white, EPS, n_parts), q8)
     hist_l = torch.stack([p[0] for p in parts])
     counts = torch.stack([p[1] for p in parts]).double()  # (B, 256, 256)
     mu_s = torch.tensor([p[2] for p in parts], dtype=torch.float64) / n

@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 
 from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, to_8bit_levels
-from ruig.metrics.native import levels_for_kernel
+from ruig.metrics.native import levels_for_kernel, per_image
 
 UIQM_CONVENTIONS = ("paper", "funiegan", "xueleichen")
 C1, C2, C3 = 0.0282, 0.2953, 3.5753
@@ -214,7 +214,7 @@ def _uiqm_xueleichen(q: torch.Tensor):
 def _uiqm_paper_native(kern, q8: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``paper`` UICM, UISM and UIConM (B,) each from the C kernel's histograms and block
     extrema (:mod:`ruig.metrics.native`), finished by the same functions as the torch code."""
-    parts = [kern.uiqm_paper(img, 8) for img in q8]
+    parts = per_image(lambda img, n_parts: kern.uiqm_paper(img, 8, n_parts), q8)
     hist_rg, hist_yb, emax, emin, ymax, ymin = (torch.stack(p) for p in zip(*parts))
     c1 = _uicm_of_histograms(hist_rg, hist_yb, q8.shape[-2] * q8.shape[-1], off_by_one=False)
     eme = _eme_of_extrema(emax, emin)
