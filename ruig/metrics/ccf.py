@@ -429,25 +429,31 @@ def fade(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return _fade_density(feats)
 
 
+@lru_cache(maxsize=None)
+def _fade_model_terms(device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per model (fog-free, foggy): mu (2, 12), cov^-1 (2, 12, 12), 1^T cov^-1 (2, 12), 1^T cov^-1 1 (2,)."""
+    models = fade_models()
+    nus = torch.stack([models[k][0] for k in ("fogfree", "foggy")]).to(device)
+    qinv = torch.stack([torch.linalg.inv(models[k][1]) for k in ("fogfree", "foggy")]).to(device)
+    return nus, qinv, qinv.sum(-2), qinv.sum(dim=(-2, -1))
+
+
 def _fade_density(feats: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """FADE's density and undefined mask (B,) from the (B, P, 12) patch features."""
+    """FADE's density and undefined mask (B,) from the (B, P, 12) patch features: both models'
+    Mahalanobis distances at once, as batched products."""
     feat = torch.log1p(feats)
-    valid = torch.isfinite(feat).all(-1)  # patches with a NaN feature drop out
-    s = torch.where(valid, feat.var(-1, correction=1), torch.zeros_like(feat[..., 0]))
-    dists = {}
-    ones = torch.ones(12, dtype=feats.dtype, device=feats.device)
-    for name, (nu, cov) in fade_models().items():
-        qinv = torch.linalg.inv(cov.to(feats.device))
-        d = torch.where(valid[..., None], nu - feat, torch.zeros_like(feat))
-        dqd = torch.einsum("bpi,ij,bpj->bp", d, qinv, d)
-        oqd = torch.einsum("i,ij,bpj->bp", ones, qinv, d)
-        oqo = ones @ qinv @ ones
-        # Sherman-Morrison form of d ((cov + s 11^T) / 2)^-1 d^T
-        m2 = 2 * (dqd - s * oqd**2 / (1 + s * oqo))
-        dist = torch.sqrt(m2.clamp_min(0))
-        dists[name] = torch.where(valid, dist, torch.zeros_like(dist)).sum(-1) / valid.sum(-1).clamp_min(1)
-    undefined = ~valid.any(-1)
-    return dists["fogfree"] / (dists["foggy"] + 1), undefined
+    valid = torch.isfinite(feat.sum(-1))  # patches with a NaN (or infinite) feature drop out
+    # var1 over the 12 features, written out: torch's var over a last axis this short is ~10x slower
+    spread = ((feat - feat.mean(-1, keepdim=True)) ** 2).sum(-1) / 11
+    s = torch.where(valid, spread, torch.zeros_like(spread))
+    nus, qinv, ones_q, ones_q_ones = _fade_model_terms(feats.device)
+    d = torch.where(valid[..., None], nus[:, None, None, :] - feat, torch.zeros_like(feat))  # (2, B, P, 12)
+    dqd = ((d @ qinv[:, None]) * d).sum(-1)
+    oqd = (d * ones_q[:, None, None, :]).sum(-1)
+    # Sherman-Morrison form of d ((cov + s 11^T) / 2)^-1 d^T
+    m2 = 2 * (dqd - s * oqd**2 / (1 + s * ones_q_ones[:, None, None]))
+    dist = torch.where(valid, torch.sqrt(m2.clamp_min(0)), torch.zeros_like(m2)).sum(-1) / valid.sum(-1).clamp_min(1)
+    return dist[0] / (dist[1] + 1), ~valid.any(-1)
 
 
 @lru_cache(maxsize=None)
@@ -477,12 +483,14 @@ def _ccf_parts_native(kern, q8: torch.Tensor):
     with_fade = 8 * (h // 8) >= 10 and 8 * (w // 8) >= 10
 
     def one(img, parts):
+        gray = kern.octave_gray(img, tabs["gray"], parts)
+
         def ci_coni():
             ci = kern.ccf_ci(img, tabs["log"])
-            return ci, kern.coni_octave(img, tabs["gray"], tabs["gauss16"]) if with_coni else None
+            return ci, kern.coni_octave(gray, tabs["gauss16"]) if with_coni else None
 
         def feats():
-            return kern.fade_features(img, tabs, _TIE_LEVELS) if with_fade else None
+            return kern.fade_features(img, gray, tabs, _TIE_LEVELS) if with_fade else None
 
         if parts > 1:
             return in_parallel([ci_coni, feats])

@@ -205,6 +205,13 @@ static inline double octave_gray_level(const double *restrict tr, const double *
     return v > 255.0 ? 255.0 : v;
 }
 
+/* Octave's rgb2gray levels of n pixels (SPEC A.3), for CONI and FADE. */
+void ruig_octave_gray(int64_t n, const uint8_t *restrict r, const uint8_t *restrict g, const uint8_t *restrict b,
+                      const double *restrict gray_tables, uint8_t *restrict out) {
+    const double *tr = gray_tables, *tg = gray_tables + 256, *tb = gray_tables + 512;
+    for (int64_t i = 0; i < n; i++) out[i] = (uint8_t)octave_gray_level(tr, tg, tb, r[i], g[i], b[i]);
+}
+
 /* CI (SPEC 3.1): out = (mean alpha, mean beta, var1 over columns of the per-column var1 of
  * alpha, the same of beta), with l = ln(level + 1e-5) (``logt``) centred per channel. */
 void ruig_ccf_ci(int64_t h, int64_t w, const uint8_t *restrict r, const uint8_t *restrict g,
@@ -376,26 +383,24 @@ static int64_t octave_canny_count(const double *restrict x, const double *restri
     return count;
 }
 
-/* CONI's blocks (SPEC 3.2): per crop-tiled 64x64 block of the Octave grey image, the number
- * of Canny edge pixels and the population standard deviation of its grey levels. */
-void ruig_coni_octave(int64_t h, int64_t w, const uint8_t *restrict r, const uint8_t *restrict g,
-                      const uint8_t *restrict b, const double *restrict gray_tables,
-                      const double *restrict gauss, int64_t *restrict edges, double *restrict rms) {
+/* CONI's blocks (SPEC 3.2): per crop-tiled 64x64 block of the Octave grey image ``gray``
+ * (ruig_octave_gray), the number of Canny edge pixels and the population standard
+ * deviation of its grey levels. */
+void ruig_coni_octave(int64_t h, int64_t w, const uint8_t *restrict gray, const double *restrict gauss,
+                      int64_t *restrict edges, double *restrict rms) {
     int64_t kr = h / CB, kc = w / CB;
-    const double *tr = gray_tables, *tg = gray_tables + 256, *tb = gray_tables + 512;
     double blockv[CB * CB];
     for (int64_t u = 0; u < kr; u++)
         for (int64_t v = 0; v < kc; v++) {
-            double s = 0.0;
-            for (int i = 0; i < CB; i++)
-                for (int j = 0; j < CB; j++) {
-                    int64_t k = (u * CB + i) * w + v * CB + j;
-                    double y = octave_gray_level(tr, tg, tb, r[k], g[k], b[k]);
-                    blockv[i * CB + j] = y;
-                    s += y;
-                }
-            double mean = s / (CB * CB), ss = 0.0;
-            for (int k = 0; k < CB * CB; k++) ss += (blockv[k] - mean) * (blockv[k] - mean);
+            int64_t total = 0;
+            for (int i = 0; i < CB; i++) {
+                const uint8_t *row = gray + (u * CB + i) * w + v * CB;
+                for (int j = 0; j < CB; j++) blockv[i * CB + j] = row[j], total += row[j];
+            }
+            double mean = (double)total / (CB * CB), lanes[8] = {0, 0, 0, 0, 0, 0, 0, 0}, ss = 0.0;
+            for (int k = 0; k < CB * CB; k += 8)
+                for (int l = 0; l < 8; l++) lanes[l] += (blockv[k + l] - mean) * (blockv[k + l] - mean);
+            for (int l = 0; l < 8; l++) ss += lanes[l];
             rms[u * kc + v] = sqrt(ss / (CB * CB));
             edges[u * kc + v] = octave_canny_count(blockv, gauss);
         }
@@ -411,14 +416,14 @@ int64_t ruig_fade_scratch(int64_t h, int64_t w) {
 
 /* FADE's 12 features of every 8x8 patch (SPEC 3.4), patches row-major, into ``feats``
  * (P x 12), on the top-left h x w (multiples of 8, at least 16) of planes with row length
- * ``ld``. ``u7``: the separable local-mean weights; ``w49``: the 7x7 window, row-major, for
+ * ``ld`` (R, G, B and their Octave grey levels). ``u7``: the separable local-mean weights; ``w49``: the 7x7 window, row-major, for
  * the exact chain at tie pixels; ``taps``: CE's 20 weights; ``tau``: CE's thresholds (grey,
  * yb, rg); ``plogp``: p log2 p for the 65 counts of an 8x8 patch. Every pass is over whole
  * rows (or column tiles of them) so that it vectorises; patch statistics are column sums
  * over the patch's 8 rows, then sums of 8 columns. ``buf``: ruig_fade_scratch(h, w) doubles. */
 void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restrict r,
                            const uint8_t *restrict g, const uint8_t *restrict b,
-                           const double *restrict gray_tables, const double *restrict u7,
+                           const uint8_t *restrict gray, const double *restrict u7,
                            const double *restrict w49, const double *restrict taps,
                            const double *restrict tau, const double *restrict plogp, double tie,
                            double *restrict buf, double *restrict feats) {
@@ -428,12 +433,11 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
            *cv = buf + 5 * n, *ce = buf + 6 * n /* 3 planes */, *line = buf + 9 * n,
            *mu = line + (w + 20),
            *ms = mu + TILE, *vert = ms + TILE;
-    const double *tr = gray_tables, *tg = gray_tables + 256, *tb = gray_tables + 512;
     /* grey levels, and the rows of the 7x7 local means of ig and ig^2 (replicate borders) */
     for (int64_t i = 0; i < h; i++) {
-        const uint8_t *rr = r + i * ld, *gg = g + i * ld, *bb = b + i * ld;
+        const uint8_t *gr = gray + i * ld;
         double *x = ig + i * w;
-        for (int64_t j = 0; j < w; j++) x[j] = octave_gray_level(tr, tg, tb, rr[j], gg[j], bb[j]);
+        for (int64_t j = 0; j < w; j++) x[j] = gr[j];
         for (int64_t j = -3; j < w + 3; j++) line[j + 3] = x[j < 0 ? 0 : j >= w ? w - 1 : j];
         double *o = t1 + i * w, *o2 = t2 + i * w;
         for (int64_t j = 0; j < w; j++) {

@@ -84,7 +84,8 @@ class MetricKernel:
             "ruig_uiqm_paper": ([i64, i64, ptr, ptr, ptr, i64, i64, i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr], None),
             "ruig_uciqe_matlab": ([i64, ptr, ptr, ptr, ptr, ptr, ptr, f64, ptr, ptr, ptr], None),
             "ruig_ccf_ci": ([i64, i64, ptr, ptr, ptr, ptr, ptr], None),
-            "ruig_coni_octave": ([i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr], None),
+            "ruig_octave_gray": ([i64, ptr, ptr, ptr, ptr, ptr], None),
+            "ruig_coni_octave": ([i64, i64, ptr, ptr, ptr, ptr], None),
             "ruig_fade_scratch": ([i64, i64], i64),
             "ruig_fade_features": ([i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, f64, ptr, ptr], None),
         }
@@ -154,23 +155,30 @@ class MetricKernel:
         self._lib.ruig_ccf_ci(h, w, r, g, b, log_table.data_ptr(), out.data_ptr())
         return out
 
-    def coni_octave(self, q: torch.Tensor, gray_tables: torch.Tensor, gauss: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Per 64x64 block (kr * kc,): Canny edge count and grey-level standard deviation."""
+    def octave_gray(self, q: torch.Tensor, gray_tables: torch.Tensor, parts: int = 1) -> torch.Tensor:
+        """Octave's rgb2gray levels (H, W) uint8, in ``parts`` pixel ranges at once."""
         h, w, r, g, b = self._planes(q)
+        out = torch.empty(h, w, dtype=torch.uint8)
+        in_parallel([lambda a=a, e=e: self._lib.ruig_octave_gray(e - a, r + a, g + a, b + a, gray_tables.data_ptr(),
+                                                                 out.data_ptr() + a) for a, e in _spans(h * w, parts)])
+        return out
+
+    def coni_octave(self, gray: torch.Tensor, gauss: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per 64x64 block of the grey levels (kr * kc,): Canny edge count and standard deviation."""
+        h, w = gray.shape
         n = (h // 64) * (w // 64)
         edges, rms = torch.empty(n, dtype=torch.int64), torch.empty(n, dtype=torch.float64)
-        self._lib.ruig_coni_octave(h, w, r, g, b, gray_tables.data_ptr(), gauss.data_ptr(), edges.data_ptr(),
-                                   rms.data_ptr())
+        self._lib.ruig_coni_octave(h, w, gray.data_ptr(), gauss.data_ptr(), edges.data_ptr(), rms.data_ptr())
         return edges, rms
 
-    def fade_features(self, q: torch.Tensor, tables: dict, tie: float) -> torch.Tensor:
+    def fade_features(self, q: torch.Tensor, gray: torch.Tensor, tables: dict, tie: float) -> torch.Tensor:
         """FADE's (P, 12) patch features of the top-left 8-multiple crop."""
         h, w, r, g, b = self._planes(q)
         hc, wc = 8 * (h // 8), 8 * (w // 8)
         feats = torch.empty((hc // 8) * (wc // 8), 12, dtype=torch.float64)
         scratch = self._scratch(self._lib.ruig_fade_scratch(hc, wc))
-        self._lib.ruig_fade_features(hc, wc, w, r, g, b, *(tables[k].data_ptr() for k in
-                                     ("gray", "u7", "w49", "ce", "tau", "plogp")), tie, scratch.data_ptr(), feats.data_ptr())
+        self._lib.ruig_fade_features(hc, wc, w, r, g, b, gray.data_ptr(), *(tables[k].data_ptr() for k in
+                                     ("u7", "w49", "ce", "tau", "plogp")), tie, scratch.data_ptr(), feats.data_ptr())
         return feats
 
     def _scratch(self, n: int) -> torch.Tensor:
