@@ -28,6 +28,7 @@ from ruig.metrics.native import in_parallel, levels_for_kernel, per_image
 
 CCF_CONVENTIONS = ("matlab",)
 CANNY_VARIANTS = ("octave", "matlab")
+EDGE_FRACTION = 0.002  # a 64x64 block counts for CONI with more edge pixels than this share
 CE_TAU = {"gray": 0.23525015836, "by": 0.22871578982, "rg": 0.05276674287}
 
 
@@ -256,7 +257,7 @@ def contrast_index(q: torch.Tensor, canny: str = "octave") -> tuple[torch.Tensor
 
 def _coni_of_blocks(edges: torch.Tensor, rms: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """CONI and its undefined mask from the blocks' edge counts and grey-level spreads (B, n)."""
-    qualifies = edges > 0.002 * 4096
+    qualifies = edges > EDGE_FRACTION * 4096
     coni = (rms * qualifies).sum(-1) / edges.shape[-1]
     return coni, ~qualifies.any(-1)
 
@@ -487,7 +488,8 @@ def _ccf_parts_native(kern, q8: torch.Tensor):
 
         def ci_coni():
             ci = kern.ccf_ci(img, tabs["log"])
-            return ci, kern.coni_octave(gray, tabs["gauss16"]) if with_coni else None
+            enough = math.floor(EDGE_FRACTION * 4096) + 1  # the count matters only up to qualifying
+            return ci, kern.coni_octave(gray, tabs["gauss16"], enough) if with_coni else None
 
         def feats():
             return kern.fade_features(img, gray, tabs, _TIE_LEVELS) if with_fade else None

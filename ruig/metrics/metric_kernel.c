@@ -272,8 +272,7 @@ static inline double hsum(v8d v) { return ((v[0] + v[1]) + (v[2] + v[3])) + ((v[
 /* out[j] = ((taps[0] rows[0][j] + taps[1] rows[1][j]) + ...) for j < n: taps in order, each
  * product rounded before it is added. */
 static void filter_rows(int64_t n, int ntaps, const double *const *rows, const double *taps, double *restrict out) {
-    int64_t j = 0;
-    for (; j + 32 <= n; j += 32) {
+    for (int64_t j = 0; j + 32 <= n; j += 32) {
         v8d t = (v8d){0, 0, 0, 0, 0, 0, 0, 0} + taps[0];
         const double *x = rows[0] + j;
         v8d a0 = t * load8(x), a1 = t * load8(x + 8), a2 = t * load8(x + 16), a3 = t * load8(x + 24);
@@ -284,10 +283,69 @@ static void filter_rows(int64_t n, int ntaps, const double *const *rows, const d
         }
         store8(out + j, a0), store8(out + j + 8, a1), store8(out + j + 16, a2), store8(out + j + 24, a3);
     }
-    for (; j < n; j++) {
-        double a = taps[0] * rows[0][j];
-        for (int k = 1; k < ntaps; k++) a = a + taps[k] * rows[k][j];
-        out[j] = a;
+    for (int64_t jj = n - n % 32; jj < n; jj++) {
+        double a = taps[0] * rows[0][jj];
+        for (int k = 1; k < ntaps; k++) a = a + taps[k] * rows[k][jj];
+        out[jj] = a;
+    }
+}
+
+/* Where the order carries no meaning (FADE's local means and CE), products may be fused
+ * into the additions: this file is built without contraction, these functions with it. */
+#if defined(__clang__)
+#define CONTRACT_ATTR
+#define CONTRACT_BEGIN _Pragma("clang fp contract(fast)")
+#elif defined(__GNUC__)
+#define CONTRACT_ATTR __attribute__((optimize("fp-contract=fast")))
+#define CONTRACT_BEGIN
+#else
+#define CONTRACT_ATTR
+#define CONTRACT_BEGIN
+#endif
+
+/* filter_rows with fused multiply-adds where the CPU has them. */
+CONTRACT_ATTR static void filter_rows_fused(int64_t n, int ntaps, const double *const *rows, const double *taps,
+                                            double *restrict out) {
+    CONTRACT_BEGIN
+    for (int64_t j = 0; j + 32 <= n; j += 32) {
+        v8d t = (v8d){0, 0, 0, 0, 0, 0, 0, 0} + taps[0];
+        const double *x = rows[0] + j;
+        v8d a0 = t * load8(x), a1 = t * load8(x + 8), a2 = t * load8(x + 16), a3 = t * load8(x + 24);
+        for (int k = 1; k < ntaps; k++) {
+            t = (v8d){0, 0, 0, 0, 0, 0, 0, 0} + taps[k];
+            x = rows[k] + j;
+            a0 = a0 + t * load8(x), a1 = a1 + t * load8(x + 8), a2 = a2 + t * load8(x + 16), a3 = a3 + t * load8(x + 24);
+        }
+        store8(out + j, a0), store8(out + j + 8, a1), store8(out + j + 16, a2), store8(out + j + 24, a3);
+    }
+    for (int64_t jj = n - n % 32; jj < n; jj++) {
+        double a = taps[0] * rows[0][jj];
+        for (int k = 1; k < ntaps; k++) a = a + taps[k] * rows[k][jj];
+        out[jj] = a;
+    }
+}
+
+/* CE's horizontal filter of one copy-padded row: out[j] = (sum_k taps[k] line[j + 1 + k])^2. */
+CONTRACT_ATTR static void ce_row(int64_t w, const double *restrict line, const double *restrict taps,
+                                 double *restrict out) {
+    CONTRACT_BEGIN
+    for (int64_t j = 0; j < w; j++) {
+        double a = taps[0] * line[j + 1];
+        #pragma GCC unroll 32
+        for (int k = 1; k < 20; k++) a = a + taps[k] * line[j + 1 + k];
+        out[j] = a * a;
+    }
+}
+
+/* The 7-tap horizontal local sums of a replicate-padded row and of its squares. */
+CONTRACT_ATTR static void mean_row(int64_t w, const double *restrict line, const double *restrict u7,
+                                   double *restrict o, double *restrict o2) {
+    CONTRACT_BEGIN
+    for (int64_t j = 0; j < w; j++) {
+        double a = u7[0] * line[j], a2 = u7[0] * (line[j] * line[j]);
+        #pragma GCC unroll 8
+        for (int c = 1; c < 7; c++) a = a + u7[c] * line[j + c], a2 = a2 + u7[c] * (line[j + c] * line[j + c]);
+        o[j] = a, o2[j] = a2;
     }
 }
 
@@ -308,12 +366,14 @@ static double max_nonnegative(int64_t n, const double *restrict x) {
 #define CB 64  /* CONI block side */
 
 /* Octave's edge(A, "canny") on one 64x64 block of grey levels (SPEC 3.3.b): the number of
- * edge pixels. ``gauss``: the 16 smoothing taps (anchor 7), summed in order, unfused.
- * Branch-free where the image decides (directions, suppression), so that it vectorises. */
-static int64_t octave_canny_count(const double *restrict x, const double *restrict gauss) {
+ * edge pixels, exact below ``enough``; from there on, some number >= enough (once the strong
+ * pixels alone reach it, the hysteresis is not run). ``gauss``: the 16 smoothing taps
+ * (anchor 7), summed in order, unfused. Branch-free where the image decides (directions,
+ * suppression), so that it vectorises. */
+static int64_t octave_canny_count(const double *restrict x, const double *restrict gauss, int64_t enough) {
     static const int along[4][4] = {{1, 0, -1, 0}, {-1, -1, 1, 1}, {0, 1, 0, -1}, {-1, 1, 1, -1}};
     double hz[CB * CB], sm[CB * CB], es[CB * CB], pad[CB + 15];
-    int32_t dir[CB * CB];
+    int64_t dir[CB * CB];  /* as wide as the data, so that the selects below vectorise */
     uint8_t cand[CB * CB], reached[CB * CB];
     int32_t stack[CB * CB];
     const double *rows[16];
@@ -344,8 +404,8 @@ static int64_t octave_canny_count(const double *restrict x, const double *restri
             es[i * CB + j] = sqrt(jx * jx + jy * jy);
             /* the nearest of 0, pi/4, pi/2, 3pi/4 to pi - (atan2(jy, jx) mod pi), as tangents */
             double ax = fabs(jx), ay = fabs(jy);
-            int32_t diag = jx * jy < 0 ? 1 : 3;
-            int32_t off_axis = ay >= t3 * ax ? 2 : diag;
+            int64_t diag = jx * jy < 0 ? 1 : 3;
+            int64_t off_axis = ay >= t3 * ax ? 2 : diag;
             dir[i * CB + j] = ay <= t1 * ax ? 0 : off_axis;
         }
     }
@@ -361,7 +421,7 @@ static int64_t octave_canny_count(const double *restrict x, const double *restri
     memset(reached, 0, sizeof reached);
     for (int i = 1; i < CB - 1; i++) {  /* interior only; the neighbours are inside */
         const double *e = es + i * CB, *up = e - CB, *dn = e + CB;
-        const int32_t *d = dir + i * CB;
+        const int64_t *d = dir + i * CB;
         for (int j = 1; j < CB - 1; j++) {  /* across the edge: (0,+-1), (-1,+1)/(+1,-1), (-+1,0), (-1,-1)/(+1,+1) */
             double a = d[j] == 0 ? e[j + 1] : d[j] == 1 ? up[j + 1] : d[j] == 2 ? up[j] : up[j - 1];
             double c = d[j] == 0 ? e[j - 1] : d[j] == 1 ? dn[j - 1] : d[j] == 2 ? dn[j] : dn[j + 1];
@@ -373,6 +433,7 @@ static int64_t octave_canny_count(const double *restrict x, const double *restri
     int top = 0;
     for (int k = 0; k < CB * CB; k++) stack[top] = k, top += reached[k];
     int64_t count = top;
+    if (count >= enough) return count;
     while (top) {  /* hysteresis: each reached pixel reaches its two neighbours along its direction */
         int k = stack[--top], d = dir[k];
         for (int s = 0; s < 4; s += 2) {
@@ -384,10 +445,10 @@ static int64_t octave_canny_count(const double *restrict x, const double *restri
 }
 
 /* CONI's blocks (SPEC 3.2): per crop-tiled 64x64 block of the Octave grey image ``gray``
- * (ruig_octave_gray), the number of Canny edge pixels and the population standard
- * deviation of its grey levels. */
+ * (ruig_octave_gray), the number of Canny edge pixels (exact below ``enough``, as
+ * octave_canny_count) and the population standard deviation of its grey levels. */
 void ruig_coni_octave(int64_t h, int64_t w, const uint8_t *restrict gray, const double *restrict gauss,
-                      int64_t *restrict edges, double *restrict rms) {
+                      int64_t enough, int64_t *restrict edges, double *restrict rms) {
     int64_t kr = h / CB, kc = w / CB;
     double blockv[CB * CB];
     for (int64_t u = 0; u < kr; u++)
@@ -402,7 +463,7 @@ void ruig_coni_octave(int64_t h, int64_t w, const uint8_t *restrict gray, const 
                 for (int l = 0; l < 8; l++) lanes[l] += (blockv[k + l] - mean) * (blockv[k + l] - mean);
             for (int l = 0; l < 8; l++) ss += lanes[l];
             rms[u * kc + v] = sqrt(ss / (CB * CB));
-            edges[u * kc + v] = octave_canny_count(blockv, gauss);
+            edges[u * kc + v] = octave_canny_count(blockv, gauss, enough);
         }
 }
 
@@ -440,12 +501,7 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
         for (int64_t j = 0; j < w; j++) x[j] = gr[j];
         for (int64_t j = -3; j < w + 3; j++) line[j + 3] = x[j < 0 ? 0 : j >= w ? w - 1 : j];
         double *o = t1 + i * w, *o2 = t2 + i * w;
-        for (int64_t j = 0; j < w; j++) {
-            double a = u7[0] * line[j], a2 = u7[0] * (line[j] * line[j]);
-            #pragma GCC unroll 8
-            for (int c = 1; c < 7; c++) a = a + u7[c] * line[j + c], a2 = a2 + u7[c] * (line[j + c] * line[j + c]);
-            o[j] = a, o2[j] = a2;
-        }
+        mean_row(w, line, u7, o, o2);
     }
     /* the columns of the means, by column tiles (the rows read stay in cache); the tie
      * pixels redone; sigma, MSCN and CV */
@@ -458,8 +514,8 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
                 src = src < 0 ? 0 : src >= h ? h - 1 : src;
                 rows[k] = t1 + src * w + jt, rows2[k] = t2 + src * w + jt;
             }
-            filter_rows(jn, 7, rows, u7, mu);
-            filter_rows(jn, 7, rows2, u7, ms);
+            filter_rows_fused(jn, 7, rows, u7, mu);
+            filter_rows_fused(jn, 7, rows2, u7, ms);
             const double *x = ig + i * w + jt;
             for (int64_t j = 0; j < jn; j++) {
                 if (fabs(x[j] - mu[j]) < tie) {  /* the spec's chain: column 6 to 0, row 6 to 0 within */
@@ -492,6 +548,7 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
     double zmax[3];
     for (int c = 0; c < 3; c++) {
         double *zc = ce + c * n, *plane = t1;
+        zmax[c] = 0.0;
         for (int64_t i = 0; i < h; i++) {  /* horizontal: offsets -9..10, 10 values copied in order at each end */
             const uint8_t *rr = r + i * ld, *gg = g + i * ld, *bb = b + i * ld;
             double *x = plane + i * w;
@@ -505,12 +562,7 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
             memcpy(line + 10, x, (size_t)w * sizeof(double));
             memcpy(line + 10 + w, x + w - 10, 10 * sizeof(double));
             double *o = zc + i * w;
-            for (int64_t j = 0; j < w; j++) {
-                double a = taps[0] * line[j + 1];
-                #pragma GCC unroll 32
-                for (int k = 1; k < 20; k++) a = a + taps[k] * line[j + 1 + k];
-                o[j] = a * a;
-            }
+            ce_row(w, line, taps, o);
         }
         for (int64_t jt = 0; jt < w; jt += TILE)  /* vertical, by column tiles: rows i-9..i+10, the 10 at each end copied */
             for (int64_t i = 0; i < h; i++) {
@@ -520,11 +572,12 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
                     int64_t src = i + k - 9;
                     rows[k] = plane + (src < 0 ? src + 10 : src >= h ? src - 10 : src) * w + jt;
                 }
-                filter_rows(jn, 20, rows, taps, vert);
+                filter_rows_fused(jn, 20, rows, taps, vert);
                 double *o = zc + i * w + jt;
                 for (int64_t j = 0; j < jn; j++) o[j] = sqrt(o[j] + vert[j] * vert[j]);
+                double m = max_nonnegative(jn, o);
+                zmax[c] = m > zmax[c] ? m : zmax[c];
             }
-        zmax[c] = max_nonnegative(n, zc);
     }
     /* per 8x8 patch, in registers: one vector per patch row; sums in a fixed order (the 8
      * rows lane-wise, then the 8 lanes pairwise), then the squared deviations from the means */

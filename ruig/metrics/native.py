@@ -85,7 +85,7 @@ class MetricKernel:
             "ruig_uciqe_matlab": ([i64, ptr, ptr, ptr, ptr, ptr, ptr, f64, ptr, ptr, ptr], None),
             "ruig_ccf_ci": ([i64, i64, ptr, ptr, ptr, ptr, ptr], None),
             "ruig_octave_gray": ([i64, ptr, ptr, ptr, ptr, ptr], None),
-            "ruig_coni_octave": ([i64, i64, ptr, ptr, ptr, ptr], None),
+            "ruig_coni_octave": ([i64, i64, ptr, ptr, i64, ptr, ptr], None),
             "ruig_fade_scratch": ([i64, i64], i64),
             "ruig_fade_features": ([i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, f64, ptr, ptr], None),
         }
@@ -163,12 +163,13 @@ class MetricKernel:
                                                                  out.data_ptr() + a) for a, e in _spans(h * w, parts)])
         return out
 
-    def coni_octave(self, gray: torch.Tensor, gauss: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Per 64x64 block of the grey levels (kr * kc,): Canny edge count and standard deviation."""
+    def coni_octave(self, gray: torch.Tensor, gauss: torch.Tensor, enough: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per 64x64 block of the grey levels (kr * kc,): the Canny edge count (exact below
+        ``enough``, some number >= enough otherwise) and the standard deviation."""
         h, w = gray.shape
         n = (h // 64) * (w // 64)
         edges, rms = torch.empty(n, dtype=torch.int64), torch.empty(n, dtype=torch.float64)
-        self._lib.ruig_coni_octave(h, w, gray.data_ptr(), gauss.data_ptr(), edges.data_ptr(), rms.data_ptr())
+        self._lib.ruig_coni_octave(h, w, gray.data_ptr(), gauss.data_ptr(), enough, edges.data_ptr(), rms.data_ptr())
         return edges, rms
 
     def fade_features(self, q: torch.Tensor, gray: torch.Tensor, tables: dict, tie: float) -> torch.Tensor:
