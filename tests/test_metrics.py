@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 
 import numpy as np
 import pytest
@@ -11,8 +12,20 @@ import torch
 from PIL import Image
 
 from ruig.errors import UnknownNameError
-from ruig.metrics import CCF, UCIQE, UIQM, ccf, uciqe, uiqm
+from ruig.metrics import CCF, UCIQE, UIQM, ccf, native, uciqe, uiqm
 from ruig.metrics.uciqe import srgb_to_xyz_d50_matrix
+
+
+@pytest.fixture(params=["kernel", "torch"])
+def metric_path(request, monkeypatch):
+    """Runs a test through the C kernel (the default conventions' CPU path) and again through
+    the torch code, so that both meet the references."""
+    if request.param == "torch":
+        for mod in ("uiqm", "uciqe", "ccf"):
+            monkeypatch.setattr(sys.modules[f"ruig.metrics.{mod}"], "levels_for_kernel", lambda x: None)
+    elif native.kernel() is None:
+        pytest.fail("no C compiler on this machine: the metric kernel cannot be checked")
+    return request.param
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +40,7 @@ def references(shared_dir):
     return out
 
 
-def test_uiqm_funiegan_and_paper_match_references(references):
+def test_uiqm_funiegan_and_paper_match_references(references, metric_path):
     for name, x, ref in references:
         value, (c1, c2, c3) = uiqm(x, "funiegan", components=True)
         # SPEC 1.1: without the float32 recipe UIQM moves by at most 5e-5 (absolute)
@@ -48,7 +61,7 @@ def test_uiqm_xueleichen_matches_reference_and_is_undefined_where_it_errored(ref
             assert float(uiqm(x, "xueleichen")) == pytest.approx(r["value"], abs=2e-4), name  # SPEC 5 tolerance
 
 
-def test_uciqe_matlab_and_paper_match_references(references):
+def test_uciqe_matlab_and_paper_match_references(references, metric_path):
     for name, x, ref in references:
         assert float(uciqe(x, "matlab")) == pytest.approx(ref["bility_matlab_UCIQE"]["value"], rel=1e-3), name
         assert float(uciqe(x)) == pytest.approx(ref["bility_matlab_UCIQE"]["value"], rel=1e-6), name
@@ -56,7 +69,7 @@ def test_uciqe_matlab_and_paper_match_references(references):
 
 
 @pytest.mark.slow
-def test_ccf_matches_octave_reference(references):
+def test_ccf_matches_octave_reference(references, metric_path):
     for name, x, ref in references:
         value, (ci, coni, density) = ccf(x, components=True)
         r = ref["zhenglab_matlab_CCF"]
@@ -66,7 +79,7 @@ def test_ccf_matches_octave_reference(references):
         assert float(density) == pytest.approx(r["fade"], rel=1e-6), name
 
 
-def test_ccf_undefined_cases_and_flat_blocks():
+def test_ccf_undefined_cases_and_flat_blocks(metric_path):
     small = torch.rand(1, 3, 40, 90)
     with pytest.raises(ValueError, match=r"ccf\[matlab\]: undefined"):
         ccf(small)
@@ -83,14 +96,14 @@ def test_bradford_matrix_matches_spec():
     torch.testing.assert_close(srgb_to_xyz_d50_matrix(), expected, atol=1e-11, rtol=0)
 
 
-def test_batched_equals_single_and_float_input_quantised(references):
+def test_batched_equals_single_and_float_input_quantised(references, metric_path):
     xs = [x for _, x, _ in references if tuple(x.shape[-2:]) == (256, 256)][:4]
     batch = torch.cat(xs)
     torch.testing.assert_close(uiqm(batch), torch.cat([uiqm(x) for x in xs]))
     torch.testing.assert_close(uciqe(batch.float() / 255), uciqe(batch))
 
 
-def test_invariances_and_degenerate_cases():
+def test_invariances_and_degenerate_cases(metric_path):
     gen = torch.Generator().manual_seed(0)
     x = torch.rand(1, 3, 64, 80, generator=gen)
     # UIQM and UCIQE(paper) of an image and of its left-right mirror: the statistics are
@@ -108,7 +121,7 @@ def test_invariances_and_degenerate_cases():
         uiqm(x, "matlab")
 
 
-def test_metric_classes_accumulate():
+def test_metric_classes_accumulate(metric_path):
     gen = torch.Generator().manual_seed(1)
     a, b = torch.rand(2, 3, 32, 32, generator=gen), torch.rand(3, 3, 32, 32, generator=gen)
     m = UIQM()

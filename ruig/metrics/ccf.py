@@ -448,9 +448,9 @@ def _fade_density(feats: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     spread = ((feat - feat.mean(-1, keepdim=True)) ** 2).sum(-1) / 11
     s = torch.where(valid, spread, torch.zeros_like(spread))
     nus, qinv, ones_q, ones_q_ones = _fade_model_terms(feats.device)
-    d = torch.where(valid[..., None], nus[:, None, None, :] - feat, torch.zeros_like(feat))  # (2, B, P, 12)
+    d = nus[:, None, None, :] - feat  # (2, B, P, 12); a patch's NaN stays in its own row, dropped below
     dqd = ((d @ qinv[:, None]) * d).sum(-1)
-    oqd = (d * ones_q[:, None, None, :]).sum(-1)
+    oqd = (d @ ones_q[:, None, :, None])[..., 0]
     # Sherman-Morrison form of d ((cov + s 11^T) / 2)^-1 d^T
     m2 = 2 * (dqd - s * oqd**2 / (1 + s * ones_q_ones[:, None, None]))
     dist = torch.where(valid, torch.sqrt(m2.clamp_min(0)), torch.zeros_like(m2)).sum(-1) / valid.sum(-1).clamp_min(1)

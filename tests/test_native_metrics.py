@@ -1,0 +1,220 @@
+"""The C kernel of the metrics against the torch code it stands in for, its build and fallback."""
+
+from __future__ import annotations
+
+import importlib
+import math
+import sys
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from ruig.metrics import ccf, native, uciqe, uiqm
+
+HAVE_CC = native.find_compiler() is not None
+MODULES = {name: importlib.import_module(f"ruig.metrics.{name}") for name in ("uiqm", "uciqe", "ccf")}
+METRICS = {"uiqm": uiqm, "uciqe": uciqe, "ccf": ccf}
+needs_cc = pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+
+
+def _torch_path(monkeypatch, metric, *args, **kw):
+    with monkeypatch.context() as m:
+        m.setattr(MODULES[metric], "levels_for_kernel", lambda x: None)
+        return METRICS[metric](*args, **kw)
+
+
+def _both(monkeypatch, metric, x, **kw):
+    """(kernel result, torch result), checking that the first really went through the kernel."""
+    kern = native.kernel()
+    calls = []
+    entry = {"uiqm": "uiqm_paper", "uciqe": "uciqe_matlab", "ccf": "ccf_ci"}[metric]
+    with monkeypatch.context() as m:
+        real = getattr(native.MetricKernel, entry)
+        m.setattr(kern, entry, lambda *a, **k: calls.append(1) or real(kern, *a, **k))
+        got = METRICS[metric](x, **kw)
+    assert calls, f"{metric} did not use the kernel"
+    return got, _torch_path(monkeypatch, metric, x, **kw)
+
+
+def _assert_same(got, ref, rel=1e-11, abs_=1e-12):
+    if isinstance(got, tuple):
+        _assert_same(got[0], ref[0], rel, abs_)
+        for a, b in zip(got[1], ref[1]):
+            _assert_same(a, b, rel, abs_)
+        return
+    torch.testing.assert_close(got, ref, rtol=rel, atol=abs_, equal_nan=True)
+
+
+@pytest.fixture(scope="module")
+def photos(shared_dir):
+    folder = shared_dir / "data" / "real_underwater"
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in (".jpg", ".jpeg", ".png"))[:3]
+    assert files, f"no photographs in {folder}"
+    return [torch.from_numpy(np.array(Image.open(p).convert("RGB"))).permute(2, 0, 1)[None] for p in files]
+
+
+def test_kernel_builds_here():
+    if not HAVE_CC:
+        pytest.fail("no C compiler on this machine: the metric kernel cannot be checked")
+    k = native.kernel()
+    assert k is not None and k.path.is_file()
+
+
+@needs_cc
+@pytest.mark.parametrize("metric", ["uiqm", "uciqe", "ccf"])
+def test_kernel_equals_torch_code_on_photographs(monkeypatch, photos, metric):
+    for x in photos:  # full resolution, uint8
+        got, ref = _both(monkeypatch, metric, x, components=True)
+        _assert_same(got, ref)
+
+
+@needs_cc
+@pytest.mark.parametrize("metric", ["uiqm", "uciqe", "ccf"])
+@pytest.mark.parametrize("shape", [(3, 97, 131), (1, 64, 64), (2, 200, 71), (1, 130, 523)])
+def test_kernel_equals_torch_code_on_odd_sizes_and_batches(monkeypatch, metric, shape):
+    b, h, w = shape
+    gen = torch.Generator().manual_seed(h * w)
+    x = torch.rand(b, 3, h, w, generator=gen)
+    x[0, :, : h // 2, : w // 3] = 0.5  # a flat region: ties in FADE's local means, no Canny edges
+    x[-1, :, h // 2 :, :] = torch.linspace(0, 1, w)  # an even slope: local means equal to the pixel
+    got, ref = _both(monkeypatch, metric, x, components=True, **({} if metric == "uciqe" else {"nan_policy": "nan"}))
+    _assert_same(got, ref)
+    as64 = METRICS[metric](x.double(), **({} if metric == "uciqe" else {"nan_policy": "nan"}))
+    _assert_same(as64, got[0])  # float64 input quantises to the same levels
+
+
+@needs_cc
+def test_kernel_matches_torch_on_degenerate_images(monkeypatch):
+    const = torch.full((2, 3, 72, 96), 0.25)
+    const[1, 1] = 0.75
+    got, ref = _both(monkeypatch, "uiqm", const, components=True)
+    _assert_same(got, ref)
+    got, ref = _both(monkeypatch, "uciqe", const, components=True)
+    # sigma_c is the square root of a mean that is 0 here: a rounding residue of ~1e-16 in
+    # the mean (summed over pixels by one path, over histogram bins by the other) becomes ~1e-8
+    _assert_same(got, ref, abs_=5e-8)
+    assert float(got[1][0][0]) < 5e-8
+    with pytest.raises(ValueError, match=r"ccf\[matlab\]: undefined"):
+        ccf(const)
+    _assert_same(ccf(const, nan_policy="nan"), _torch_path(monkeypatch, "ccf", const, nan_policy="nan"))
+    tiny = torch.rand(1, 3, 12, 30, generator=torch.Generator().manual_seed(1))  # no CONI block, FADE on 8x24
+    got, ref = _both(monkeypatch, "ccf", tiny, nan_policy="nan", components=True)
+    assert torch.isnan(got[0]).all()
+    _assert_same(got[1], ref[1])
+
+
+@needs_cc
+def test_non_finite_input_goes_to_the_torch_code(monkeypatch):
+    x = torch.rand(1, 3, 40, 40, generator=torch.Generator().manual_seed(2))
+    x[0, 0, 3, 3] = float("nan")
+    kern = native.kernel()
+    assert kern.levels(x) is None and native.levels_for_kernel(x) is None
+    assert native.levels_for_kernel(x.double()) is None
+    ok = x.nan_to_num(0.5)
+    q = kern.levels(ok)
+    torch.testing.assert_close(q, torch.round(ok.double() * 255).clamp(0, 255).to(torch.uint8), rtol=0, atol=0)
+
+
+@needs_cc
+def test_levels_round_and_clip_as_the_torch_code():
+    x = torch.tensor([0.5, 0.25, -0.2, 1.3, 1 / 255, 254.4 / 255, 1.0, 0.75], dtype=torch.float32)
+    x = x.reshape(1, 1, 1, -1).expand(1, 3, 1, -1)
+    q = native.kernel().levels(x)[0, 0, 0].tolist()
+    assert q == [128, 64, 0, 255, 1, 254, 255, 191]  # 127.5 -> 128, 63.75 -> 64, 191.25 -> 191
+    assert q == torch.round(x[0, 0, 0].double() * 255).clamp(0, 255).tolist()
+
+
+@needs_cc
+def test_octave_canny_counts_equal_the_torch_detector():
+    """The kernel's Canny is Octave's, pixel for pixel: its exact counts (nothing cut short)
+    equal the torch detector's on every block of a photograph-like image."""
+    C = MODULES["ccf"]
+    gen = torch.Generator().manual_seed(4)
+    x = torch.rand(1, 3, 192, 256, generator=gen)
+    x = torch.nn.functional.avg_pool2d(x, 5, 1, 2)  # smoother, with real edges and flat parts
+    x[..., :64, :64] = 0.3
+    q8 = torch.round(x * 255).to(torch.uint8)
+    tabs = C._native_tables()
+    kern = native.kernel()
+    gray = kern.octave_gray(q8[0], tabs["gray"])
+    torch.testing.assert_close(gray.double(), C.octave_gray(q8.double())[0], rtol=0, atol=0)
+    counts, rms = kern.coni_octave(gray, tabs["gauss16"], 1 << 30)
+    planes = C.blocks_crop(gray.double()[None], 64).reshape(-1, 64, 64)
+    expected = C.octave_canny_edges(planes).flatten(1).sum(-1)
+    assert counts.tolist() == expected.tolist()
+    assert counts[0] == 0 and (counts[1:] > 0).all()
+    torch.testing.assert_close(rms, planes.flatten(1).std(-1, correction=0), rtol=1e-13, atol=0)
+    cut, _ = kern.coni_octave(gray, tabs["gauss16"], 9)
+    assert ((cut >= 9) == (expected >= 9)).all() and (cut[expected < 9] == expected[expected < 9]).all()
+
+
+@needs_cc
+def test_threads_and_batches_give_the_same_values(monkeypatch, photos):
+    x = photos[0]
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        one = [f(x) for f in (uiqm, uciqe, ccf)]
+        torch.set_num_threads(2)
+        two = [f(x) for f in (uiqm, uciqe, ccf)]
+    finally:
+        torch.set_num_threads(before)
+    for a, b in zip(one, two):
+        torch.testing.assert_close(a, b, rtol=1e-13, atol=0)  # histograms add up exactly; sums in parts
+    small = torch.rand(3, 3, 80, 96, generator=torch.Generator().manual_seed(5))
+    for f in (uiqm, uciqe, ccf):
+        torch.testing.assert_close(f(small), torch.cat([f(small[i:i + 1]) for i in range(3)]), rtol=1e-13, atol=0)
+
+
+@needs_cc
+def test_fade_scratch_is_reused_between_images():
+    kern = native.MetricKernel(native.kernel().path)  # a fresh instance: nothing kept yet
+    first = kern._scratch(1000)
+    assert kern._scratch(900) is first and kern._scratch(2000) is not first
+    assert kern._scratch(native.SCRATCH_KEPT // 8 + 1) is not kern._scratch(native.SCRATCH_KEPT // 8 + 1)  # not kept
+
+
+def test_no_compiler_falls_back_with_a_warning(tmp_path, monkeypatch):
+    monkeypatch.setattr(native, "find_compiler", lambda: None)
+    monkeypatch.setenv("RUIG_CACHE_DIR", str(tmp_path))
+    native.kernel.cache_clear()
+    try:
+        with pytest.warns(RuntimeWarning, match="no C compiler could build the metric kernel"):
+            assert native.kernel() is None
+        x = torch.rand(1, 3, 64, 64, generator=torch.Generator().manual_seed(6))
+        assert math.isfinite(float(uiqm(x))) and math.isfinite(float(uciqe(x)))
+    finally:
+        native.kernel.cache_clear()
+
+
+def test_switch_off_and_refusing_compiler(tmp_path, monkeypatch):
+    import shutil
+
+    assert native.load_kernel(tmp_path, cc=shutil.which("false")) is None
+    assert not list(tmp_path.glob("*.so"))
+    monkeypatch.setenv("RUIG_NATIVE", "0")
+    native.kernel.cache_clear()
+    try:
+        assert native.kernel() is None
+        assert native.levels_for_kernel(torch.zeros(1, 3, 8, 8)) is None
+    finally:
+        native.kernel.cache_clear()
+
+
+@needs_cc
+def test_portable_build_gives_the_same_values(tmp_path, monkeypatch, photos):
+    from ruig.native import flag_sets
+
+    k = native.load_kernel(tmp_path, flags=[flag_sets()[-1]])
+    assert k is not None and k.path.parent == tmp_path
+    x = photos[0][..., :300, :400]
+    ref = [f(x) for f in (uiqm, uciqe, ccf)]
+    with monkeypatch.context() as m:
+        m.setattr(native, "kernel", lambda: k)
+        got = [f(x) for f in (uiqm, uciqe, ccf)]
+    for a, b in zip(got, ref):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-13)
+    assert native.load_kernel(tmp_path, flags=[flag_sets()[-1]]).path == k.path  # built once, reused
+    assert sys.modules["ruig.metrics.native"] is native
