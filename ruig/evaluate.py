@@ -28,7 +28,7 @@ from ruig.errors import InputFileError, RUIGError
 from ruig.io import PHOTO_SUFFIXES, atomic_output, read_photo, write_image, write_text_atomic
 from ruig.metrics import ccf, uciqe, uiqm
 from ruig.metrics.ccf import CANNY_VARIANTS
-from ruig.metrics.common import check_convention
+from ruig.metrics.common import check_convention, quantise_for_metrics
 from ruig.optics import batch_optics
 from ruig.render import RenderParams, Stages
 
@@ -154,7 +154,8 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
         outputs = {m: fn(x).clamp(0, 1) for m, fn in methods.items()} | others
         row = {"file": f.name, "methods": {}}
         for m, o in outputs.items():
-            values = {k: float(fn(o[None])[0]) for k, fn in metrics.items()}
+            levels = quantise_for_metrics(o[None])  # quantised once (SPEC 0) for the three metrics
+            values = {k: float(fn(levels)[0]) for k, fn in metrics.items()}
             if reference is not None and reference.shape == o.shape:
                 values["PSNR"] = float(peak_signal_noise_ratio(o[None], reference[None], data_range=1.0))
                 values["SSIM"] = float(structural_similarity_index_measure(o[None], reference[None], data_range=1.0))

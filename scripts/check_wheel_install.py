@@ -34,9 +34,10 @@ def main() -> int:
         run = subprocess.run([sys.executable, "-m", "ruig.cli.optics", "water_types=I", f"output_dir={tmp / 'out'}"],
                              cwd=tmp, env=env, capture_output=True, text=True)
         ok = run.returncode == 0 and (tmp / "out" / "wideband.csv").is_file() and where.startswith(str(site))
-        # the render kernel's C source ships as package data (it is compiled on first use)
-        kernel = subprocess.run([sys.executable, "-c", "from ruig.render.native import kernel_source; "
-                                 "print(len(kernel_source()))"], cwd=tmp, env=env, capture_output=True, text=True)
+        # the C kernels' sources ship as package data (they are compiled on first use)
+        kernel = subprocess.run([sys.executable, "-c", "from ruig.render.native import kernel_source as a; "
+                                 "from ruig.metrics.native import kernel_source as b; print(min(len(a()), len(b())))"],
+                                cwd=tmp, env=env, capture_output=True, text=True)
         kernel_ok = kernel.returncode == 0 and int(kernel.stdout.strip() or 0) > 1000
         print(json.dumps({"wheel": wheel.name, "package_dir": where, "configs_found": ok, "rc": run.returncode,
                           "kernel_source_found": kernel_ok, "stderr": (run.stderr + kernel.stderr)[-500:]}))

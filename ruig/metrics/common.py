@@ -20,6 +20,21 @@ def to_8bit_levels(x: torch.Tensor) -> torch.Tensor:
     return torch.round(x.double() * 255.0).clamp(0, 255)
 
 
+def quantise_for_metrics(x: torch.Tensor) -> torch.Tensor:
+    """:func:`to_8bit_levels` as uint8, which every metric takes without quantising again (an
+    image scored by several metrics is quantised once); float64 levels where ``x`` holds a
+    value that is not finite, so that the metrics see it as they would have."""
+    if x.dtype == torch.uint8:
+        return x
+    from ruig.metrics.native import levels_for_kernel
+
+    fast = levels_for_kernel(x)
+    if fast is not None:
+        return fast[1]
+    q = to_8bit_levels(x)
+    return q.to(torch.uint8) if bool(torch.isfinite(q).all()) else q
+
+
 def check_convention(metric: str, convention: str, choices: tuple[str, ...]) -> None:
     if convention not in choices:
         raise UnknownNameError(f"{metric} convention", convention, choices)

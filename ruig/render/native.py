@@ -8,12 +8,13 @@ three channels at once: on full 640x480 frames it measured about 2x faster than
 :func:`ruig.render.functional._grey_pixels`, in float32, and is used for float32 renders on the
 CPU when no gradient is wanted.
 
-The library is compiled once per machine with the C compiler found as ``$CC``, ``cc``, ``gcc``
-or ``clang`` (``-O3 -march=native`` where accepted, plain ``-O3`` otherwise) into
-``$RUIG_CACHE_DIR`` (default ``$XDG_CACHE_HOME/ruig`` or ``~/.cache/ruig``), keyed by the source,
-the compiler, the flags and the CPU, and written atomically, so that DataLoader workers that
-build at once do not collide. Without a compiler, or with ``RUIG_NATIVE=0``, rendering uses the
-torch code: the same images except for rare values one 8-bit level apart.
+The library is compiled once per machine by :mod:`ruig.native` (the C compiler found as
+``$CC``, ``cc``, ``gcc`` or ``clang``, ``-O3 -march=native`` where accepted, plain ``-O3``
+otherwise) into ``$RUIG_CACHE_DIR`` (default ``$XDG_CACHE_HOME/ruig`` or ``~/.cache/ruig``),
+keyed by the source, the compiler, the flags and the CPU, and written atomically, so that
+DataLoader workers that build at once do not collide. Without a compiler, or with
+``RUIG_NATIVE=0``, rendering uses the torch code: the same images except for rare values one
+8-bit level apart.
 """
 
 from __future__ import annotations
