@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F
 
 from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, to_8bit_levels
-from ruig.metrics.native import in_parallel, levels_for_kernel, per_image
+from ruig.metrics.native import in_parallel, levels_for_kernel, per_image, torch_serial
 
 CCF_CONVENTIONS = ("matlab",)
 CANNY_VARIANTS = ("octave", "matlab")
@@ -478,38 +478,39 @@ def _native_tables() -> dict[str, torch.Tensor]:
 def _ccf_parts_native(kern, q8: torch.Tensor):
     """(CI, CONI, FADE) (B,) each and the CONI and FADE undefined masks through the C kernel
     (:mod:`ruig.metrics.native`), finished by the same functions as the torch code."""
-    b, _, h, w = q8.shape
-    tabs = _native_tables()
-    with_coni = h >= 64 and w >= 64
-    with_fade = 8 * (h // 8) >= 10 and 8 * (w // 8) >= 10
+    with torch_serial():
+        b, _, h, w = q8.shape
+        tabs = _native_tables()
+        with_coni = h >= 64 and w >= 64
+        with_fade = 8 * (h // 8) >= 10 and 8 * (w // 8) >= 10
 
-    def one(img, parts):
-        gray = kern.octave_gray(img, tabs["gray"], parts)
+        def one(img, parts):
+            gray = kern.octave_gray(img, tabs["gray"], parts)
 
-        def ci_coni():
-            ci = kern.ccf_ci(img, tabs["log"])
-            enough = math.floor(EDGE_FRACTION * 4096) + 1  # the count matters only up to qualifying
-            return ci, kern.coni_octave(gray, tabs["gauss16"], enough) if with_coni else None
+            def ci_coni():
+                ci = kern.ccf_ci(img, tabs["log"])
+                enough = math.floor(EDGE_FRACTION * 4096) + 1  # the count matters only up to qualifying
+                return ci, kern.coni_octave(gray, tabs["gauss16"], enough) if with_coni else None
 
-        def feats():
-            return kern.fade_features(img, gray, tabs, _TIE_LEVELS) if with_fade else None
+            def feats():
+                return kern.fade_features(img, gray, tabs, _TIE_LEVELS) if with_fade else None
 
-        if parts > 1:
-            return in_parallel([ci_coni, feats])
-        return [ci_coni(), feats()]
+            if parts > 1:
+                return in_parallel([ci_coni, feats])
+            return [ci_coni(), feats()]
 
-    results = per_image(one, q8)
-    ci = _ci_of(*torch.stack([r[0][0] for r in results]).unbind(1))
-    if with_coni:
-        coni, bad_coni = _coni_of_blocks(torch.stack([r[0][1][0] for r in results]),
-                                         torch.stack([r[0][1][1] for r in results]))
-    else:
-        coni, bad_coni = torch.zeros(b, dtype=torch.float64), torch.ones(b, dtype=torch.bool)
-    if with_fade:
-        density, bad_fade = _fade_density(torch.stack([r[1] for r in results]))
-    else:
-        density, bad_fade = torch.full((b,), float("nan"), dtype=torch.float64), torch.ones(b, dtype=torch.bool)
-    return (ci, coni, density), bad_coni, bad_fade
+        results = per_image(one, q8)
+        ci = _ci_of(*torch.stack([r[0][0] for r in results]).unbind(1))
+        if with_coni:
+            coni, bad_coni = _coni_of_blocks(torch.stack([r[0][1][0] for r in results]),
+                                             torch.stack([r[0][1][1] for r in results]))
+        else:
+            coni, bad_coni = torch.zeros(b, dtype=torch.float64), torch.ones(b, dtype=torch.bool)
+        if with_fade:
+            density, bad_fade = _fade_density(torch.stack([r[1] for r in results]))
+        else:
+            density, bad_fade = torch.full((b,), float("nan"), dtype=torch.float64), torch.ones(b, dtype=torch.bool)
+        return (ci, coni, density), bad_coni, bad_fade
 
 
 def ccf(x: torch.Tensor, convention: str = "matlab", canny: str = "octave", nan_policy: str = "raise",

@@ -15,6 +15,7 @@ import ctypes
 import threading
 import warnings
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
@@ -49,10 +50,31 @@ _POOL: ThreadPoolExecutor | None = None
 _POOL_LOCK = threading.Lock()
 
 
+_LOCAL = threading.local()
+
+
 def parallel_parts() -> int:
     """How many threads the kernel's calls may use: torch's intra-op thread count (1 in
-    DataLoader workers, which set it so)."""
-    return max(1, torch.get_num_threads())
+    DataLoader workers, which set it so), as it was when :func:`torch_serial` was entered."""
+    return getattr(_LOCAL, "parts", None) or max(1, torch.get_num_threads())
+
+
+@contextmanager
+def torch_serial():
+    """Torch on one thread inside: the metrics' own torch work is small, and after every
+    parallel torch op OpenMP's idle workers spin for milliseconds on the cores that the
+    kernel's threads need (measured: up to a fifth of the time of the three metrics)."""
+    before, parts = getattr(_LOCAL, "parts", None), parallel_parts()
+    threads = torch.get_num_threads()
+    _LOCAL.parts = parts
+    if threads > 1:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        if threads > 1:
+            torch.set_num_threads(threads)
+        _LOCAL.parts = before
 
 
 def in_parallel(tasks: list) -> list:

@@ -16,7 +16,7 @@ import kornia
 import torch
 
 from ruig.metrics.common import check_convention, level_quantile_pair, quantile_pair_of_counts, sorted_quantile_pair, to_8bit_levels
-from ruig.metrics.native import levels_for_kernel, per_image
+from ruig.metrics.native import levels_for_kernel, per_image, torch_serial
 
 UCIQE_CONVENTIONS = ("matlab", "paper")
 SRGB_TO_XYZ = ((0.4124, 0.3576, 0.1805), (0.2126, 0.7152, 0.0722), (0.0193, 0.1192, 0.9505))
@@ -69,16 +69,17 @@ def _uciqe_matlab_native(kern, q8: torch.Tensor) -> tuple[torch.Tensor, torch.Te
     """``matlab`` (sigma_c, con_l, mu_s) (B,) each from the C kernel's lab8 histograms
     (:mod:`ruig.metrics.native`): the same sums as the torch code, taken over the 65536
     (a8, b8) pairs instead of the pixels."""
-    lin, matrix, white, chroma = _matlab_tables()
-    n = q8.shape[-2] * q8.shape[-1]
-    parts = per_image(lambda img, n_parts: kern.uciqe_matlab(img, lin, matrix, white, EPS, n_parts), q8)
-    hist_l = torch.stack([p[0] for p in parts])
-    counts = torch.stack([p[1] for p in parts]).double()  # (B, 256, 256)
-    mu_s = torch.tensor([p[2] for p in parts], dtype=torch.float64) / n
-    mu_c = (counts * chroma).sum(dim=(-2, -1)) / n
-    spread = (1 - (mu_c[:, None, None] / chroma) ** 2).abs()
-    sigma_c = torch.sqrt(torch.where(counts > 0, counts * spread, torch.zeros_like(counts)).sum(dim=(-2, -1)) / n)
-    return sigma_c, _stretch_contrast(*quantile_pair_of_counts(hist_l, n)), mu_s
+    with torch_serial():
+        lin, matrix, white, chroma = _matlab_tables()
+        n = q8.shape[-2] * q8.shape[-1]
+        parts = per_image(lambda img, n_parts: kern.uciqe_matlab(img, lin, matrix, white, EPS, n_parts), q8)
+        hist_l = torch.stack([p[0] for p in parts])
+        counts = torch.stack([p[1] for p in parts]).double()  # (B, 256, 256)
+        mu_s = torch.tensor([p[2] for p in parts], dtype=torch.float64) / n
+        mu_c = (counts * chroma).sum(dim=(-2, -1)) / n
+        spread = (1 - (mu_c[:, None, None] / chroma) ** 2).abs()
+        sigma_c = torch.sqrt(torch.where(counts > 0, counts * spread, torch.zeros_like(counts)).sum(dim=(-2, -1)) / n)
+        return sigma_c, _stretch_contrast(*quantile_pair_of_counts(hist_l, n)), mu_s
 
 
 def uciqe(x: torch.Tensor, convention: str = "matlab", components: bool = False):

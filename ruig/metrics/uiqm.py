@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 
 from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, to_8bit_levels
-from ruig.metrics.native import levels_for_kernel, per_image
+from ruig.metrics.native import levels_for_kernel, per_image, torch_serial
 
 UIQM_CONVENTIONS = ("paper", "funiegan", "xueleichen")
 C1, C2, C3 = 0.0282, 0.2953, 3.5753
@@ -214,12 +214,13 @@ def _uiqm_xueleichen(q: torch.Tensor):
 def _uiqm_paper_native(kern, q8: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``paper`` UICM, UISM and UIConM (B,) each from the C kernel's histograms and block
     extrema (:mod:`ruig.metrics.native`), finished by the same functions as the torch code."""
-    parts = per_image(lambda img, n_parts: kern.uiqm_paper(img, 8, n_parts), q8)
-    hist_rg, hist_yb, emax, emin, ymax, ymin = (torch.stack(p) for p in zip(*parts))
-    c1 = _uicm_of_histograms(hist_rg, hist_yb, q8.shape[-2] * q8.shape[-1], off_by_one=False)
-    eme = _eme_of_extrema(emax, emin)
-    c2 = sum(w * eme[:, i] for i, w in enumerate((0.299, 0.587, 0.114)))
-    return c1, c2, _uiconm_paper_of_extrema(ymax, ymin)
+    with torch_serial():
+        parts = per_image(lambda img, n_parts: kern.uiqm_paper(img, 8, n_parts), q8)
+        hist_rg, hist_yb, emax, emin, ymax, ymin = (torch.stack(p) for p in zip(*parts))
+        c1 = _uicm_of_histograms(hist_rg, hist_yb, q8.shape[-2] * q8.shape[-1], off_by_one=False)
+        eme = _eme_of_extrema(emax, emin)
+        c2 = sum(w * eme[:, i] for i, w in enumerate((0.299, 0.587, 0.114)))
+        return c1, c2, _uiconm_paper_of_extrema(ymax, ymin)
 
 
 def uiqm(x: torch.Tensor, convention: str = "paper", nan_policy: str = "raise", components: bool = False):
