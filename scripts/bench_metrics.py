@@ -9,6 +9,7 @@ reference's convention (SPEC 1.1, ``funiegan``) the way the reference does it (P
 10x10 blocks), and its value is checked against ``ruig.metrics.uiqm``. On a quiet machine it
 takes the 0.84 s (1280x720) and 0.055 s (256x256) that the project's metrics issue gives for
 the reference; the ratio to that stated constant is printed too.
+The torch code (what runs without a C compiler) is timed too.
 (b) batched throughput at 256x256, images/s per metric. The process keeps freed memory for
 reuse, as the command-line programs do (``ruig.memory``). Usage: python scripts/bench_metrics.py
 """
@@ -20,13 +21,14 @@ import math
 import statistics
 import time
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from ruig.memory import retain_freed_memory
-from ruig.metrics import ccf, uciqe, uiqm
+from ruig.metrics import ccf, native, uciqe, uiqm
 
 REFERENCE_UIQM_1280x720_S = 0.84
 PHOTO = Path(__file__).resolve().parents[2] / "shared" / "data" / "real_underwater" / "berman_shipwreck_input.jpg"
@@ -99,6 +101,8 @@ def main() -> None:
     gen = torch.Generator().manual_seed(0)
     big, source = test_image(gen)
     t_uiqm, t_uciqe, t_ccf = (seconds(f, big) for f in (uiqm, uciqe, ccf))
+    with mock.patch.object(native, "kernel", lambda: None):  # the torch code, as without a compiler
+        t_torch = {f.__name__: seconds(f, big, repeat=3) for f in (uiqm, uciqe, ccf)}
     rgb = big[0].mul(255).round().clamp(0, 255).to(torch.uint8).permute(1, 2, 0).numpy()
     t_ref = seconds(reference_style_uiqm, rgb, repeat=3)
     ref_value, ours = reference_style_uiqm(rgb), float(uiqm(big, convention="funiegan"))
@@ -109,6 +113,8 @@ def main() -> None:
         "threads": torch.get_num_threads(), "image": source,
         "s_1280x720": {"uiqm[paper]": round(t_uiqm, 4), "uciqe[matlab]": round(t_uciqe, 4), "ccf[matlab]": round(t_ccf, 4),
                        "all_three": round(total, 4)},
+        "native_kernel": native.kernel() is not None,
+        "s_1280x720_torch_code": {k: round(v, 4) for k, v in t_torch.items()} | {"all_three": round(sum(t_torch.values()), 4)},
         "reference_style_uiqm_s": round(t_ref, 4),
         "reference_style_uiqm_value": round(ref_value, 6), "ruig_uiqm_funiegan_value": round(ours, 6),
         "all_three_over_reference_uiqm": round(total / t_ref, 3), "target": 0.1,

@@ -218,3 +218,40 @@ def test_portable_build_gives_the_same_values(tmp_path, monkeypatch, photos):
         torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-13)
     assert native.load_kernel(tmp_path, flags=[flag_sets()[-1]]).path == k.path  # built once, reused
     assert sys.modules["ruig.metrics.native"] is native
+
+
+def test_torch_serial_restores_the_thread_count_and_keeps_the_parts():
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        with pytest.raises(RuntimeError, match="inside"):
+            with native.torch_serial():
+                assert torch.get_num_threads() == 1 and native.parallel_parts() == 2
+                with native.torch_serial():  # nested: still the outer count for the kernel
+                    assert native.parallel_parts() == 2
+                raise RuntimeError("inside")
+        assert torch.get_num_threads() == 2 and native.parallel_parts() == 2
+        torch.set_num_threads(1)
+        assert native.parallel_parts() == 1
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_in_parallel_keeps_the_order_and_nested_calls_run_inline():
+    import threading
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        threads = set()
+
+        def task(i):
+            threads.add(threading.get_ident())
+            inner = native.in_parallel([lambda: i, lambda: -i])  # inside a task: no new threads
+            return i, inner
+
+        out = native.in_parallel([lambda i=i: task(i) for i in range(7)])
+        assert out == [(i, [i, -i]) for i in range(7)]
+        assert len(threads) == 2
+    finally:
+        torch.set_num_threads(before)

@@ -3,8 +3,9 @@
 It serves the default conventions (UIQM ``paper``, UCIQE ``matlab``, CCF ``matlab`` with
 Octave's Canny) on CPU tensors: each entry point reduces one 8-bit image to what the torch
 code in :mod:`ruig.metrics` needs to finish the metric, so both paths share every formula
-after the pixels. On a 1280x720 photograph the three metrics together measured about 8x
-faster than the torch code (``scripts/bench_metrics.py``). Build, cache and switch
+after the pixels. On a 1280x720 photograph the three metrics together measured 7-8x faster
+than the torch code (``scripts/bench_metrics.py`` prints both). Work is split over torch's
+intra-op thread count (images of a batch, or parts of one image). Build, cache and switch
 (``RUIG_NATIVE=0``) as :mod:`ruig.native`; without a compiler the torch code runs, with one
 warning.
 """
@@ -46,16 +47,17 @@ def _spans(n: int, parts: int) -> list[tuple[int, int]]:
     return list(zip(cuts[:-1], cuts[1:]))
 
 
-_POOL: ThreadPoolExecutor | None = None
+_POOL: tuple[ThreadPoolExecutor, int] | None = None
 _POOL_LOCK = threading.Lock()
-
-
 _LOCAL = threading.local()
 
 
 def parallel_parts() -> int:
     """How many threads the kernel's calls may use: torch's intra-op thread count (1 in
-    DataLoader workers, which set it so), as it was when :func:`torch_serial` was entered."""
+    DataLoader workers, which set it so), as it was when :func:`torch_serial` was entered;
+    1 inside a task already run by :func:`in_parallel`."""
+    if getattr(_LOCAL, "in_task", False):
+        return 1
     return getattr(_LOCAL, "parts", None) or max(1, torch.get_num_threads())
 
 
@@ -77,19 +79,33 @@ def torch_serial():
         _LOCAL.parts = before
 
 
+def _run_group(tasks: list) -> list:
+    _LOCAL.in_task = True
+    try:
+        return [t() for t in tasks]
+    finally:
+        _LOCAL.in_task = False
+
+
 def in_parallel(tasks: list) -> list:
-    """Results of the callables ``tasks``, run on up to :func:`parallel_parts` threads. The
-    kernel's functions are reentrant and ctypes releases the GIL while they run."""
+    """Results of the callables ``tasks`` in order, run in up to :func:`parallel_parts`
+    groups at once (this thread takes the first). The kernel's functions are reentrant and
+    ctypes releases the GIL while they run; a task does not start threads of its own."""
     global _POOL
     n = min(len(tasks), parallel_parts())
     if n <= 1:
         return [t() for t in tasks]
     with _POOL_LOCK:
-        if _POOL is None or _POOL._max_workers < n - 1:
-            _POOL = ThreadPoolExecutor(n - 1, thread_name_prefix="ruig-metrics")
-        pool = _POOL
-    rest = [pool.submit(t) for t in tasks[1:]]
-    return [tasks[0]()] + [f.result() for f in rest]
+        if _POOL is None or _POOL[1] < n - 1:
+            _POOL = (ThreadPoolExecutor(n - 1, thread_name_prefix="ruig-metrics"), n - 1)
+        pool = _POOL[0]
+    groups = [tasks[g::n] for g in range(n)]
+    futures = [pool.submit(_run_group, group) for group in groups[1:]]
+    done = [_run_group(groups[0])] + [f.result() for f in futures]
+    out = [None] * len(tasks)
+    for g, results in enumerate(done):
+        out[g::n] = results
+    return out
 
 
 class MetricKernel:
