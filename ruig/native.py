@@ -16,6 +16,7 @@ import platform
 import shutil
 import subprocess
 import tempfile
+import warnings
 from pathlib import Path
 from typing import Callable, TypeVar
 
@@ -108,3 +109,15 @@ def load_library(name: str, source: str, loader: Callable[[Path], T], cc: str | 
             except (OSError, subprocess.SubprocessError):
                 break  # this folder cannot be written (or the library not loaded): try the next
     return None
+
+
+def load_or_warn(load: Callable[[], T | None], what: str, fallback: str) -> T | None:
+    """``load()`` unless ``RUIG_NATIVE`` switches the kernels off; one RuntimeWarning naming
+    ``what`` and its ``fallback`` where no compiler could build it."""
+    if switched_off():
+        return None
+    k = load()
+    if k is None:
+        warnings.warn(f"ruig: no C compiler could build {what}; {fallback} (set {ENV_SWITCH}=0 to silence this)",
+                      RuntimeWarning, stacklevel=4)
+    return k

@@ -269,29 +269,8 @@ static inline v8d vmin(v8d a, v8d b) { v8l m = a < b; return (v8d)((m & (v8l)a) 
 /* The sum of the 8 lanes, pairwise in a fixed order. */
 static inline double hsum(v8d v) { return ((v[0] + v[1]) + (v[2] + v[3])) + ((v[4] + v[5]) + (v[6] + v[7])); }
 
-/* out[j] = ((taps[0] rows[0][j] + taps[1] rows[1][j]) + ...) for j < n: taps in order, each
- * product rounded before it is added. */
-static void filter_rows(int64_t n, int ntaps, const double *const *rows, const double *taps, double *restrict out) {
-    for (int64_t j = 0; j + 32 <= n; j += 32) {
-        v8d t = (v8d){0, 0, 0, 0, 0, 0, 0, 0} + taps[0];
-        const double *x = rows[0] + j;
-        v8d a0 = t * load8(x), a1 = t * load8(x + 8), a2 = t * load8(x + 16), a3 = t * load8(x + 24);
-        for (int k = 1; k < ntaps; k++) {
-            t = (v8d){0, 0, 0, 0, 0, 0, 0, 0} + taps[k];
-            x = rows[k] + j;
-            a0 = a0 + t * load8(x), a1 = a1 + t * load8(x + 8), a2 = a2 + t * load8(x + 16), a3 = a3 + t * load8(x + 24);
-        }
-        store8(out + j, a0), store8(out + j + 8, a1), store8(out + j + 16, a2), store8(out + j + 24, a3);
-    }
-    for (int64_t jj = n - n % 32; jj < n; jj++) {
-        double a = taps[0] * rows[0][jj];
-        for (int k = 1; k < ntaps; k++) a = a + taps[k] * rows[k][jj];
-        out[jj] = a;
-    }
-}
-
 /* Where the order carries no meaning (FADE's local means and CE), products may be fused
- * into the additions: this file is built without contraction, these functions with it. */
+ * into the additions: this file is built without contraction, such functions with it. */
 #if defined(__clang__)
 #define CONTRACT_ATTR
 #define CONTRACT_BEGIN _Pragma("clang fp contract(fast)")
@@ -303,27 +282,34 @@ static void filter_rows(int64_t n, int ntaps, const double *const *rows, const d
 #define CONTRACT_BEGIN
 #endif
 
-/* filter_rows with fused multiply-adds where the CPU has them. */
-CONTRACT_ATTR static void filter_rows_fused(int64_t n, int ntaps, const double *const *rows, const double *taps,
-                                            double *restrict out) {
-    CONTRACT_BEGIN
-    for (int64_t j = 0; j + 32 <= n; j += 32) {
-        v8d t = (v8d){0, 0, 0, 0, 0, 0, 0, 0} + taps[0];
-        const double *x = rows[0] + j;
-        v8d a0 = t * load8(x), a1 = t * load8(x + 8), a2 = t * load8(x + 16), a3 = t * load8(x + 24);
-        for (int k = 1; k < ntaps; k++) {
-            t = (v8d){0, 0, 0, 0, 0, 0, 0, 0} + taps[k];
-            x = rows[k] + j;
-            a0 = a0 + t * load8(x), a1 = a1 + t * load8(x + 8), a2 = a2 + t * load8(x + 16), a3 = a3 + t * load8(x + 24);
-        }
-        store8(out + j, a0), store8(out + j + 8, a1), store8(out + j + 16, a2), store8(out + j + 24, a3);
+/* NAME(n, ntaps, rows, taps, out): out[j] = ((taps[0] rows[0][j] + taps[1] rows[1][j]) + ...)
+ * for j < n, taps in order, 32 accumulators in registers; ATTR/BEGIN choose whether each
+ * product is rounded before it is added (filter_rows) or fused (filter_rows_fused). */
+#define DEFINE_FILTER_ROWS(NAME, ATTR, BEGIN)                                                          \
+    ATTR static void NAME(int64_t n, int ntaps, const double *const *rows, const double *taps,        \
+                          double *restrict out) {                                                    \
+        BEGIN                                                                                        \
+        for (int64_t j = 0; j + 32 <= n; j += 32) {                                                  \
+            v8d t = (v8d){0, 0, 0, 0, 0, 0, 0, 0} + taps[0];                                         \
+            const double *x = rows[0] + j;                                                           \
+            v8d a0 = t * load8(x), a1 = t * load8(x + 8), a2 = t * load8(x + 16), a3 = t * load8(x + 24); \
+            for (int k = 1; k < ntaps; k++) {                                                        \
+                t = (v8d){0, 0, 0, 0, 0, 0, 0, 0} + taps[k];                                         \
+                x = rows[k] + j;                                                                     \
+                a0 = a0 + t * load8(x), a1 = a1 + t * load8(x + 8);                                  \
+                a2 = a2 + t * load8(x + 16), a3 = a3 + t * load8(x + 24);                            \
+            }                                                                                        \
+            store8(out + j, a0), store8(out + j + 8, a1), store8(out + j + 16, a2), store8(out + j + 24, a3); \
+        }                                                                                            \
+        for (int64_t jj = n - n % 32; jj < n; jj++) {                                                \
+            double a = taps[0] * rows[0][jj];                                                        \
+            for (int k = 1; k < ntaps; k++) a = a + taps[k] * rows[k][jj];                           \
+            out[jj] = a;                                                                             \
+        }                                                                                            \
     }
-    for (int64_t jj = n - n % 32; jj < n; jj++) {
-        double a = taps[0] * rows[0][jj];
-        for (int k = 1; k < ntaps; k++) a = a + taps[k] * rows[k][jj];
-        out[jj] = a;
-    }
-}
+
+DEFINE_FILTER_ROWS(filter_rows, , )
+DEFINE_FILTER_ROWS(filter_rows_fused, CONTRACT_ATTR, CONTRACT_BEGIN)
 
 /* CE's horizontal filter of one copy-padded row: out[j] = (sum_k taps[k] line[j + 1 + k])^2. */
 CONTRACT_ATTR static void ce_row(int64_t w, const double *restrict line, const double *restrict taps,

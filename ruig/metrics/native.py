@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import ctypes
 import threading
-import warnings
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from functools import lru_cache
@@ -23,7 +22,7 @@ from pathlib import Path
 
 import torch
 
-from ruig.native import ENV_SWITCH, find_compiler, load_library, switched_off
+from ruig.native import find_compiler, load_library, load_or_warn
 
 #: ``ruig_metrics_version()`` of the source this module speaks to.
 KERNEL_VERSION = 1
@@ -242,13 +241,7 @@ def load_kernel(out_dir: Path | None = None, cc: str | None = None,
 @lru_cache(maxsize=None)
 def kernel() -> MetricKernel | None:
     """The process's kernel, built on first use; None when switched off or unavailable."""
-    if switched_off():
-        return None
-    k = load_kernel()
-    if k is None:
-        warnings.warn("ruig: no C compiler could build the metric kernel; UIQM, UCIQE and CCF use "
-                      f"the slower torch code (set {ENV_SWITCH}=0 to silence this)", RuntimeWarning, stacklevel=3)
-    return k
+    return load_or_warn(load_kernel, "the metric kernel", "UIQM, UCIQE and CCF use the slower torch code")
 
 
 def per_image(fn, q8: torch.Tensor) -> list:

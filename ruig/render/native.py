@@ -20,14 +20,13 @@ DataLoader workers that build at once do not collide. Without a compiler, or wit
 from __future__ import annotations
 
 import ctypes
-import warnings
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
 import torch
 
-from ruig.native import ENV_SWITCH, build_library, cache_dir, find_compiler, flag_sets, load_library, switched_off
+from ruig.native import ENV_SWITCH, build_library, cache_dir, find_compiler, flag_sets, load_library, load_or_warn
 
 __all__ = ["ENV_SWITCH", "KERNEL_VERSION", "Kernel", "build_kernel", "cache_dir", "find_compiler", "flag_sets",
            "kernel", "kernel_source", "load_kernel"]
@@ -107,10 +106,4 @@ def load_kernel(out_dir: Path | None = None, cc: str | None = None,
 @lru_cache(maxsize=None)
 def kernel() -> Kernel | None:
     """The process's kernel, built on first use; None when switched off or unavailable."""
-    if switched_off():
-        return None
-    k = load_kernel()
-    if k is None:
-        warnings.warn("ruig: no C compiler could build the fused render kernel; rendering uses "
-                      f"the slower torch code (set {ENV_SWITCH}=0 to silence this)", RuntimeWarning, stacklevel=3)
-    return k
+    return load_or_warn(load_kernel, "the fused render kernel", "rendering uses the slower torch code")
