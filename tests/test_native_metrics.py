@@ -105,6 +105,20 @@ def test_kernel_matches_torch_on_degenerate_images(monkeypatch):
     _assert_same(got[1], ref[1])
 
 
+@pytest.mark.parametrize("path", ["kernel", "torch"])
+def test_uiqm_under_its_block_size_is_undefined_not_a_crash(monkeypatch, path):
+    if path == "torch":
+        monkeypatch.setattr(MODULES["uiqm"], "levels_for_kernel", lambda x: None)
+    x = torch.rand(2, 3, 7, 40, generator=torch.Generator().manual_seed(3))
+    with pytest.raises(ValueError, match=r"uiqm\[paper\]: undefined, image under 8 px \(no 8x8 block\)"):
+        uiqm(x)
+    assert torch.isnan(uiqm(x, nan_policy="nan")).all() and uiqm(x, nan_policy="nan").shape == (2,)
+    with pytest.raises(ValueError, match=r"uiqm\[funiegan\]: undefined, image under 10 px"):
+        uiqm(x[..., :9, :], "funiegan")
+    assert torch.isfinite(uiqm(x[..., :8], "xueleichen")).all()  # ceil tiling: any size has a block
+    assert torch.isfinite(uiqm(torch.rand(1, 3, 8, 8, generator=torch.Generator().manual_seed(4)))).all()
+
+
 @needs_cc
 def test_non_finite_input_goes_to_the_torch_code(monkeypatch):
     x = torch.rand(1, 3, 40, 40, generator=torch.Generator().manual_seed(2))

@@ -20,6 +20,7 @@ from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention,
 from ruig.metrics.native import levels_for_kernel, per_image, torch_serial
 
 UIQM_CONVENTIONS = ("paper", "funiegan", "xueleichen")
+CROP_BLOCK = {"paper": 8, "funiegan": 10}  # block side of the crop-tiled EME and AMEE
 C1, C2, C3 = 0.0282, 0.2953, 3.5753
 PLIP_GAMMA = 1026.0
 
@@ -227,8 +228,10 @@ def uiqm(x: torch.Tensor, convention: str = "paper", nan_policy: str = "raise", 
     """UIQM of (B, 3, H, W) sRGB in [0, 1] (or uint8) -> (B,) float64.
 
     Images are quantised to 8 bits first (SPEC 0). ``funiegan`` is undefined when a channel
-    is constant, ``xueleichen`` when an 8x8 block is entirely black (``nan_policy``:
-    ``"raise"`` a ValueError, or ``"nan"`` for that image); ``paper`` is always finite. ``components=True`` also returns (uicm, uism, uiconm).
+    is constant, ``xueleichen`` when an 8x8 block is entirely black, ``paper`` and
+    ``funiegan`` when a side is under their block size (8, 10) (``nan_policy``: ``"raise"`` a
+    ValueError, or ``"nan"``); ``paper`` is otherwise always finite. ``components=True`` also
+    returns (uicm, uism, uiconm).
 
     >>> import torch
     >>> x = torch.rand(2, 3, 40, 48, generator=torch.Generator().manual_seed(0))
@@ -236,6 +239,12 @@ def uiqm(x: torch.Tensor, convention: str = "paper", nan_policy: str = "raise", 
     torch.Size([2])
     """
     check_convention("uiqm", convention, UIQM_CONVENTIONS)
+    block = CROP_BLOCK.get(convention)
+    if block and x.dim() == 4 and min(x.shape[-2:]) < block:  # crop tiling leaves no block: EME is 0/0
+        nan = torch.full((x.shape[0],), float("nan"), dtype=torch.float64, device=x.device)
+        value = apply_nan_policy(nan, torch.ones_like(nan, dtype=torch.bool), nan_policy,
+                                 f"uiqm[{convention}]: undefined, image under {block} px (no {block}x{block} block)")
+        return (value, (value, value, value)) if components else value
     fast = levels_for_kernel(x) if convention == "paper" else None
     if fast is not None:
         c1, c2, c3 = _uiqm_paper_native(*fast)
