@@ -1,11 +1,13 @@
 /* The per-pixel passes of the no-reference metrics (shared/metrics/SPEC.md) in the default
  * conventions, one image at a time: UIQM "paper", UCIQE "matlab" and CCF "matlab" with
  * Octave's Canny. Each function reduces the image to what the torch code of ruig.metrics
- * needs to finish the metric (histograms, block extrema, block and patch features), with the
- * same arithmetic: float64 on 8-bit levels, and where the spec fixes an order of operations
- * (the Canny smoothing, FADE's tie pixels) that order, unfused (built with
- * -ffp-contract=off). Planes are H x W uint8, rows contiguous. Written by hand because no
- * library has these metrics; torch spends its time here in many passes over float64 planes.
+ * needs to finish the metric (histograms, block extrema, block and patch features). The
+ * arithmetic is float64 on 8-bit levels. Where the spec fixes an order of operations (the
+ * Canny smoothing, FADE's tie pixels) that order is kept, unfused (the file is built with
+ * -ffp-contract=off); elsewhere sums may be reordered or fused (FADE's filters) and
+ * divisions by constants become products with their reciprocals (UCIQE), within ~1e-14 of
+ * the torch code. Planes are H x W uint8, rows contiguous. Written by hand because no library
+ * has these metrics; torch spends its time here in many passes over float64 planes.
  */
 #include <math.h>
 #include <stdint.h>
@@ -35,13 +37,18 @@ int64_t ruig_levels_f32(int64_t n, const float *restrict x, uint8_t *restrict ou
  * [brow0, brow1): max and min of E_c = |Sobel C| * C per channel (3 x kr x kc, channel-major)
  * and of Y = 0.299 R + 0.587 G + 0.114 B (kr x kc). Sobel with replicate borders on the whole
  * image, in integers (exact). Disjoint ranges can run in parallel into the same outputs
- * (histograms apart). */
-void ruig_uiqm_paper(int64_t h, int64_t w, const uint8_t *restrict r, const uint8_t *restrict g,
-                     const uint8_t *restrict b, int64_t block, int64_t row0, int64_t row1, int64_t brow0,
-                     int64_t brow1, int64_t *restrict hist_rg, int64_t *restrict hist_yb,
-                     double *restrict emax, double *restrict emin, double *restrict ymax, double *restrict ymin) {
+ * (histograms apart). Returns 0, or -1 when out of memory. */
+int64_t ruig_uiqm_paper(int64_t h, int64_t w, const uint8_t *restrict r, const uint8_t *restrict g,
+                        const uint8_t *restrict b, int64_t block, int64_t row0, int64_t row1, int64_t brow0,
+                        int64_t brow1, int64_t *restrict hist_rg, int64_t *restrict hist_yb,
+                        double *restrict emax, double *restrict emin, double *restrict ymax, double *restrict ymin) {
     {  /* four interleaved histograms: repeated levels do not wait on each other's stores */
         int32_t (*hrg)[512] = calloc(4, sizeof *hrg), (*hyb)[1024] = calloc(4, sizeof *hyb);
+        if (!hrg || !hyb) {
+            free(hrg);
+            free(hyb);
+            return -1;
+        }
         int64_t i = row0 * w, end = row1 * w;
         for (; i + 4 <= end; i += 4)
             for (int l = 0; l < 4; l++) {
@@ -57,13 +64,17 @@ void ruig_uiqm_paper(int64_t h, int64_t w, const uint8_t *restrict r, const uint
         free(hyb);
     }
     int64_t kr = h / block, kc = w / block, cw = kc * block;
-    if (kr == 0 || kc == 0 || brow0 >= brow1) return;
+    if (kr == 0 || kc == 0 || brow0 >= brow1) return 0;
     /* per channel, rows i-1, i, i+1 as int32 with one replicated column each side, slid down */
     int32_t *pad = malloc(sizeof(int32_t) * 9 * (size_t)(w + 2));
     int64_t *e = malloc(sizeof(int64_t) * (size_t)w), *cmax = malloc(sizeof(int64_t) * 3 * (size_t)w),
             *cmin = malloc(sizeof(int64_t) * 3 * (size_t)w);
     double *ye = malloc(sizeof(double) * (size_t)w), *ycmax = malloc(sizeof(double) * (size_t)w),
            *ycmin = malloc(sizeof(double) * (size_t)w);
+    if (!pad || !e || !cmax || !cmin || !ye || !ycmax || !ycmin) {
+        free(pad), free(e), free(cmax), free(cmin), free(ye), free(ycmax), free(ycmin);
+        return -1;
+    }
     const uint8_t *planes[3] = {r, g, b};
     int32_t *slot[3][3];
     for (int c = 0; c < 3; c++)
@@ -123,21 +134,16 @@ void ruig_uiqm_paper(int64_t h, int64_t w, const uint8_t *restrict r, const uint
                 ymax[bi * kc + bj] = yh, ymin[bi * kc + bj] = yl;
             }
     }
-    free(pad);
-    free(e);
-    free(cmax);
-    free(cmin);
-    free(ye);
-    free(ycmax);
-    free(ycmin);
+    free(pad), free(e), free(cmax), free(cmin), free(ye), free(ycmax), free(ycmin);
+    return 0;
 }
 
 /* -------------------------------------------------------------------------- UCIQE matlab */
 /* Lab's f(t) (SPEC 2.1): the cube root above 216/24389, without a division and branch-free
  * so that it vectorises: t reduced into [1/8, 1.25) by at most two factors of 8, a degree-6
  * seed of t^(-1/3) (within 0.8 %), three Newton steps r <- r (4 - t r^3) / 3 (within 3e-15),
- * then t r^2 with the scale restored; the linear part below. Within a few ulp of the pow()
- * of the torch code: an 8-bit level of Lab could differ only on a tie to that precision. */
+ * then t r^2 with the scale restored; the linear part below. Within 3e-15 of the pow() of
+ * the torch code: an 8-bit level of Lab could differ only on a tie to that precision. */
 static inline double lab_f(double t) {
     double lin = (24389.0 / 27.0 * t + 16.0) * (1.0 / 116.0);
     double u = t < 0.125 ? t * 8.0 : t, s = t < 0.125 ? 0.5 : 1.0;
@@ -213,9 +219,10 @@ void ruig_octave_gray(int64_t n, const uint8_t *restrict r, const uint8_t *restr
 }
 
 /* CI (SPEC 3.1): out = (mean alpha, mean beta, var1 over columns of the per-column var1 of
- * alpha, the same of beta), with l = ln(level + 1e-5) (``logt``) centred per channel. */
-void ruig_ccf_ci(int64_t h, int64_t w, const uint8_t *restrict r, const uint8_t *restrict g,
-                 const uint8_t *restrict b, const double *restrict logt, double *restrict out) {
+ * alpha, the same of beta), with l = ln(level + 1e-5) (``logt``) centred per channel.
+ * Returns 0, or -1 when out of memory. */
+int64_t ruig_ccf_ci(int64_t h, int64_t w, const uint8_t *restrict r, const uint8_t *restrict g,
+                    const uint8_t *restrict b, const double *restrict logt, double *restrict out) {
     int64_t n = h * w, hist[3][256];
     memset(hist, 0, sizeof hist);
     for (int64_t i = 0; i < n; i++) hist[0][r[i]]++, hist[1][g[i]]++, hist[2][b[i]]++;
@@ -228,6 +235,7 @@ void ruig_ccf_ci(int64_t h, int64_t w, const uint8_t *restrict r, const uint8_t 
     double lr[256], lg[256], lb[256];
     for (int v = 0; v < 256; v++) lr[v] = logt[v] - mean[0], lg[v] = logt[v] - mean[1], lb[v] = logt[v] - mean[2];
     double *col = calloc((size_t)(4 * w), sizeof(double));  /* per column: sum a, sum b, ss a, ss b */
+    if (!col) return -1;
     double *sa = col, *sb = col + w, *qa = col + 2 * w, *qb = col + 3 * w;
     double ta = 0.0, tb = 0.0;
     for (int64_t i = 0; i < h; i++)
@@ -254,6 +262,7 @@ void ruig_ccf_ci(int64_t h, int64_t w, const uint8_t *restrict r, const uint8_t 
     out[0] = ta / (double)n, out[1] = tb / (double)n;
     out[2] = va / (double)(w - 1), out[3] = vb / (double)(w - 1);
     free(col);
+    return 0;
 }
 
 /* Eight doubles as one vector (GCC/clang vector extension; without AVX-512 the compiler

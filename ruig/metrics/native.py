@@ -40,6 +40,11 @@ def _ptr(t: torch.Tensor | None):
     return None if t is None else t.data_ptr()
 
 
+def _ok(status: int, what: str) -> None:
+    if status != 0:
+        raise MemoryError(f"{what}: out of memory")
+
+
 def _spans(n: int, parts: int) -> list[tuple[int, int]]:
     """``parts`` contiguous ranges covering 0..n."""
     cuts = [n * p // parts for p in range(parts + 1)]
@@ -118,9 +123,9 @@ class MetricKernel:
         i64, f64, ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
         sig = {
             "ruig_levels_f32": ([i64, ptr, ptr], i64),
-            "ruig_uiqm_paper": ([i64, i64, ptr, ptr, ptr, i64, i64, i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr], None),
+            "ruig_uiqm_paper": ([i64, i64, ptr, ptr, ptr, i64, i64, i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr], i64),
             "ruig_uciqe_matlab": ([i64, ptr, ptr, ptr, ptr, ptr, ptr, f64, ptr, ptr, ptr], None),
-            "ruig_ccf_ci": ([i64, i64, ptr, ptr, ptr, ptr, ptr], None),
+            "ruig_ccf_ci": ([i64, i64, ptr, ptr, ptr, ptr, ptr], i64),
             "ruig_octave_gray": ([i64, ptr, ptr, ptr, ptr, ptr], None),
             "ruig_coni_octave": ([i64, i64, ptr, ptr, i64, ptr, ptr], None),
             "ruig_fade_scratch": ([i64, i64], i64),
@@ -161,7 +166,8 @@ class MetricKernel:
 
         def part(p, rows, brows):
             hp = hists[p]
-            self._lib.ruig_uiqm_paper(h, w, r, g, b, block, *rows, *brows, hp.data_ptr(), hp.data_ptr() + 8 * 511, *outs)
+            _ok(self._lib.ruig_uiqm_paper(h, w, r, g, b, block, *rows, *brows, hp.data_ptr(), hp.data_ptr() + 8 * 511,
+                                          *outs), f"UIQM of a {h}x{w} image")
 
         in_parallel([lambda p=p, rows=rows, brows=brows: part(p, rows, brows)
                      for p, (rows, brows) in enumerate(zip(_spans(h, parts), _spans(kr, parts)))])
@@ -189,7 +195,7 @@ class MetricKernel:
         """(mean alpha, mean beta, var of column variances of alpha, the same of beta)."""
         h, w, r, g, b = self._planes(q)
         out = torch.empty(4, dtype=torch.float64)
-        self._lib.ruig_ccf_ci(h, w, r, g, b, log_table.data_ptr(), out.data_ptr())
+        _ok(self._lib.ruig_ccf_ci(h, w, r, g, b, log_table.data_ptr(), out.data_ptr()), f"CI of a {h}x{w} image")
         return out
 
     def octave_gray(self, q: torch.Tensor, gray_tables: torch.Tensor, parts: int = 1) -> torch.Tensor:
