@@ -269,3 +269,25 @@ def test_in_parallel_keeps_the_order_and_nested_calls_run_inline():
         assert len(threads) == 2
     finally:
         torch.set_num_threads(before)
+
+
+@needs_cc
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs fork")
+def test_a_forked_child_scores_with_threads_of_its_own():
+    import multiprocessing as mp
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        x = torch.rand(1, 3, 96, 128, generator=torch.Generator().manual_seed(8))
+        parent = float(ccf(x))  # the parent's pool now exists
+        with mp.get_context("fork").Pool(1) as pool:
+            child = pool.apply_async(_score_with_two_threads, (x,)).get(timeout=120)
+        assert child == pytest.approx(parent, rel=1e-13)
+    finally:
+        torch.set_num_threads(before)
+
+
+def _score_with_two_threads(x):
+    torch.set_num_threads(2)
+    return float(ccf(x))
