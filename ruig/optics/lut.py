@@ -134,30 +134,33 @@ def get_lut(water: str, camera: str = "nikon_d90", with_mallett: bool = False) -
     return build_lut(water, camera, with_mallett=with_mallett)
 
 
-def catmull_rom_weights(position: torch.Tensor, n_nodes: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Row indices (B, 4) and Catmull-Rom weights (B, 4) at fractional ``position`` (B,).
+def catmull_rom_weights(position: float, n_nodes: int) -> tuple[int, tuple[float, float, float, float]]:
+    """First row index and the four Catmull-Rom weights at a fractional node ``position``.
 
-    Positions are clamped to [1, n_nodes - 2]: the outer nodes only serve as neighbours.
+    The position is clamped to [1, n_nodes - 2]: the outer nodes only serve as neighbours.
+    Plain floats: it runs once per sample, where tensor ops would cost more than the work.
     """
-    pos = position.clamp(1, n_nodes - 2)
-    i1 = pos.floor().clamp(max=n_nodes - 3)
-    t = (pos - i1)[:, None]
-    idx = i1.long()[:, None] + torch.arange(-1, 3, device=pos.device)
+    pos = min(max(position, 1.0), n_nodes - 2.0)
+    i1 = min(math.floor(pos), n_nodes - 3)
+    t = pos - i1
     t2, t3 = t * t, t * t * t
-    w = torch.cat([
-        -0.5 * t3 + t2 - 0.5 * t,
-        1.5 * t3 - 2.5 * t2 + 1.0,
-        -1.5 * t3 + 2.0 * t2 + 0.5 * t,
-        0.5 * t3 - 0.5 * t2,
-    ], dim=1)
-    return idx, w
+    return i1 - 1, (-0.5 * t3 + t2 - 0.5 * t, 1.5 * t3 - 2.5 * t2 + 1.0, -1.5 * t3 + 2.0 * t2 + 0.5 * t, 0.5 * t3 - 0.5 * t2)
 
 
-def _blend_rows(table: torch.Tensor, idx: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-    """Rows ``idx`` (B, 4) of a depth table (n_depth, ...) weighted by ``w`` (B, 4) and
-    summed -> (B, ...); row ``i`` of every table holds depth ``(i - 1) * depth_step_m``."""
-    rows = table[idx].to(w.dtype)  # (B, 4, ...)
-    return (rows * w.reshape(w.shape + (1,) * (table.dim() - 1))).sum(1)
+def _blend_rows(table: np.ndarray, first: int, w: tuple[float, ...]) -> np.ndarray:
+    """Rows ``first .. first + 3`` of a depth table (n_depth, ...) weighted by ``w`` and summed
+    in order, float64; row ``i`` of every table holds depth ``(i - 1) * depth_step_m``."""
+    rows = table[first:first + 4].astype(np.float64)
+    out = rows[0] * w[0]
+    for k in range(1, 4):
+        out += rows[k] * w[k]
+    return out
+
+
+def _pad_range(table: np.ndarray, n: int) -> np.ndarray:
+    """``table`` extended to ``n`` range nodes along its last axis with its last value."""
+    extra = n - table.shape[-1]
+    return table if extra == 0 else np.concatenate([table, np.repeat(table[..., -1:], extra, axis=-1)], -1)
 
 
 def range_slopes(table: torch.Tensor) -> torch.Tensor:
@@ -214,34 +217,35 @@ def batch_optics(water: list[str], camera: list[str], depth_m: torch.Tensor, *,
     """
     if not (len(water) == len(camera) == depth_m.shape[0]):
         raise ValueError("water, camera and depth_m must have one entry per sample")
-    if not torch.isfinite(depth_m).all() or (depth_m < 0).any():
-        raise InvalidParameterError(f"depth_m must be finite and >= 0 (metres), got {depth_m.tolist()}")
+    depths = depth_m.detach().to("cpu", torch.float64).tolist()
+    if not all(math.isfinite(d) and d >= 0 for d in depths):
+        raise InvalidParameterError(f"depth_m must be finite and >= 0 (metres), got {depths}")
     luts = [get_lut(w, c, with_mallett) for w, c in zip(water, camera)]
     n = max(lut.n_range for lut in luts)
     t_rows, b_rows, m_rows, binf_rows, m_air = [], [], [], [], []
-    d64 = depth_m.detach().to("cpu", torch.float64)
-    for i, lut in enumerate(luts):
-        d = d64[i : i + 1]
-        idx, w = catmull_rom_weights(d / lut.depth_step_m + 1.0, lut.log_t_vertical.shape[0])  # once per sample
-        t_vert = _blend_rows(lut.log_t_vertical, idx, w).exp()  # (1, 3)
-        b_inf = _blend_rows(lut.log_b_inf, idx, w).exp()
-        t = _blend_rows(lut.t_ratio, idx, w) * t_vert[..., None]
-        bs = _blend_rows(lut.b_per_m, idx, w) * b_inf[..., None]
+    # per sample: 4 depth rows blended per table, in numpy (the tables are small; this runs
+    # once per rendered image, where a dozen small tensor ops cost more than the work)
+    for lut, d in zip(luts, depths):
+        first, w = catmull_rom_weights(d / lut.depth_step_m + 1.0, lut.log_t_vertical.shape[0])
+        t_vert = np.exp(_blend_rows(lut.log_t_vertical.numpy(), first, w))  # (3,)
+        b_inf = np.exp(_blend_rows(lut.log_b_inf.numpy(), first, w))
+        t_rows.append(_pad_range(_blend_rows(lut.t_ratio.numpy(), first, w) * t_vert[:, None], n))
+        b_rows.append(_pad_range(_blend_rows(lut.b_per_m.numpy(), first, w) * b_inf[:, None], n))
         binf_rows.append(b_inf)
-        pad = n - lut.n_range
-        t_rows.append(torch.nn.functional.pad(t, (0, pad), mode="replicate") if pad else t)
-        b_rows.append(torch.nn.functional.pad(bs, (0, pad), mode="replicate") if pad else bs)
         if with_mallett:
-            m_air.append(lut.m_ratio[1, :, :, 0][None].double())  # row 1 is d = 0, where t_vertical = 1
-            m = _blend_rows(lut.m_ratio, idx, w) * t_vert[..., None, None]
-            m_rows.append(torch.nn.functional.pad(m.flatten(1, 2), (0, pad), mode="replicate").unflatten(1, (3, 3)) if pad else m)
+            m_air.append(lut.m_ratio[1, :, :, 0].numpy())  # row 1 is d = 0, where t_vertical = 1
+            m_rows.append(_pad_range(_blend_rows(lut.m_ratio.numpy(), first, w) * t_vert[:, None, None], n))
     kw = dict(dtype=dtype, device=device)
+
+    def stacked(arrays):
+        return torch.from_numpy(np.stack(arrays)).to(**kw)
+
     return Optics(
-        transmission=torch.cat(t_rows).to(**kw),
-        backscatter_per_m=torch.cat(b_rows).to(**kw),
-        b_inf=torch.cat(binf_rows).to(**kw),
-        reflectance=torch.cat(m_rows).to(**kw) if with_mallett else None,
-        reflectance_in_air=torch.cat(m_air).to(**kw) if with_mallett else None,
+        transmission=stacked(t_rows),
+        backscatter_per_m=stacked(b_rows),
+        b_inf=stacked(binf_rows),
+        reflectance=stacked(m_rows) if with_mallett else None,
+        reflectance_in_air=stacked(m_air) if with_mallett else None,
         range_step_m=torch.tensor([lut.range_step_m for lut in luts], **kw),
     )
 
