@@ -20,10 +20,14 @@ def _torch_render(monkeypatch, *args, **kw):
         return render(*args, **kw)
 
 
-def _case(b=3, h=37, w=53, seed=3):
+def _case(b=3, h=37, w=53, seed=3, smooth=False):
     gen = torch.Generator().manual_seed(seed)
     clean = torch.randint(0, 256, (b, 3, h, w), dtype=torch.uint8, generator=gen)
     range_m = torch.rand(b, h, w, generator=gen) * 8
+    if smooth:  # as real depth maps: neighbours within a table node or two, a few jumps
+        ramp = 2.0 + 0.1 * torch.linspace(0, 1, w) + 0.5 * torch.linspace(0, 1, h)[:, None]
+        jumps = torch.rand(b, h, w, generator=gen) < 0.01
+        range_m = torch.where(jumps, range_m, ramp + 0.005 * torch.rand(b, h, w, generator=gen))
     range_m[:, 0, 0] = 0.0  # the first node
     range_m[:, -1, -1] = 1e4  # past the table: its last node
     items = [ParameterSampler().sample(0, 0, 11 + i, 2.0) for i in range(b)]
@@ -50,10 +54,17 @@ STAGE_SETS = {
 
 
 @pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+@pytest.mark.parametrize("smooth", [False, True])
 @pytest.mark.parametrize("name", list(STAGE_SETS))
-def test_kernel_equals_torch_path(monkeypatch, name):
+def test_kernel_equals_torch_path(monkeypatch, name, smooth):
     stages = STAGE_SETS[name]
-    clean, range_m, params = _case()
+    clean, range_m, params = _case(smooth=smooth)
+    if smooth:  # the input is what real depth gives: most runs of 16 pixels within three consecutive nodes
+        from ruig.optics import batch_optics
+
+        step = float(batch_optics(params.water, params.camera, params.depth_m).range_step_m[0])
+        nodes = (range_m[0].flatten()[: 16 * (range_m[0].numel() // 16)] / step).long().reshape(-1, 16)
+        assert float(((nodes - nodes[:, :1]).abs().amax(1) <= 1).float().mean()) > 0.6
     calls = []
     kern = native.kernel()
     with monkeypatch.context() as m:  # the default render goes through the kernel
