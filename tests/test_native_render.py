@@ -148,3 +148,17 @@ def test_refusing_compiler_and_switch_off(tmp_path, monkeypatch):
         assert native.kernel() is None
     finally:
         native.kernel.cache_clear()
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+def test_kernel_table_rows_are_values_and_slopes_node_major():
+    from ruig.optics.lut import range_slopes
+
+    gen = torch.Generator().manual_seed(9)
+    t, kb = torch.rand(2, 3, 41, generator=gen), torch.rand(2, 3, 41, generator=gen)
+    expected = torch.zeros(2, 41, 16)
+    for j, plane in enumerate((t, kb, range_slopes(t), range_slopes(kb))):
+        expected[:, :, 4 * j:4 * j + 3] = plane.transpose(1, 2)
+    rows = native.kernel().rows(t, kb)
+    assert torch.equal(rows, expected)
+    assert torch.equal(rows[:, -1, 8:], torch.zeros(2, 8))  # no slope past the last node

@@ -391,10 +391,8 @@ def _grey_pixels_native(kern, clean, decode, r, t, kb, range_step_m, veil_limit,
             clean = clean.contiguous()  # H and W must collapse to one pixel stride
     else:
         clean = clean.contiguous()
-    rows = torch.zeros(b, t.shape[-1], 16, dtype=torch.float32)  # node-major [T 0 kB 0 dT 0 dkB 0]
-    for j, plane in enumerate((t, kb, range_slopes(t), range_slopes(kb))):
-        rows[:, :, 4 * j:4 * j + 3] = plane.transpose(1, 2)
-    x, sums = kern.physics(clean, decode, r.reshape(b, p).contiguous(), rows, (1.0 / range_step_m.double()).tolist(),
+    x, sums = kern.physics(clean, decode, r.reshape(b, p).contiguous(), kern.rows(t, kb),
+                           (1.0 / range_step_m.double()).tolist(),
                            veil_limit.reshape(b, 3).contiguous())
     mean = (sums / p).float() if target is not None else None
     gain = _camera_gains(mean, target, wb, encode_scale, veil_limit)  # (B, 3, 1)

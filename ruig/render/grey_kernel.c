@@ -28,7 +28,24 @@ static inline v4f vmin(v4f a, v4f b) {
 }
 
 /* Version of this interface; native.py refuses a library that reports another one. */
-int ruig_grey_version(void) { return 2; }
+int ruig_grey_version(void) { return 3; }
+
+/* The node-major table rows of one sample from its range tables t and kb (3, n) each:
+ * row j = [t(j) 0 kb(j) 0 dt(j) 0 dkb(j) 0], the slopes to node j + 1 (0 at the last node). */
+void ruig_grey_rows(int64_t n, const float *restrict t, const float *restrict kb, float *restrict rows)
+{
+    for (int64_t j = 0; j < n; j++) {
+        float *row = rows + 16 * j;
+        const int64_t next = j + 1 < n ? j + 1 : j;
+        for (int c = 0; c < 3; c++) {
+            row[c] = t[c * n + j];
+            row[4 + c] = kb[c * n + j];
+            row[8 + c] = t[c * n + next] - t[c * n + j];
+            row[12 + c] = kb[c * n + next] - kb[c * n + j];
+        }
+        row[3] = row[7] = row[11] = row[15] = 0.0f;
+    }
+}
 
 /* One image of P pixels.
  * Clean image: uint8 levels (u8 != NULL; channel c of pixel p at u8[c * channel_stride +

@@ -32,7 +32,7 @@ __all__ = ["ENV_SWITCH", "KERNEL_VERSION", "Kernel", "build_kernel", "cache_dir"
            "kernel", "kernel_source", "load_kernel"]
 
 #: ``ruig_grey_version()`` of the source this module speaks to.
-KERNEL_VERSION = 2
+KERNEL_VERSION = 3
 
 
 def kernel_source() -> str:
@@ -57,9 +57,22 @@ class Kernel:
         lib.ruig_grey_physics.restype = None
         lib.ruig_grey_camera.argtypes = [i64, ptr, f32, f32, f32, ptr, ptr, f32]
         lib.ruig_grey_camera.restype = None
+        lib.ruig_grey_rows.argtypes = [i64, ptr, ptr, ptr]
+        lib.ruig_grey_rows.restype = None
         self.path = path
         self._physics = lib.ruig_grey_physics
         self._camera = lib.ruig_grey_camera
+        self._rows = lib.ruig_grey_rows
+
+    def rows(self, t: torch.Tensor, kb: torch.Tensor) -> torch.Tensor:
+        """The (B, n, 16) node-major rows [T 0 kB/r 0 dT 0 d(kB/r) 0] of the range tables ``t``
+        and ``kb`` (B, 3, n) float32, with the slopes to the next node (0 at the last)."""
+        t, kb = t.contiguous(), kb.contiguous()
+        b, _, n = t.shape
+        rows = torch.empty(b, n, 16, dtype=torch.float32)
+        for i in range(b):
+            self._rows(n, t[i].data_ptr(), kb[i].data_ptr(), rows[i].data_ptr())
+        return rows
 
     def physics(self, clean: torch.Tensor, decode: torch.Tensor | None, range_m: torch.Tensor, rows: torch.Tensor,
                 nodes_per_m: list[float], veil: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
