@@ -1,6 +1,6 @@
 """Build RUIG's wheel, install it (no editable links) into a throwaway folder and run
-``ruig-optics`` from there, to prove the Hydra configs (and the render kernel's C source)
-ship inside the package.
+``ruig-optics`` from there, to prove the Hydra configs (and the C sources of the render and
+metric kernels) ship inside the package.
 
 Prints JSON: {"wheel": ..., "package_dir": ..., "configs_found": true, "rc": 0,
 "kernel_source_found": true}. Exit status is non-zero if anything fails. Dependencies come

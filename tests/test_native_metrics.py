@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import importlib
 import math
-import sys
 
 import numpy as np
 import pytest
 import torch
 from PIL import Image
 
+from ruig.errors import InvalidParameterError
 from ruig.metrics import ccf, native, uciqe, uiqm
 
 HAVE_CC = native.find_compiler() is not None
@@ -116,6 +116,8 @@ def test_uiqm_under_its_block_size_is_undefined_not_a_crash(monkeypatch, path):
     with pytest.raises(ValueError, match=r"uiqm\[funiegan\]: undefined, image under 10 px"):
         uiqm(x[..., :9, :], "funiegan")
     assert torch.isfinite(uiqm(x[..., :8], "xueleichen")).all()  # ceil tiling: any size has a block
+    with pytest.raises(InvalidParameterError, match=r"metrics take \(B, 3, H, W\) sRGB images, got shape \(2, 1, 7, 40\)"):
+        uiqm(x[:, :1])  # a wrong shape is named as such, small or not
     assert torch.isfinite(uiqm(torch.rand(1, 3, 8, 8, generator=torch.Generator().manual_seed(4)))).all()
 
 
@@ -187,7 +189,7 @@ def test_fade_scratch_is_reused_between_images():
     kern = native.MetricKernel(native.kernel().path)  # a fresh instance: nothing kept yet
     first = kern._scratch(1000)
     assert kern._scratch(900) is first and kern._scratch(2000) is not first
-    assert kern._scratch(native.SCRATCH_KEPT // 8 + 1) is not kern._scratch(native.SCRATCH_KEPT // 8 + 1)  # not kept
+    assert kern._scratch(native.SCRATCH_KEPT_BYTES // 8 + 1) is not kern._scratch(native.SCRATCH_KEPT_BYTES // 8 + 1)  # not kept
 
 
 def test_no_compiler_falls_back_with_a_warning(tmp_path, monkeypatch):
@@ -231,7 +233,6 @@ def test_portable_build_gives_the_same_values(tmp_path, monkeypatch, photos):
     for a, b in zip(got, ref):
         torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-13)
     assert native.load_kernel(tmp_path, flags=[flag_sets()[-1]]).path == k.path  # built once, reused
-    assert sys.modules["ruig.metrics.native"] is native
 
 
 def test_torch_serial_restores_the_thread_count_and_keeps_the_parts():

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import torch
 
+from ruig.metrics.common import to_8bit_levels
 from ruig.native import find_compiler, load_library, load_or_warn
 
 #: ``ruig_metrics_version()`` of the source this module speaks to.
@@ -30,7 +31,7 @@ KERNEL_VERSION = 1
 #: The spec's Canny and FADE sums are ordered: no fused multiply-adds.
 EXTRA_FLAGS = ("-ffp-contract=off",)
 #: Working memory kept per thread between images (FADE needs 9 float64 planes: 66 MB at 1280x720).
-SCRATCH_KEPT = 256 << 20
+SCRATCH_KEPT_BYTES = 256 << 20
 
 
 def kernel_source() -> str:
@@ -238,13 +239,13 @@ class MetricKernel:
 
     def _scratch(self, n: int) -> torch.Tensor:
         """n float64 of working memory for this thread, kept for the next image of up to
-        SCRATCH_KEPT bytes (a fresh buffer of this size costs its page faults again: about
+        SCRATCH_KEPT_BYTES bytes (a fresh buffer of this size costs its page faults again: about
         as much as the work at 1280x720)."""
         kept = getattr(self._local, "scratch", None)
         if kept is not None and kept.numel() >= n:
             return kept
         buf = torch.empty(n, dtype=torch.float64)
-        self._local.scratch = buf if 8 * n <= SCRATCH_KEPT else None
+        self._local.scratch = buf if 8 * n <= SCRATCH_KEPT_BYTES else None
         return buf
 
 
@@ -285,6 +286,6 @@ def levels_for_kernel(x: torch.Tensor) -> tuple[MetricKernel, torch.Tensor] | No
     if x.dtype == torch.float32:
         q = k.levels(x)
     else:
-        q = torch.round(x * 255.0).clamp(0, 255)
+        q = to_8bit_levels(x)
         q = q.to(torch.uint8) if bool(torch.isfinite(q).all()) else None
     return None if q is None else (k, q)

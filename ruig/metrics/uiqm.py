@@ -20,7 +20,7 @@ from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention,
 from ruig.metrics.native import levels_for_kernel, per_image, torch_serial
 
 UIQM_CONVENTIONS = ("paper", "funiegan", "xueleichen")
-CROP_BLOCK = {"paper": 8, "funiegan": 10}  # block side of the crop-tiled EME and AMEE
+CROP_BLOCK_PX = {"paper": 8, "funiegan": 10}  # block side (pixels) of the crop-tiled EME and AMEE
 C1, C2, C3 = 0.0282, 0.2953, 3.5753
 PLIP_GAMMA = 1026.0
 
@@ -239,8 +239,8 @@ def uiqm(x: torch.Tensor, convention: str = "paper", nan_policy: str = "raise", 
     torch.Size([2])
     """
     check_convention("uiqm", convention, UIQM_CONVENTIONS)
-    block = CROP_BLOCK.get(convention)
-    if block and x.dim() == 4 and min(x.shape[-2:]) < block:  # crop tiling leaves no block: EME is 0/0
+    block = CROP_BLOCK_PX.get(convention)
+    if block and x.dim() == 4 and x.shape[1] == 3 and min(x.shape[-2:]) < block:  # no block: EME is 0/0
         nan = torch.full((x.shape[0],), float("nan"), dtype=torch.float64, device=x.device)
         value = apply_nan_policy(nan, torch.ones_like(nan, dtype=torch.bool), nan_policy,
                                  f"uiqm[{convention}]: undefined, image under {block} px (no {block}x{block} block)")
