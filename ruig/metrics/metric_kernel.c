@@ -386,7 +386,7 @@ static int64_t octave_canny_count(const double *restrict x, const double *restri
         }
         filter_rows(CB, 16, rows, gauss, sm + i * CB);
     }
-    const double t1 = 0.41421356237309503, t3 = 2.414213562373095;  /* tan(pi/8), tan(3pi/8) */
+    const double tan1 = 0.41421356237309503, tan3 = 2.414213562373095;  /* tan(pi/8), tan(3pi/8) */
     for (int i = 0; i < CB; i++) {
         const double *up = sm + (i > 0 ? i - 1 : 0) * CB, *dn = sm + (i < CB - 1 ? i + 1 : CB - 1) * CB;
         const double *row = sm + i * CB;
@@ -400,8 +400,8 @@ static int64_t octave_canny_count(const double *restrict x, const double *restri
             /* the nearest of 0, pi/4, pi/2, 3pi/4 to pi - (atan2(jy, jx) mod pi), as tangents */
             double ax = fabs(jx), ay = fabs(jy);
             int64_t diag = jx * jy < 0 ? 1 : 3;
-            int64_t off_axis = ay >= t3 * ax ? 2 : diag;
-            dir[i * CB + j] = ay <= t1 * ax ? 0 : off_axis;
+            int64_t off_axis = ay >= tan3 * ax ? 2 : diag;
+            dir[i * CB + j] = ay <= tan1 * ax ? 0 : off_axis;
         }
     }
     double peak = max_nonnegative(CB * CB, es), mean = 0.0;
@@ -472,20 +472,23 @@ int64_t ruig_fade_scratch(int64_t h, int64_t w) {
 
 /* FADE's 12 features of every 8x8 patch (SPEC 3.4), patches row-major, into ``feats``
  * (P x 12), on the top-left h x w (multiples of 8, at least 16) of planes with row length
- * ``ld`` (R, G, B and their Octave grey levels). ``u7``: the separable local-mean weights; ``w49``: the 7x7 window, row-major, for
- * the exact chain at tie pixels; ``taps``: CE's 20 weights; ``tau``: CE's thresholds (grey,
- * yb, rg); ``plogp``: p log2 p for the 65 counts of an 8x8 patch. Every pass is over whole
- * rows (or column tiles of them) so that it vectorises; patch statistics are column sums
- * over the patch's 8 rows, then sums of 8 columns. ``buf``: ruig_fade_scratch(h, w) doubles. */
+ * ``ld`` (R, G, B and their Octave grey levels). ``u7``: the separable local-mean weights;
+ * ``w49``: the 7x7 window, row-major, for the exact chain at tie pixels; ``taps``: CE's 20
+ * weights; ``tau``: CE's thresholds (grey, yb, rg); ``plogp``: p log2 p for the 65 counts of
+ * an 8x8 patch; ``tie``: |pixel - local mean| below which the chain is redone. The filter
+ * passes run over whole rows (or column tiles of them) so that they vectorise; each patch's
+ * statistics are summed in registers, one vector per patch row. ``buf``:
+ * ruig_fade_scratch(h, w) doubles. */
 void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restrict r,
-                           const uint8_t *restrict g, const uint8_t *restrict b,
-                           const uint8_t *restrict gray, const double *restrict u7,
-                           const double *restrict w49, const double *restrict taps,
-                           const double *restrict tau, const double *restrict plogp, double tie,
-                           double *restrict buf, double *restrict feats) {
+                        const uint8_t *restrict g, const uint8_t *restrict b,
+                        const uint8_t *restrict gray, const double *restrict u7,
+                        const double *restrict w49, const double *restrict taps,
+                        const double *restrict tau, const double *restrict plogp, double tie,
+                        double *restrict buf, double *restrict feats) {
     enum { TILE = FADE_TILE };
     int64_t n = h * w, kc = w / 8, kr = h / 8;
-    double *ig = buf, *t1 = buf + n, *t2 = buf + 2 * n, *sig = buf + 3 * n, *mscn = buf + 4 * n,
+    /* rowsum/rowsum_sq: the 7-tap row sums of ig and ig^2; rowsum holds each opponent plane after */
+    double *ig = buf, *rowsum = buf + n, *rowsum_sq = buf + 2 * n, *sig = buf + 3 * n, *mscn = buf + 4 * n,
            *cv = buf + 5 * n, *ce = buf + 6 * n /* 3 planes */, *line = buf + 9 * n,
            *mu = line + (w + 20),
            *ms = mu + TILE, *vert = ms + TILE;
@@ -495,7 +498,7 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
         double *x = ig + i * w;
         for (int64_t j = 0; j < w; j++) x[j] = gr[j];
         for (int64_t j = -3; j < w + 3; j++) line[j + 3] = x[j < 0 ? 0 : j >= w ? w - 1 : j];
-        double *o = t1 + i * w, *o2 = t2 + i * w;
+        double *o = rowsum + i * w, *o2 = rowsum_sq + i * w;
         mean_row(w, line, u7, o, o2);
     }
     /* the columns of the means, by column tiles (the rows read stay in cache); the tie
@@ -507,7 +510,7 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
             for (int k = 0; k < 7; k++) {
                 int64_t src = i + k - 3;
                 src = src < 0 ? 0 : src >= h ? h - 1 : src;
-                rows[k] = t1 + src * w + jt, rows2[k] = t2 + src * w + jt;
+                rows[k] = rowsum + src * w + jt, rows2[k] = rowsum_sq + src * w + jt;
             }
             filter_rows_fused(jn, 7, rows, u7, mu);
             filter_rows_fused(jn, 7, rows2, u7, ms);
@@ -542,7 +545,7 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
      * normalisation by the plane's maximum is applied where the patches are summed */
     double zmax[3];
     for (int c = 0; c < 3; c++) {
-        double *zc = ce + c * n, *plane = t1;
+        double *zc = ce + c * n, *plane = rowsum;
         zmax[c] = 0.0;
         for (int64_t i = 0; i < h; i++) {  /* horizontal: offsets -9..10, 10 values copied in order at each end */
             const uint8_t *rr = r + i * ld, *gg = g + i * ld, *bb = b + i * ld;
