@@ -89,6 +89,9 @@ def test_kernel_reads_strided_and_float_inputs(monkeypatch):
     ref = render(clean, range_m, params, unq)
     hwc = clean.permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)  # channels-last, as images are read
     torch.testing.assert_close(render(hwc, range_m, params, unq), ref, rtol=0, atol=0)
+    alpha = torch.full_like(clean[:, :1], 255)
+    rgba = torch.cat([clean, alpha], 1).permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)[:, :3]  # 4-byte pixels
+    torch.testing.assert_close(render(rgba, range_m, params, unq), ref, rtol=0, atol=0)
     cropped = torch.randint(0, 256, (2, 3, 37, 60), dtype=torch.uint8)
     cropped[..., :53] = clean
     torch.testing.assert_close(render(cropped[..., :53], range_m, params, unq), ref, rtol=0, atol=0)
@@ -151,14 +154,26 @@ def test_refusing_compiler_and_switch_off(tmp_path, monkeypatch):
 
 
 @pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
-def test_kernel_table_rows_are_values_and_slopes_node_major():
+@pytest.mark.parametrize("build", ["native", "portable"])
+def test_kernel_tables_are_values_and_slopes_in_the_builds_layout(tmp_path, build):
     from ruig.optics.lut import range_slopes
 
+    kern = native.kernel() if build == "native" else native.load_kernel(tmp_path, flags=[native.flag_sets()[-1]])
+    if build == "portable":
+        assert kern.layout == "node-major"
     gen = torch.Generator().manual_seed(9)
-    t, kb = torch.rand(2, 3, 41, generator=gen), torch.rand(2, 3, 41, generator=gen)
-    expected = torch.zeros(2, 41, 16)
-    for j, plane in enumerate((t, kb, range_slopes(t), range_slopes(kb))):
-        expected[:, :, 4 * j:4 * j + 3] = plane.transpose(1, 2)
-    rows = native.kernel().rows(t, kb)
-    assert torch.equal(rows, expected)
-    assert torch.equal(rows[:, -1, 8:], torch.zeros(2, 8))  # no slope past the last node
+    n = 41
+    t, kb = torch.rand(2, 3, n, generator=gen), torch.rand(2, 3, n, generator=gen)
+    quantities = (t, kb, range_slopes(t), range_slopes(kb))
+    if kern.layout == "node-major":
+        expected = torch.zeros(2, n, 16)
+        for j, plane in enumerate(quantities):
+            expected[:, :, 4 * j:4 * j + 3] = plane.transpose(1, 2)
+        got = kern.rows(t, kb).reshape(2, n, 16)
+        assert torch.equal(got[:, -1, 8:], torch.zeros(2, 8))  # no slope past the last node
+    else:
+        expected = torch.zeros(2, 12, n + 32)
+        expected[..., :n] = torch.cat(quantities, 1)
+        got = kern.rows(t, kb).reshape(2, 12, n + 32)
+        assert torch.equal(got[:, 6:, n - 1], torch.zeros(2, 6))  # no slope past the last node
+    assert torch.equal(got, expected)

@@ -391,7 +391,7 @@ def _grey_pixels_native(kern, clean, decode, r, t, kb, range_step_m, veil_limit,
             clean = clean.contiguous()  # H and W must collapse to one pixel stride
     else:
         clean = clean.contiguous()
-    x, sums = kern.physics(clean, decode, r.reshape(b, p).contiguous(), kern.rows(t, kb),
+    x, sums = kern.physics(clean, decode, r.reshape(b, p).contiguous(), kern.rows(t, kb), t.shape[-1],
                            (1.0 / range_step_m.double()).tolist(),
                            veil_limit.reshape(b, 3).contiguous())
     mean = (sums / p).float() if target is not None else None

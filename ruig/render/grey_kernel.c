@@ -3,9 +3,12 @@
  * Written by hand because neither torch nor torch.compile has it: the per-pixel work looks up
  * T, k B/r and their slopes at the pixel's range, and on a CPU those table lookups are the
  * cost. torch (eager or compiled) fetches every channel's four values as separate gathers from
- * twelve planes; here one pixel reads one 64-byte row holding all twelve values (rows are
- * node-major) with four 4-lane loads, and the three channels are computed in the lanes of one
- * vector. GCC/Clang vector extensions keep the code portable (SSE/AVX on x86, NEON on Arm).
+ * twelve planes. Two builds of the same loops:
+ *   - portable (GCC/Clang vector extensions: SSE/AVX on x86, NEON on Arm): one pixel reads one
+ *     64-byte row holding all twelve values (rows are node-major) with four 4-lane loads, and
+ *     the three channels are computed in the lanes of one vector;
+ *   - AVX-512 (below): 16 pixels per step, the table values picked by register permutes from
+ *     a window of 32 nodes (measured 2.0 -> 0.83 ms per 640x480 frame on the same machine).
  *
  * The model is _grey_pixels in functional.py:
  *   ruig_grey_physics: x_c = min((K_c + f dK_c) r, veil_c) + lin_c (T_c + f dT_c) for one
@@ -28,11 +31,11 @@ static inline v4f vmin(v4f a, v4f b) {
 }
 
 /* Version of this interface; native.py refuses a library that reports another one. */
-int ruig_grey_version(void) { return 3; }
+int ruig_grey_version(void) { return 4; }
 
 /* The node-major table rows of one sample from its range tables t and kb (3, n) each:
  * row j = [t(j) 0 kb(j) 0 dt(j) 0 dkb(j) 0], the slopes to node j + 1 (0 at the last node). */
-void ruig_grey_rows(int64_t n, const float *restrict t, const float *restrict kb, float *restrict rows)
+static void rows_node_major(int64_t n, const float *restrict t, const float *restrict kb, float *restrict rows)
 {
     for (int64_t j = 0; j < n; j++) {
         float *row = rows + 16 * j;
@@ -52,7 +55,7 @@ void ruig_grey_rows(int64_t n, const float *restrict t, const float *restrict kb
  * p * pixel_stride]) decoded through decode[256], or linear floats lin[c * P + p].
  * range_m: (P,) metres; rows: (n_nodes, 16) [T0 T1 T2 0 K0 K1 K2 0 dT0 dT1 dT2 0 dK0 dK1 dK2 0],
  * node j at range j / nodes_per_m; veil: k_veil b_inf (3,). out: (3, P); sums: (3,). */
-void ruig_grey_physics(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
+static void physics_portable(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
                        const float *restrict decode, const float *restrict lin, const float *restrict range_m,
                        const float *restrict rows, int64_t n_nodes, float nodes_per_m,
                        const float *restrict veil, float *restrict out, double *restrict sums)
@@ -96,7 +99,7 @@ void ruig_grey_physics(int64_t P, const uint8_t *restrict u8, int64_t channel_st
 
 /* One channel of P values x, in place. noise NULL: no noise; enc NULL: no table (x stays
  * linear); enc has enc_last + 1 entries. Separate loops keep each one vectorised. */
-void ruig_grey_camera(int64_t P, float *x, float gain, float gain_shot, float read_var,
+static void camera_portable(int64_t P, float *x, float gain, float gain_shot, float read_var,
                       const float *restrict noise, const float *restrict enc, float enc_last)
 {
     if (noise && enc) {
@@ -126,4 +129,189 @@ void ruig_grey_camera(int64_t P, float *x, float gain, float gain_shot, float re
     } else {
         for (int64_t p = 0; p < P; p++) x[p] *= gain;
     }
+}
+
+/* ------------------------------------------------------------------ AVX-512 path
+ * Where the compiler targets AVX-512 (F, BW, VL and VBMI, as on Intel since Ice Lake and AMD
+ * since Zen 4), the loops run over 16 pixels per step instead of one pixel's three channels.
+ * The table is then plane-major: 12 planes [T0 T1 T2 K0 K1 K2 dT0 dT1 dT2 dK0 dK1 dK2] of
+ * n_nodes + PLANE_PAD floats each. Depth maps are smooth, so the 16 nodes of a step nearly
+ * always lie within 32 consecutive ones: each plane's window of 32 is then loaded once and
+ * the 16 values picked by a register permute; elsewhere they are gathered. */
+#if defined(__AVX512F__) && defined(__AVX512BW__) && defined(__AVX512VL__) && defined(__AVX512VBMI__)
+#include <immintrin.h>
+#define RUIG_PLANES 1
+#else
+#define RUIG_PLANES 0
+#endif
+#define PLANE_PAD 32
+
+/* Table layout of this build: 0 node-major rows, 1 planes. */
+int ruig_grey_layout(void) { return RUIG_PLANES; }
+
+/* Floats of one sample's table for n nodes in this build's layout. */
+int64_t ruig_grey_table_floats(int64_t n) { return RUIG_PLANES ? 12 * (n + PLANE_PAD) : 16 * n; }
+
+/* One sample's table from its range tables t and kb (3, n) each, in this build's layout:
+ * values and slopes to node j + 1 (0 at the last node). Node-major: row j =
+ * [t(j) 0 kb(j) 0 dt(j) 0 dkb(j) 0]; planes: see above, padded with zeros. */
+void ruig_grey_rows(int64_t n, const float *restrict t, const float *restrict kb, float *restrict rows)
+{
+    if (!RUIG_PLANES) {
+        rows_node_major(n, t, kb, rows);
+        return;
+    }
+    const int64_t stride = n + PLANE_PAD;
+    for (int c = 0; c < 3; c++) {
+        float *tp = rows + c * stride, *kp = rows + (3 + c) * stride;
+        float *dtp = rows + (6 + c) * stride, *dkp = rows + (9 + c) * stride;
+        for (int64_t j = 0; j < n; j++) {
+            const int64_t next = j + 1 < n ? j + 1 : j;
+            tp[j] = t[c * n + j];
+            kp[j] = kb[c * n + j];
+            dtp[j] = t[c * n + next] - t[c * n + j];
+            dkp[j] = kb[c * n + next] - kb[c * n + j];
+        }
+    }
+    for (int q = 0; q < 12; q++) memset(rows + q * stride + n, 0, PLANE_PAD * sizeof(float));
+}
+
+#if RUIG_PLANES
+static inline __mmask16 tail_mask(int64_t left) { return left >= 16 ? (__mmask16)0xFFFF : (__mmask16)((1u << left) - 1u); }
+
+/* The three channels' uint8 levels of 16 pixels (fewer under mask m) as int32 lanes. */
+static inline void levels16(const uint8_t *q, int64_t channel_stride, int64_t pixel_stride, __mmask16 m,
+                            int64_t left, __m512i lv[3])
+{
+    if (pixel_stride == 3 && channel_stride == 1) { /* interleaved RGB: one load, one byte permute */
+        const int64_t nb = 3 * (left < 16 ? left : 16);
+        const __mmask64 bm = nb >= 64 ? ~(__mmask64)0 : (((__mmask64)1 << nb) - 1);
+        const __m512i bytes = _mm512_maskz_loadu_epi8(bm, q);
+        const __m512i order = _mm512_set_epi8(
+            63, 63, 63, 63, 63, 63, 63, 63, 63, 63, 63, 63, 63, 63, 63, 63,
+            47, 44, 41, 38, 35, 32, 29, 26, 23, 20, 17, 14, 11, 8, 5, 2,
+            46, 43, 40, 37, 34, 31, 28, 25, 22, 19, 16, 13, 10, 7, 4, 1,
+            45, 42, 39, 36, 33, 30, 27, 24, 21, 18, 15, 12, 9, 6, 3, 0);
+        const __m512i planar = _mm512_permutexvar_epi8(order, bytes);
+        lv[0] = _mm512_cvtepu8_epi32(_mm512_castsi512_si128(planar));
+        lv[1] = _mm512_cvtepu8_epi32(_mm512_extracti32x4_epi32(planar, 1));
+        lv[2] = _mm512_cvtepu8_epi32(_mm512_extracti32x4_epi32(planar, 2));
+    } else if (pixel_stride == 1) { /* planar */
+        for (int c = 0; c < 3; c++) lv[c] = _mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(m, q + c * channel_stride));
+    } else {
+        int32_t tmp[3][16] = {{0}};
+        const int64_t n = left < 16 ? left : 16;
+        for (int64_t k = 0; k < n; k++)
+            for (int c = 0; c < 3; c++) tmp[c][k] = q[k * pixel_stride + c * channel_stride];
+        for (int c = 0; c < 3; c++) lv[c] = _mm512_loadu_si512(tmp[c]);
+    }
+}
+
+static void physics_planes(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
+                           const float *restrict decode, const float *restrict lin, const float *restrict range_m,
+                           const float *restrict planes, int64_t n_nodes, float nodes_per_m,
+                           const float *restrict veil, float *restrict out, double *restrict sums)
+{
+    const int64_t stride = n_nodes + PLANE_PAD;
+    const __m512 zero = _mm512_setzero_ps(), npm = _mm512_set1_ps(nodes_per_m);
+    const __m512 last = _mm512_set1_ps((float)(n_nodes - 1));
+    const __m512i wide = _mm512_set1_epi32(32);
+    __m512 veil16[3];
+    __m512d acc[3][2];
+    __m512 block[3];
+    for (int c = 0; c < 3; c++) {
+        veil16[c] = _mm512_set1_ps(veil[c]);
+        acc[c][0] = acc[c][1] = _mm512_setzero_pd();
+        block[c] = zero;
+    }
+    for (int64_t p = 0; p < P; p += 16) {
+        const __mmask16 m = tail_mask(P - p);
+        const __m512 r = _mm512_maskz_loadu_ps(m, range_m + p);
+        /* max returns its second operand for NaN: NaN maps to node 0, never an out-of-table read */
+        const __m512 pos = _mm512_min_ps(_mm512_max_ps(_mm512_mul_ps(r, npm), zero), last);
+        const __m512i node = _mm512_cvttps_epi32(pos);
+        const __m512 f = _mm512_sub_ps(pos, _mm512_cvtepi32_ps(node));
+        int base = _mm_cvtsi128_si32(_mm512_castsi512_si128(node)) - 8;
+        base = base > 0 ? base : 0;
+        const __m512i off = _mm512_sub_epi32(node, _mm512_set1_epi32(base));
+        __m512 v[12];
+        if (!_mm512_mask_cmpge_epu32_mask(m, off, wide)) { /* all 16 nodes in the window */
+            for (int q = 0; q < 12; q++) {
+                const float *w = planes + q * stride + base;
+                v[q] = _mm512_permutex2var_ps(_mm512_loadu_ps(w), off, _mm512_loadu_ps(w + 16));
+            }
+        } else {
+            for (int q = 0; q < 12; q++) v[q] = _mm512_mask_i32gather_ps(zero, m, node, planes + q * stride, 4);
+        }
+        __m512 c3[3];
+        if (u8) {
+            __m512i lv[3];
+            levels16(u8 + p * pixel_stride, channel_stride, pixel_stride, m, P - p, lv);
+            for (int c = 0; c < 3; c++) c3[c] = _mm512_mask_i32gather_ps(zero, m, lv[c], decode, 4);
+        } else {
+            for (int c = 0; c < 3; c++) c3[c] = _mm512_maskz_loadu_ps(m, lin + c * P + p);
+        }
+        for (int c = 0; c < 3; c++) {
+            const __m512 t = _mm512_fmadd_ps(f, v[6 + c], v[c]);
+            const __m512 k = _mm512_fmadd_ps(f, v[9 + c], v[3 + c]);
+            const __m512 x = _mm512_maskz_mov_ps(m, _mm512_fmadd_ps(c3[c], t, _mm512_min_ps(_mm512_mul_ps(k, r), veil16[c])));
+            _mm512_mask_storeu_ps(out + c * P + p, m, x);
+            block[c] = _mm512_add_ps(block[c], x);
+        }
+        if ((p & 255) == 240 || p + 16 >= P) { /* 256 pixels per float block, as the portable loop */
+            for (int c = 0; c < 3; c++) {
+                acc[c][0] = _mm512_add_pd(acc[c][0], _mm512_cvtps_pd(_mm512_castps512_ps256(block[c])));
+                acc[c][1] = _mm512_add_pd(acc[c][1], _mm512_cvtps_pd(_mm512_extractf32x8_ps(block[c], 1)));
+                block[c] = zero;
+            }
+        }
+    }
+    for (int c = 0; c < 3; c++) sums[c] = _mm512_reduce_add_pd(_mm512_add_pd(acc[c][0], acc[c][1]));
+}
+
+static void camera_planes(int64_t P, float *x, float gain, float gain_shot, float read_var,
+                          const float *restrict noise, const float *restrict enc, float enc_last)
+{
+    const __m512 g = _mm512_set1_ps(gain), gs = _mm512_set1_ps(gain_shot), rv = _mm512_set1_ps(read_var);
+    const __m512 zero = _mm512_setzero_ps(), top = _mm512_set1_ps(enc_last);
+    for (int64_t p = 0; p < P; p += 16) {
+        const __mmask16 m = tail_mask(P - p);
+        const __m512 v = _mm512_maskz_loadu_ps(m, x + p);
+        __m512 y = _mm512_mul_ps(v, g);
+        if (noise) {
+            const __m512 s = _mm512_max_ps(_mm512_fmadd_ps(v, gs, rv), zero);
+            y = _mm512_fmadd_ps(_mm512_sqrt_ps(s), _mm512_maskz_loadu_ps(m, noise + p), y);
+        }
+        if (enc) {
+            y = _mm512_min_ps(_mm512_max_ps(y, zero), top); /* NaN -> 0 */
+            y = _mm512_mask_i32gather_ps(zero, m, _mm512_cvttps_epi32(y), enc, 4);
+        }
+        _mm512_mask_storeu_ps(x + p, m, y);
+    }
+}
+#endif
+
+/* Linear underwater image of P pixels and its channel sums (see physics_portable); rows is
+ * this build's table layout (ruig_grey_rows). */
+void ruig_grey_physics(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
+                       const float *restrict decode, const float *restrict lin, const float *restrict range_m,
+                       const float *restrict rows, int64_t n_nodes, float nodes_per_m,
+                       const float *restrict veil, float *restrict out, double *restrict sums)
+{
+#if RUIG_PLANES
+    physics_planes(P, u8, channel_stride, pixel_stride, decode, lin, range_m, rows, n_nodes, nodes_per_m, veil, out, sums);
+#else
+    physics_portable(P, u8, channel_stride, pixel_stride, decode, lin, range_m, rows, n_nodes, nodes_per_m, veil, out, sums);
+#endif
+}
+
+/* The camera stages on one channel, in place (see camera_portable). */
+void ruig_grey_camera(int64_t P, float *x, float gain, float gain_shot, float read_var,
+                      const float *restrict noise, const float *restrict enc, float enc_last)
+{
+#if RUIG_PLANES
+    camera_planes(P, x, gain, gain_shot, read_var, noise, enc, enc_last);
+#else
+    camera_portable(P, x, gain, gain_shot, read_var, noise, enc, enc_last);
+#endif
 }

@@ -2,9 +2,11 @@
 
 On a CPU the render's cost is its table lookups (T, k B/r and their slopes at each pixel's
 range, the sRGB decode and encode tables); torch, eager or compiled, does them as separate
-gathers per channel and pass. The kernel reads one 64-byte table row per pixel and works on the
-three channels at once: on full 640x480 frames it measured about 2x faster than
-``torch.compile`` and 4x faster than the eager torch code (``scripts/bench_render.py``). It computes the same model as
+gathers per channel and pass. The portable build reads one 64-byte table row per pixel and
+works on the three channels at once; where the compiler targets AVX-512, 16 pixels share one
+window of table nodes in registers. On full 640x480 frames the portable build measured about
+2x faster than ``torch.compile`` and 4x faster than the eager torch code, the AVX-512 build
+2.4x faster again in its pixel loop (``scripts/bench_render.py``). It computes the same model as
 :func:`ruig.render.functional._grey_pixels`, in float32, and is used for float32 renders on the
 CPU when no gradient is wanted.
 
@@ -32,7 +34,7 @@ __all__ = ["ENV_SWITCH", "KERNEL_VERSION", "Kernel", "build_kernel", "cache_dir"
            "kernel", "kernel_source", "load_kernel"]
 
 #: ``ruig_grey_version()`` of the source this module speaks to.
-KERNEL_VERSION = 3
+KERNEL_VERSION = 4
 
 
 def kernel_source() -> str:
@@ -59,29 +61,36 @@ class Kernel:
         lib.ruig_grey_camera.restype = None
         lib.ruig_grey_rows.argtypes = [i64, ptr, ptr, ptr]
         lib.ruig_grey_rows.restype = None
+        lib.ruig_grey_table_floats.argtypes = [i64]
+        lib.ruig_grey_table_floats.restype = i64
         self.path = path
+        #: table layout of this build: "node-major" rows or "planes" (the AVX-512 loops)
+        self.layout = ("node-major", "planes")[lib.ruig_grey_layout()]
+        self._table_floats = lib.ruig_grey_table_floats
         self._physics = lib.ruig_grey_physics
         self._camera = lib.ruig_grey_camera
         self._rows = lib.ruig_grey_rows
 
     def rows(self, t: torch.Tensor, kb: torch.Tensor) -> torch.Tensor:
-        """The (B, n, 16) node-major rows [T 0 kB/r 0 dT 0 d(kB/r) 0] of the range tables ``t``
-        and ``kb`` (B, 3, n) float32, with the slopes to the next node (0 at the last)."""
+        """The tables (B, F) of the range tables ``t`` and ``kb`` (B, 3, n) float32 in this
+        build's layout: values and slopes to the next node (0 at the last). "node-major": F =
+        16 n, row j = [T 0 kB/r 0 dT 0 d(kB/r) 0] at node j; "planes": F = 12 (n + 32), the
+        planes T0 T1 T2 K0 K1 K2 dT0 dT1 dT2 dK0 dK1 dK2 of n + 32 floats, zero-padded."""
         t, kb = t.contiguous(), kb.contiguous()
         b, _, n = t.shape
-        rows = torch.empty(b, n, 16, dtype=torch.float32)
+        rows = torch.empty(b, self._table_floats(n), dtype=torch.float32)
         for i in range(b):
             self._rows(n, t[i].data_ptr(), kb[i].data_ptr(), rows[i].data_ptr())
         return rows
 
     def physics(self, clean: torch.Tensor, decode: torch.Tensor | None, range_m: torch.Tensor, rows: torch.Tensor,
-                nodes_per_m: list[float], veil: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+                n_nodes: int, nodes_per_m: list[float], veil: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Linear underwater images (B, 3, P) float32 and their channel sums (B, 3) float64.
 
         ``clean``: uint8 levels (B, 3, H, W) whose H and W collapse to one stride (``decode``
         their 256-entry table), or linear float32 (B, 3, P) contiguous; ``range_m`` (B, P)
-        float32 contiguous; ``rows`` (B, n_nodes, 16) node-major table rows
-        [T 0 kB/r 0 dT 0 d(kB/r) 0]; ``nodes_per_m`` per sample; ``veil`` (B, 3) float32.
+        float32 contiguous; ``rows`` (B, F) from :meth:`rows` for ``n_nodes`` range nodes;
+        ``nodes_per_m`` per sample; ``veil`` (B, 3) float32.
         """
         b, p = range_m.shape
         out = torch.empty(b, 3, p, dtype=torch.float32)
@@ -91,7 +100,7 @@ class Kernel:
             ci = clean[i]
             self._physics(p, ci.data_ptr() if u8 else None, ci.stride(0) if u8 else 0, ci.stride(2) if u8 else 0,
                           decode.data_ptr() if u8 else None, None if u8 else ci.data_ptr(), range_m[i].data_ptr(),
-                          rows[i].data_ptr(), rows.shape[1], nodes_per_m[i], veil[i].data_ptr(), out[i].data_ptr(),
+                          rows[i].data_ptr(), n_nodes, nodes_per_m[i], veil[i].data_ptr(), out[i].data_ptr(),
                           sums[i].data_ptr())
         return out, sums
 
