@@ -179,32 +179,77 @@ void ruig_grey_rows(int64_t n, const float *restrict t, const float *restrict kb
 #if RUIG_PLANES
 static inline __mmask16 tail_mask(int64_t left) { return left >= 16 ? (__mmask16)0xFFFF : (__mmask16)((1u << left) - 1u); }
 
-/* The three channels' uint8 levels of 16 pixels (fewer under mask m) as int32 lanes. */
-static inline void levels16(const uint8_t *q, int64_t channel_stride, int64_t pixel_stride, __mmask16 m,
-                            int64_t left, __m512i lv[3])
+/* The decode table as four byte planes (byte b of every entry), each as the two 128-byte
+ * tables of a two-register byte permute (vpermi2b): planes[4 b + h] is bytes 64 h ... of plane b. */
+static inline void decode_byte_planes(const float *decode, __m512i planes[16])
 {
-    if (pixel_stride == 3 && channel_stride == 1) { /* interleaved RGB: one load, one byte permute */
-        const int64_t nb = 3 * (left < 16 ? left : 16);
-        const __mmask64 bm = nb >= 64 ? ~(__mmask64)0 : (((__mmask64)1 << nb) - 1);
-        const __m512i bytes = _mm512_maskz_loadu_epi8(bm, q);
-        const __m512i order = _mm512_set_epi8(
-            63, 63, 63, 63, 63, 63, 63, 63, 63, 63, 63, 63, 63, 63, 63, 63,
-            47, 44, 41, 38, 35, 32, 29, 26, 23, 20, 17, 14, 11, 8, 5, 2,
-            46, 43, 40, 37, 34, 31, 28, 25, 22, 19, 16, 13, 10, 7, 4, 1,
-            45, 42, 39, 36, 33, 30, 27, 24, 21, 18, 15, 12, 9, 6, 3, 0);
-        const __m512i planar = _mm512_permutexvar_epi8(order, bytes);
-        lv[0] = _mm512_cvtepu8_epi32(_mm512_castsi512_si128(planar));
-        lv[1] = _mm512_cvtepu8_epi32(_mm512_extracti32x4_epi32(planar, 1));
-        lv[2] = _mm512_cvtepu8_epi32(_mm512_extracti32x4_epi32(planar, 2));
-    } else if (pixel_stride == 1) { /* planar */
-        for (int c = 0; c < 3; c++) lv[c] = _mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(m, q + c * channel_stride));
-    } else {
-        int32_t tmp[3][16] = {{0}};
-        const int64_t n = left < 16 ? left : 16;
-        for (int64_t k = 0; k < n; k++)
-            for (int c = 0; c < 3; c++) tmp[c][k] = q[k * pixel_stride + c * channel_stride];
-        for (int c = 0; c < 3; c++) lv[c] = _mm512_loadu_si512(tmp[c]);
+    uint8_t bytes[4][256];
+    for (int j = 0; j < 256; j++) {
+        uint32_t u;
+        memcpy(&u, decode + j, sizeof u);
+        for (int b = 0; b < 4; b++) bytes[b][j] = (uint8_t)(u >> (8 * b));
     }
+    for (int b = 0; b < 4; b++)
+        for (int h = 0; h < 4; h++) planes[4 * b + h] = _mm512_loadu_si512(bytes[b] + 64 * h);
+}
+
+/* Byte order that the lookup below wants: byte 16 L + 4 k + j holds channel k of pixel 4 L + j
+ * (k = 3 unused), so that the byte unpacks of decode16 give each channel's 16 floats in order.
+ * src(pixel, channel) is the byte's position in the loaded vector. */
+static inline __m512i lookup_order(int interleaved)
+{
+    uint8_t order[64];
+    for (int lane = 0; lane < 4; lane++)
+        for (int k = 0; k < 4; k++)
+            for (int j = 0; j < 4; j++) {
+                const int px = 4 * lane + j;
+                order[16 * lane + 4 * k + j] = k == 3 ? 0 : (uint8_t)(interleaved ? 3 * px + k : 16 * k + px);
+            }
+    return _mm512_loadu_si512(order);
+}
+
+/* The decoded floats of the three channels of 16 pixels: levels (one byte each, in
+ * lookup_order) looked up in the table's four byte planes by byte permutes, whose results
+ * interleave back into floats. Replaces three 16-lane gathers, which cost more than the rest
+ * of the pixel's physics. */
+static inline void decode16(__m512i idx, const __m512i planes[16], __m512 out[3])
+{
+    const __mmask64 upper = _mm512_movepi8_mask(idx); /* levels 128-255: the second table */
+    __m512i b[4];
+    for (int k = 0; k < 4; k++) {
+        const __m512i lo = _mm512_permutex2var_epi8(planes[4 * k], idx, planes[4 * k + 1]);
+        const __m512i hi = _mm512_permutex2var_epi8(planes[4 * k + 2], idx, planes[4 * k + 3]);
+        b[k] = _mm512_mask_blend_epi8(upper, lo, hi);
+    }
+    const __m512i b01lo = _mm512_unpacklo_epi8(b[0], b[1]), b01hi = _mm512_unpackhi_epi8(b[0], b[1]);
+    const __m512i b23lo = _mm512_unpacklo_epi8(b[2], b[3]), b23hi = _mm512_unpackhi_epi8(b[2], b[3]);
+    out[0] = _mm512_castsi512_ps(_mm512_unpacklo_epi16(b01lo, b23lo));
+    out[1] = _mm512_castsi512_ps(_mm512_unpackhi_epi16(b01lo, b23lo));
+    out[2] = _mm512_castsi512_ps(_mm512_unpacklo_epi16(b01hi, b23hi));
+}
+
+/* The levels of 16 pixels (fewer when left < 16; the rest 0) in lookup_order. */
+static inline __m512i levels16(const uint8_t *q, int64_t channel_stride, int64_t pixel_stride, int64_t left,
+                               __m512i order_interleaved, __m512i order_planar)
+{
+    const int64_t n = left < 16 ? left : 16;
+    if (pixel_stride == 3 && channel_stride == 1) { /* interleaved RGB: one load */
+        const __mmask64 bm = n == 16 ? (((__mmask64)1 << 48) - 1) : (((__mmask64)1 << (3 * n)) - 1);
+        return _mm512_permutexvar_epi8(order_interleaved, _mm512_maskz_loadu_epi8(bm, q));
+    }
+    __m512i planar;
+    if (pixel_stride == 1) {
+        const __mmask16 m = tail_mask(left);
+        planar = _mm512_castsi128_si512(_mm_maskz_loadu_epi8(m, q));
+        planar = _mm512_inserti32x4(planar, _mm_maskz_loadu_epi8(m, q + channel_stride), 1);
+        planar = _mm512_inserti32x4(planar, _mm_maskz_loadu_epi8(m, q + 2 * channel_stride), 2);
+    } else {
+        uint8_t tmp[64] = {0};
+        for (int64_t k = 0; k < n; k++)
+            for (int c = 0; c < 3; c++) tmp[16 * c + k] = q[k * pixel_stride + c * channel_stride];
+        planar = _mm512_loadu_si512(tmp);
+    }
+    return _mm512_permutexvar_epi8(order_planar, planar);
 }
 
 static void physics_planes(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
@@ -216,6 +261,9 @@ static void physics_planes(int64_t P, const uint8_t *restrict u8, int64_t channe
     const __m512 zero = _mm512_setzero_ps(), npm = _mm512_set1_ps(nodes_per_m);
     const __m512 last = _mm512_set1_ps((float)(n_nodes - 1));
     const __m512i wide = _mm512_set1_epi32(32);
+    __m512i dec[16];
+    if (u8) decode_byte_planes(decode, dec);
+    const __m512i order_interleaved = lookup_order(1), order_planar = lookup_order(0);
     __m512 veil16[3];
     __m512d acc[3][2];
     __m512 block[3];
@@ -245,9 +293,8 @@ static void physics_planes(int64_t P, const uint8_t *restrict u8, int64_t channe
         }
         __m512 c3[3];
         if (u8) {
-            __m512i lv[3];
-            levels16(u8 + p * pixel_stride, channel_stride, pixel_stride, m, P - p, lv);
-            for (int c = 0; c < 3; c++) c3[c] = _mm512_mask_i32gather_ps(zero, m, lv[c], decode, 4);
+            decode16(levels16(u8 + p * pixel_stride, channel_stride, pixel_stride, P - p, order_interleaved,
+                              order_planar), dec, c3);
         } else {
             for (int c = 0; c < 3; c++) c3[c] = _mm512_maskz_loadu_ps(m, lin + c * P + p);
         }
