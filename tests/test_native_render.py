@@ -68,7 +68,7 @@ def test_kernel_equals_torch_path(monkeypatch, name, smooth):
     calls = []
     kern = native.kernel()
     with monkeypatch.context() as m:  # the default render goes through the kernel
-        m.setattr(kern, "physics", lambda *a: calls.append(1) or native.Kernel.physics(kern, *a))
+        m.setattr(kern, "render", lambda *a: calls.append(1) or native.Kernel.render(kern, *a))
         got = render(clean, range_m, params, stages)
     assert calls == [1]
     ref = _torch_render(monkeypatch, clean, range_m, params, stages)
@@ -177,3 +177,26 @@ def test_kernel_tables_are_values_and_slopes_in_the_builds_layout(tmp_path, buil
         got = kern.rows(t, kb).reshape(2, 12, n + 32)
         assert torch.equal(got[:, 6:, n - 1], torch.zeros(2, 6))  # no slope past the last node
     assert torch.equal(got, expected)
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+@pytest.mark.parametrize("bad, message", [(float("nan"), "NaN or Inf"), (float("inf"), "NaN or Inf"),
+                                          (-0.5, "negative")])
+def test_kernel_finds_one_bad_range_anywhere(monkeypatch, bad, message):
+    """The kernel checks the range in its own pass: one bad pixel of the second sample, in a
+    full step of 16 pixels or in the last, partial one, is found and named."""
+    from ruig.errors import InvalidParameterError
+
+    clean, range_m, params = _case(b=2, h=5, w=7)  # 35 pixels: two steps of 16 and a tail of 3
+    calls = []
+    kern = native.kernel()
+    for flat in (3, 20, 34):
+        r = range_m.clone()
+        r[1].view(-1)[flat] = bad
+        with monkeypatch.context() as m:
+            m.setattr(kern, "render", lambda *a: calls.append(1) or native.Kernel.render(kern, *a))
+            with pytest.raises(InvalidParameterError, match=message):
+                render(clean, r, params)
+        with pytest.raises(InvalidParameterError, match=message):
+            _torch_render(monkeypatch, clean, r, params)
+    assert len(calls) == 3

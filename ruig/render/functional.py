@@ -262,34 +262,94 @@ def _encode_scaled(scaled: torch.Tensor, table: torch.Tensor | None = None) -> t
 
 
 def _render_grey(clean: torch.Tensor, r: torch.Tensor, params: RenderParams, stages: Stages,
-                 optics: Optics, compiled: bool = False) -> torch.Tensor:
+                 optics: Optics, compiled: bool = False, kern=None) -> torch.Tensor:
     """:func:`render` for grey reflectors in uniform water, on (B, C, H*W) views; ``r`` is the
-    checked range (B, H, W) in metres.
+    range (B, H, W) in metres, checked unless ``kern`` (the fused C kernel) is given, which
+    checks it itself.
 
     The same model in fewer passes over memory than the composition of the stage
     functions: one gather fetches T, k B/r and their slopes to the next range node for the
     three channels; exposure, white balance and the noise scale fold into per-sample
     factors; with quantisation on (and no gradient wanted), encoding and quantising is one
-    gather (:func:`encode_quantize`). On the CPU, in float32 and without gradients, the
-    per-pixel part runs in the fused C kernel of :mod:`ruig.render.native` when it could be
-    built; ``compiled`` runs it through ``torch.compile`` instead (fused loops).
+    gather (:func:`encode_quantize`). ``kern`` does all of it in one call per sample
+    (:mod:`ruig.render.native`); ``compiled`` runs the per-pixel part through
+    ``torch.compile`` instead (fused loops).
     """
     b, _, h, w = clean.shape
     p = h * w
     dev = clean.device
     dtype = torch.float64 if clean.dtype == torch.float64 else torch.float32
-    decode = None
-    if clean.dtype == torch.uint8:
-        decode = _decode_table(dev, dtype) if stages.decode_srgb else torch.arange(256, device=dev, dtype=dtype) / 255
-    else:
-        clean = (srgb_to_linear(clean) if stages.decode_srgb else clean).reshape(b, 3, p)
-    r = r.to(dev, dtype).reshape(b, 1, p)
     no_grad = not (torch.is_grad_enabled() and clean.requires_grad)
     table_encode = stages.decode_srgb and stages.quantize and no_grad
     # With the table encode, outputs are in table cells (linear * ENCODE_TABLE_SIZE): the
     # factor rides on the gains and the noise levels instead of costing a pass.
     encode_scale = float(ENCODE_TABLE_SIZE) if table_encode else 1.0
+    if kern is not None:
+        x = _render_grey_native(kern, clean, r, params, stages, optics, encode_scale, table_encode)
+    else:
+        x = _render_grey_torch(clean, r, params, stages, optics, compiled, encode_scale, table_encode)
+    x = x.reshape(b, 3, h, w)
+    if table_encode:
+        return x
+    x = linear_to_srgb(x) if stages.decode_srgb else x.clamp(0, 1)
+    return quantize_8bit(x) if stages.quantize else x
 
+
+def _decode_for(clean: torch.Tensor, stages: Stages, dtype: torch.dtype) -> torch.Tensor | None:
+    """The 256-entry table that uint8 ``clean`` levels go through (sRGB decode or /255), or
+    None for float input."""
+    if clean.dtype != torch.uint8:
+        return None
+    if stages.decode_srgb:
+        return _decode_table(clean.device, dtype)
+    return torch.arange(256, device=clean.device, dtype=dtype) / 255
+
+
+def _render_grey_native(kern, clean, r, params: RenderParams, stages: Stages, optics: Optics, encode_scale: float,
+                        table_encode: bool) -> torch.Tensor:
+    """The per-pixel part of :func:`_render_grey` through the fused C kernel, (B, 3, P);
+    per-sample values go in as plain floats (each a float32 value, as the torch code uses)."""
+    b, _, h, w = clean.shape
+    p = h * w
+    decode = _decode_for(clean, stages, torch.float32)
+    if decode is not None:
+        if h > 1 and clean.stride(2) != w * clean.stride(3):
+            clean = clean.contiguous()  # H and W must collapse to one pixel stride
+    else:
+        clean = (srgb_to_linear(clean) if stages.decode_srgb else clean).reshape(b, 3, p).contiguous()
+    f32 = torch.float32
+    steps = optics.range_step_m.tolist()
+    k_veil = params.k_veil.to(f32).tolist()
+    b_inf = optics.b_inf.to(f32).tolist()
+    target = params.exposure_target.to(f32).tolist() if stages.exposure else [-1.0] * b
+    wb = params.wb_gains.to(f32).tolist() if stages.white_balance else [[1.0, 1.0, 1.0]] * b
+    noise = None
+    shot, read_var = [0.0] * b, [0.0] * b
+    if stages.noise:
+        shot = [v * encode_scale for v in params.noise_shot.to(f32).tolist()]  # exact: the scale is 1 or 2^17
+        read_var = [(v * encode_scale) ** 2 for v in params.noise_read.to(f32).tolist()]  # float32's square once rounded
+        noise = [standard_normal(3 * p, s) for s in params.noise_seed.tolist()]
+    scalars = [[1.0 / steps[i], k_veil[i], *b_inf[i], encode_scale, target[i], *wb[i], shot[i], read_var[i]]
+               for i in range(b)]
+    x = kern.render(clean, decode, r.reshape(b, p).to(f32).contiguous(), optics.transmission.to(f32).contiguous(),
+                    optics.backscatter_per_m.to(f32).contiguous(), scalars, noise,
+                    _encode_table(clean.device, f32) if table_encode else None)
+    if x is None:
+        _check_range(r)  # raises, naming the problem
+    return x
+
+
+def _render_grey_torch(clean, r, params: RenderParams, stages: Stages, optics: Optics, compiled: bool,
+                       encode_scale: float, table_encode: bool) -> torch.Tensor:
+    """The per-pixel part of :func:`_render_grey` in torch (eager or compiled), (B, 3, P)."""
+    b, _, h, w = clean.shape
+    p = h * w
+    dev = clean.device
+    dtype = torch.float64 if clean.dtype == torch.float64 else torch.float32
+    decode = _decode_for(clean, stages, dtype)
+    if decode is None:
+        clean = (srgb_to_linear(clean) if stages.decode_srgb else clean).reshape(b, 3, p)
+    r = r.to(dev, dtype).reshape(b, 1, p)
     k = params.k_veil.to(dev, dtype).reshape(-1, 1, 1)
     t, kb = optics.transmission.to(dtype), optics.backscatter_per_m.to(dtype) * k  # (B, 3, n) each
     veil_limit = optics.b_inf.to(dev, dtype)[..., None] * k  # k_veil b_inf (B, 3, 1), linear units
@@ -300,43 +360,26 @@ def _render_grey(clean: torch.Tensor, r: torch.Tensor, params: RenderParams, sta
         shot = params.noise_shot.to(dev, dtype).reshape(-1, 1, 1) * encode_scale
         read_var = (params.noise_read.to(dev, dtype) * encode_scale).square().reshape(-1, 1, 1)
         noise = [standard_normal(3 * p, s, dev, dtype) for s in params.noise_seed.tolist()]
+        noise = (noise[0][None] if b == 1 else torch.stack(noise)).reshape(b, 3, p)
     encode = _encode_table(dev, dtype) if table_encode else None
+    if clean.dtype == torch.uint8:
+        clean = clean.contiguous()  # (e.g. a permuted H, W, 3 array): one small copy, then plain loops
+    tb = torch.cat([t, kb], 1)  # (B, 6, n)
+    table = torch.cat([tb, range_slopes(tb)], 1)  # (B, 12, n)
+    if compiled:  # one table length for every water type: one compiled kernel per image shape
+        table = torch.nn.functional.pad(table, (0, RANGE_NODES_CAP - table.shape[-1]), mode="replicate")
+    nodes_per_m = 1.0 / optics.range_step_m.to(dev, dtype).reshape(-1, 1, 1)
+    args = (clean, r, decode, table, nodes_per_m, veil_limit, target, wb, shot, read_var, noise, encode,
+            encode_scale)
+    if not compiled:
+        return _grey_pixels(*args)
+    from torch._dynamo.exc import BackendCompilerFailed
 
-    kern = None
-    if not compiled and dev.type == "cpu" and dtype == torch.float32 and no_grad:
-        from ruig.render import native
-
-        kern = native.kernel()
-    if kern is not None:
-        x = _grey_pixels_native(kern, clean, decode, r, t, kb, optics.range_step_m, veil_limit, target, wb, shot,
-                                read_var, noise, encode, encode_scale)
-    else:
-        if clean.dtype == torch.uint8:
-            clean = clean.contiguous()  # (e.g. a permuted H, W, 3 array): one small copy, then plain loops
-        tb = torch.cat([t, kb], 1)  # (B, 6, n)
-        table = torch.cat([tb, range_slopes(tb)], 1)  # (B, 12, n)
-        if compiled:  # one table length for every water type: one compiled kernel per image shape
-            table = torch.nn.functional.pad(table, (0, RANGE_NODES_CAP - table.shape[-1]), mode="replicate")
-        nodes_per_m = 1.0 / optics.range_step_m.to(dev, dtype).reshape(-1, 1, 1)
-        if noise is not None:
-            noise = (noise[0][None] if b == 1 else torch.stack(noise)).reshape(b, 3, p)
-        args = (clean, r, decode, table, nodes_per_m, veil_limit, target, wb, shot, read_var, noise, encode,
-                encode_scale)
-        if compiled:
-            from torch._dynamo.exc import BackendCompilerFailed
-
-            try:
-                x = _compiled_grey_pixels()(*args)
-            except BackendCompilerFailed as err:  # inductor needs a C++ toolchain; say so in one line
-                first = (str(err).strip().splitlines() or [err.__class__.__name__])[0]
-                raise InvalidParameterError(f"compiled rendering failed (torch.compile needs a working C++ compiler): {first}") from err
-        else:
-            x = _grey_pixels(*args)
-    x = x.reshape(b, 3, h, w)
-    if table_encode:
-        return x
-    x = linear_to_srgb(x) if stages.decode_srgb else x.clamp(0, 1)
-    return quantize_8bit(x) if stages.quantize else x
+    try:
+        return _compiled_grey_pixels()(*args)
+    except BackendCompilerFailed as err:  # inductor needs a C++ toolchain; say so in one line
+        first = (str(err).strip().splitlines() or [err.__class__.__name__])[0]
+        raise InvalidParameterError(f"compiled rendering failed (torch.compile needs a working C++ compiler): {first}") from err
 
 
 def _camera_gains(mean: torch.Tensor | None, target, wb, encode_scale: float, like: torch.Tensor) -> torch.Tensor:
@@ -378,27 +421,6 @@ def _grey_pixels(clean, r, decode, table, nodes_per_m, veil_limit, target, wb, s
     elif target is not None or wb is not None or encode_scale != 1.0:
         x = x * gain
     return x if encode is None else _encode_scaled(x, encode)
-
-
-def _grey_pixels_native(kern, clean, decode, r, t, kb, range_step_m, veil_limit, target, wb, shot, read_var,
-                        noise, encode, encode_scale: float) -> torch.Tensor:
-    """:func:`_grey_pixels` through the fused C kernel (:mod:`ruig.render.native`), (B, 3, P);
-    ``t`` and ``kb`` are the (B, 3, n) range tables of T and k B/r, ``noise`` a list of
-    per-sample (3 P,) windows."""
-    b, p = r.shape[0], r.shape[-1]
-    if clean.dtype == torch.uint8:
-        if clean.shape[2] > 1 and clean.stride(2) != clean.shape[3] * clean.stride(3):
-            clean = clean.contiguous()  # H and W must collapse to one pixel stride
-    else:
-        clean = clean.contiguous()
-    x, sums = kern.physics(clean, decode, r.reshape(b, p).contiguous(), kern.rows(t, kb), t.shape[-1],
-                           (1.0 / range_step_m.double()).tolist(),
-                           veil_limit.reshape(b, 3).contiguous())
-    mean = (sums / p).float() if target is not None else None
-    gain = _camera_gains(mean, target, wb, encode_scale, veil_limit)  # (B, 3, 1)
-    kern.camera(x, gain[..., 0].tolist(), None if shot is None else (gain * shot)[..., 0].tolist(),
-                None if read_var is None else read_var.reshape(-1).tolist(), noise, encode)
-    return x
 
 
 @lru_cache(maxsize=None)
@@ -485,6 +507,18 @@ class Stages:
         return cls(exposure=False, white_balance=False, noise=False, quantize=False)
 
 
+def _grey_kernel(clean: torch.Tensor):
+    """The fused C kernel where it serves this render: float32 or uint8 images on the CPU, no
+    gradient wanted, and the kernel built (None otherwise)."""
+    if clean.device.type != "cpu" or clean.dtype not in (torch.uint8, torch.float32):
+        return None
+    if torch.is_grad_enabled() and clean.requires_grad:
+        return None
+    from ruig.render import native
+
+    return native.kernel()
+
+
 def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, stages: Stages = Stages(),
            optics: Optics | None = None, compiled: bool = False) -> torch.Tensor:
     """Render underwater versions of sRGB images ``clean`` (B, 3, H, W) at ``range_m``.
@@ -506,12 +540,17 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
         optics = batch_optics(params.water, params.camera, params.depth_m, with_mallett=stages.reflectance,
                               dtype=torch.float64 if clean.dtype == torch.float64 else torch.float32,
                               device=clean.device)
-    range_m = _check_range(range_m.to(clean.device))  # (B, H, W); the grey path checks it only here
-    if stages.nonuniform_medium and params.medium_sigma is not None:
+    grey = not (stages.reflectance or stages.forward_scatter)
+    kern = _grey_kernel(clean) if grey and not compiled else None
+    range_m = range_m.to(clean.device)
+    range_m = range_m.squeeze(1) if range_m.dim() == 4 else range_m  # (B, H, W)
+    if kern is None:  # the kernel checks the range in its own pass
+        range_m = _check_range(range_m)
+    if stages.nonuniform_medium and params.medium_sigma is not None:  # positive, finite: keeps what the check finds
         range_m = range_m * medium_field(tuple(range_m.shape), params.medium_sigma, params.medium_seed,
                                          dtype=range_m.dtype, device=range_m.device)
-    if not (stages.reflectance or stages.forward_scatter):
-        return _render_grey(clean, range_m, params, stages, optics, compiled)
+    if grey:
+        return _render_grey(clean, range_m, params, stages, optics, compiled, kern)
     if not stages.decode_srgb and clean.dtype == torch.uint8:
         clean = clean.float() / 255.0
     x = srgb_to_linear(clean) if stages.decode_srgb else clean

@@ -8,17 +8,29 @@
  *     64-byte row holding all twelve values (rows are node-major) with four 4-lane loads, and
  *     the three channels are computed in the lanes of one vector;
  *   - AVX-512 (below): 16 pixels per step, the table values picked by register permutes from
- *     a window of 32 nodes (measured 2.0 -> 0.83 ms per 640x480 frame on the same machine).
+ *     a window of 32 nodes, uint8 levels decoded by byte permutes (measured 2.0 -> 0.66 ms per
+ *     640x480 frame for the physics pass on the same machine).
  *
- * The model is _grey_pixels in functional.py:
- *   ruig_grey_physics: x_c = min((K_c + f dK_c) r, veil_c) + lin_c (T_c + f dT_c) for one
- *     image, planar (3, P) out, and its channel sums (for auto-exposure): float within blocks
- *     of 256 pixels, double across blocks;
- *   ruig_grey_camera: x = x gain [+ sqrt(read_var + x gain_shot) noise], then optionally the
- *     encode table (sRGB encode and 8-bit quantisation in one lookup), one channel, in place.
+ * The model is _grey_pixels in functional.py. One call of ruig_grey_render renders one sample:
+ *   the physics pass: x_c = min((K_c + f dK_c) r, veil_c) + lin_c (T_c + f dT_c), planar (3, P)
+ *     out, with its channel sums (for auto-exposure: float within blocks of 256 pixels,
+ *     double across blocks) and the range check (NaN, Inf, negative);
+ *   the camera pass, per channel in place: x = x gain [+ sqrt(read_var + x gain_shot) noise],
+ *     then optionally the encode table (sRGB encode and 8-bit quantisation in one lookup).
+ * One call instead of a dozen small tensor ops per sample: at 640x480 they cost as much as
+ * the pixels.
  */
 #include <stdint.h>
+#include <stdlib.h>
 #include <string.h>
+
+/* The AVX-512 loops (end of file) where the compiler targets AVX-512 F, BW, VL and VBMI. */
+#if defined(__AVX512F__) && defined(__AVX512BW__) && defined(__AVX512VL__) && defined(__AVX512VBMI__)
+#include <immintrin.h>
+#define RUIG_PLANES 1
+#else
+#define RUIG_PLANES 0
+#endif
 
 typedef float v4f __attribute__((vector_size(16)));
 typedef int32_t v4i __attribute__((vector_size(16)));
@@ -31,7 +43,7 @@ static inline v4f vmin(v4f a, v4f b) {
 }
 
 /* Version of this interface; native.py refuses a library that reports another one. */
-int ruig_grey_version(void) { return 4; }
+int ruig_grey_version(void) { return 5; }
 
 /* The node-major table rows of one sample from its range tables t and kb (3, n) each:
  * row j = [t(j) 0 kb(j) 0 dt(j) 0 dkb(j) 0], the slopes to node j + 1 (0 at the last node). */
@@ -55,7 +67,8 @@ static void rows_node_major(int64_t n, const float *restrict t, const float *res
  * p * pixel_stride]) decoded through decode[256], or linear floats lin[c * P + p].
  * range_m: (P,) metres; rows: (n_nodes, 16) [T0 T1 T2 0 K0 K1 K2 0 dT0 dT1 dT2 0 dK0 dK1 dK2 0],
  * node j at range j / nodes_per_m; veil: k_veil b_inf (3,). out: (3, P); sums: (3,). */
-static void physics_portable(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
+#if !RUIG_PLANES
+static int physics_portable(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
                        const float *restrict decode, const float *restrict lin, const float *restrict range_m,
                        const float *restrict rows, int64_t n_nodes, float nodes_per_m,
                        const float *restrict veil, float *restrict out, double *restrict sums)
@@ -64,8 +77,10 @@ static void physics_portable(int64_t P, const uint8_t *restrict u8, int64_t chan
     const v4f veil4 = {veil[0], veil[1], veil[2], 0.0f};
     v4d acc = {0.0, 0.0, 0.0, 0.0};
     v4f block = {0.0f, 0.0f, 0.0f, 0.0f};
+    int bad = 0;
     for (int64_t p = 0; p < P; p++) {
         const float r = range_m[p];
+        bad |= !(r >= 0.0f && r < __builtin_inff()); /* NaN, Inf or negative */
         float pos = r * nodes_per_m;
         pos = pos > 0.0f ? pos : 0.0f; /* also maps NaN to node 0: never an out-of-table read */
         pos = pos < last ? pos : last;
@@ -95,6 +110,7 @@ static void physics_portable(int64_t P, const uint8_t *restrict u8, int64_t chan
     sums[0] = acc[0];
     sums[1] = acc[1];
     sums[2] = acc[2];
+    return bad;
 }
 
 /* One channel of P values x, in place. noise NULL: no noise; enc NULL: no table (x stays
@@ -130,6 +146,7 @@ static void camera_portable(int64_t P, float *x, float gain, float gain_shot, fl
         for (int64_t p = 0; p < P; p++) x[p] *= gain;
     }
 }
+#endif
 
 /* ------------------------------------------------------------------ AVX-512 path
  * Where the compiler targets AVX-512 (F, BW, VL and VBMI, as on Intel since Ice Lake and AMD
@@ -138,12 +155,6 @@ static void camera_portable(int64_t P, float *x, float gain, float gain_shot, fl
  * n_nodes + PLANE_PAD floats each. Depth maps are smooth, so the 16 nodes of a step nearly
  * always lie within 32 consecutive ones: each plane's window of 32 is then loaded once and
  * the 16 values picked by a register permute; elsewhere they are gathered. */
-#if defined(__AVX512F__) && defined(__AVX512BW__) && defined(__AVX512VL__) && defined(__AVX512VBMI__)
-#include <immintrin.h>
-#define RUIG_PLANES 1
-#else
-#define RUIG_PLANES 0
-#endif
 #define PLANE_PAD 32
 
 /* Table layout of this build: 0 node-major rows, 1 planes. */
@@ -252,7 +263,7 @@ static inline __m512i levels16(const uint8_t *q, int64_t channel_stride, int64_t
     return _mm512_permutexvar_epi8(order_planar, planar);
 }
 
-static void physics_planes(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
+static int physics_planes(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
                            const float *restrict decode, const float *restrict lin, const float *restrict range_m,
                            const float *restrict planes, int64_t n_nodes, float nodes_per_m,
                            const float *restrict veil, float *restrict out, double *restrict sums)
@@ -261,6 +272,8 @@ static void physics_planes(int64_t P, const uint8_t *restrict u8, int64_t channe
     const __m512 zero = _mm512_setzero_ps(), npm = _mm512_set1_ps(nodes_per_m);
     const __m512 last = _mm512_set1_ps((float)(n_nodes - 1));
     const __m512i wide = _mm512_set1_epi32(32);
+    const __m512 inf = _mm512_set1_ps(__builtin_inff());
+    __mmask16 bad = 0;
     __m512i dec[16];
     if (u8) decode_byte_planes(decode, dec);
     const __m512i order_interleaved = lookup_order(1), order_planar = lookup_order(0);
@@ -275,6 +288,7 @@ static void physics_planes(int64_t P, const uint8_t *restrict u8, int64_t channe
     for (int64_t p = 0; p < P; p += 16) {
         const __mmask16 m = tail_mask(P - p);
         const __m512 r = _mm512_maskz_loadu_ps(m, range_m + p);
+        bad |= m & ~(_mm512_cmp_ps_mask(r, zero, _CMP_GE_OQ) & _mm512_cmp_ps_mask(r, inf, _CMP_LT_OQ));
         /* max returns its second operand for NaN: NaN maps to node 0, never an out-of-table read */
         const __m512 pos = _mm512_min_ps(_mm512_max_ps(_mm512_mul_ps(r, npm), zero), last);
         const __m512i node = _mm512_cvttps_epi32(pos);
@@ -314,6 +328,7 @@ static void physics_planes(int64_t P, const uint8_t *restrict u8, int64_t channe
         }
     }
     for (int c = 0; c < 3; c++) sums[c] = _mm512_reduce_add_pd(_mm512_add_pd(acc[c][0], acc[c][1]));
+    return bad != 0;
 }
 
 static void camera_planes(int64_t P, float *x, float gain, float gain_shot, float read_var,
@@ -338,27 +353,72 @@ static void camera_planes(int64_t P, float *x, float gain, float gain_shot, floa
 }
 #endif
 
-/* Linear underwater image of P pixels and its channel sums (see physics_portable); rows is
- * this build's table layout (ruig_grey_rows). */
-void ruig_grey_physics(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
-                       const float *restrict decode, const float *restrict lin, const float *restrict range_m,
-                       const float *restrict rows, int64_t n_nodes, float nodes_per_m,
-                       const float *restrict veil, float *restrict out, double *restrict sums)
-{
 #if RUIG_PLANES
-    physics_planes(P, u8, channel_stride, pixel_stride, decode, lin, range_m, rows, n_nodes, nodes_per_m, veil, out, sums);
+#define physics_pass physics_planes
+#define camera_pass camera_planes
 #else
-    physics_portable(P, u8, channel_stride, pixel_stride, decode, lin, range_m, rows, n_nodes, nodes_per_m, veil, out, sums);
+#define physics_pass physics_portable
+#define camera_pass camera_portable
 #endif
-}
 
-/* The camera stages on one channel, in place (see camera_portable). */
-void ruig_grey_camera(int64_t P, float *x, float gain, float gain_shot, float read_var,
-                      const float *restrict noise, const float *restrict enc, float enc_last)
+/* Scalars of one sample for ruig_grey_render, in this order (doubles). */
+enum {
+    S_NODES_PER_M, /* range nodes per metre of the tables */
+    S_K_VEIL,      /* backscatter factor k_veil */
+    S_B_INF,       /* b_inf of the 3 channels (3 values) */
+    S_SCALE = S_B_INF + 3, /* output scale (ENCODE_TABLE_SIZE with the encode table, else 1) */
+    S_TARGET,      /* auto-exposure target mean luminance; < 0: no auto-exposure */
+    S_WB,          /* white-balance gains of the 3 channels (3 values) */
+    S_SHOT = S_WB + 3, /* noise: shot factor in output units */
+    S_READ_VAR,    /* noise: read variance in output units */
+    S_COUNT
+};
+
+/* Render one sample of P pixels into out (3, P): its table from the range tables t and kb
+ * (3, n each; kb is k B / r before k_veil), the physics pass with its channel sums, the camera
+ * gains from them, and the camera pass per channel. The gains follow _camera_gains in
+ * functional.py in float32: encode scale x min(target / max(lum, 1e-8), 64) x wb, lum with
+ * kornia's grey weights. noise: (3 P,) standard normals or NULL; enc: the encode table of
+ * enc_last + 1 entries or NULL. Returns 0, 1 where a range is NaN, Inf or negative (out is
+ * then unusable), 2 where the table could not be allocated. */
+int ruig_grey_render(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
+                     const float *restrict decode, const float *restrict lin, const float *restrict range_m,
+                     const float *restrict t, const float *restrict kb, int64_t n, const double *restrict s,
+                     const float *restrict noise, const float *restrict enc, float enc_last, float *restrict out)
 {
-#if RUIG_PLANES
-    camera_planes(P, x, gain, gain_shot, read_var, noise, enc, enc_last);
-#else
-    camera_portable(P, x, gain, gain_shot, read_var, noise, enc, enc_last);
-#endif
+    const float k = (float)s[S_K_VEIL];
+    float *kbk = malloc((size_t)(3 * n) * sizeof(float));
+    float *table = malloc((size_t)ruig_grey_table_floats(n) * sizeof(float));
+    if (!kbk || !table) {
+        free(kbk);
+        free(table);
+        return 2;
+    }
+    for (int64_t j = 0; j < 3 * n; j++) kbk[j] = kb[j] * k;
+    ruig_grey_rows(n, t, kbk, table);
+    free(kbk);
+    float veil[3];
+    for (int c = 0; c < 3; c++) veil[c] = (float)s[S_B_INF + c] * k;
+    double sums[3];
+    const int bad = physics_pass(P, u8, channel_stride, pixel_stride, decode, lin, range_m, table, n,
+                                 (float)s[S_NODES_PER_M], veil, out, sums);
+    free(table);
+    if (bad) return 1;
+    float exposure = 1.0f;
+    if (s[S_TARGET] >= 0.0) {
+        const float m0 = (float)(sums[0] / (double)P), m1 = (float)(sums[1] / (double)P), m2 = (float)(sums[2] / (double)P);
+        float lum = 0.299f * m0;
+        lum = lum + 0.587f * m1;
+        lum = lum + 0.114f * m2;
+        const float g = (float)s[S_TARGET] / (lum > 1e-8f ? lum : 1e-8f);
+        exposure = g < 64.0f ? g : 64.0f; /* MAX_EXPOSURE_GAIN */
+    }
+    for (int c = 0; c < 3; c++) {
+        float gain = (float)s[S_SCALE];
+        gain = gain * exposure;
+        gain = gain * (float)s[S_WB + c];
+        const float gain_shot = gain * (float)s[S_SHOT];
+        camera_pass(P, out + c * P, gain, gain_shot, (float)s[S_READ_VAR], noise ? noise + c * P : NULL, enc, enc_last);
+    }
+    return 0;
 }

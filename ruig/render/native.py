@@ -30,11 +30,11 @@ import torch
 
 from ruig.native import ENV_SWITCH, build_library, cache_dir, find_compiler, flag_sets, load_library, load_or_warn
 
-__all__ = ["ENV_SWITCH", "KERNEL_VERSION", "Kernel", "build_kernel", "cache_dir", "find_compiler", "flag_sets",
+__all__ = ["ENV_SWITCH", "KERNEL_VERSION", "SCALARS", "Kernel", "build_kernel", "cache_dir", "find_compiler", "flag_sets",
            "kernel", "kernel_source", "load_kernel"]
 
 #: ``ruig_grey_version()`` of the source this module speaks to.
-KERNEL_VERSION = 4
+KERNEL_VERSION = 5
 
 
 def kernel_source() -> str:
@@ -47,6 +47,11 @@ def build_kernel(cc: str, flags: tuple[str, ...], out_dir: Path, source: str | N
     return build_library(cc, flags, out_dir, "grey_kernel", kernel_source() if source is None else source)
 
 
+#: Per-sample scalars of ``ruig_grey_render``, in the kernel's order.
+SCALARS = ("nodes_per_m", "k_veil", "b_inf_0", "b_inf_1", "b_inf_2", "scale", "exposure_target",
+           "wb_0", "wb_1", "wb_2", "shot", "read_var")
+
+
 class Kernel:
     """The loaded library with typed entry points."""
 
@@ -55,10 +60,8 @@ class Kernel:
         if lib.ruig_grey_version() != KERNEL_VERSION:
             raise OSError(f"{path}: kernel version {lib.ruig_grey_version()}, expected {KERNEL_VERSION}")
         i64, f32, ptr = ctypes.c_int64, ctypes.c_float, ctypes.c_void_p
-        lib.ruig_grey_physics.argtypes = [i64, ptr, i64, i64, ptr, ptr, ptr, ptr, i64, f32, ptr, ptr, ptr]
-        lib.ruig_grey_physics.restype = None
-        lib.ruig_grey_camera.argtypes = [i64, ptr, f32, f32, f32, ptr, ptr, f32]
-        lib.ruig_grey_camera.restype = None
+        lib.ruig_grey_render.argtypes = [i64, ptr, i64, i64, ptr, ptr, ptr, ptr, ptr, i64, ptr, ptr, ptr, f32, ptr]
+        lib.ruig_grey_render.restype = ctypes.c_int
         lib.ruig_grey_rows.argtypes = [i64, ptr, ptr, ptr]
         lib.ruig_grey_rows.restype = None
         lib.ruig_grey_table_floats.argtypes = [i64]
@@ -67,15 +70,16 @@ class Kernel:
         #: table layout of this build: "node-major" rows or "planes" (the AVX-512 loops)
         self.layout = ("node-major", "planes")[lib.ruig_grey_layout()]
         self._table_floats = lib.ruig_grey_table_floats
-        self._physics = lib.ruig_grey_physics
-        self._camera = lib.ruig_grey_camera
+        self._render = lib.ruig_grey_render
         self._rows = lib.ruig_grey_rows
+        self._scalars = ctypes.c_double * len(SCALARS)
 
     def rows(self, t: torch.Tensor, kb: torch.Tensor) -> torch.Tensor:
         """The tables (B, F) of the range tables ``t`` and ``kb`` (B, 3, n) float32 in this
-        build's layout: values and slopes to the next node (0 at the last). "node-major": F =
-        16 n, row j = [T 0 kB/r 0 dT 0 d(kB/r) 0] at node j; "planes": F = 12 (n + 32), the
-        planes T0 T1 T2 K0 K1 K2 dT0 dT1 dT2 dK0 dK1 dK2 of n + 32 floats, zero-padded."""
+        build's layout, as the render builds them: values and slopes to the next node (0 at
+        the last). "node-major": F = 16 n, row j = [T 0 kB/r 0 dT 0 d(kB/r) 0] at node j;
+        "planes": F = 12 (n + 32), the planes T0 T1 T2 K0 K1 K2 dT0 dT1 dT2 dK0 dK1 dK2 of
+        n + 32 floats, zero-padded."""
         t, kb = t.contiguous(), kb.contiguous()
         b, _, n = t.shape
         rows = torch.empty(b, self._table_floats(n), dtype=torch.float32)
@@ -83,40 +87,35 @@ class Kernel:
             self._rows(n, t[i].data_ptr(), kb[i].data_ptr(), rows[i].data_ptr())
         return rows
 
-    def physics(self, clean: torch.Tensor, decode: torch.Tensor | None, range_m: torch.Tensor, rows: torch.Tensor,
-                n_nodes: int, nodes_per_m: list[float], veil: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Linear underwater images (B, 3, P) float32 and their channel sums (B, 3) float64.
+    def render(self, clean: torch.Tensor, decode: torch.Tensor | None, range_m: torch.Tensor, t: torch.Tensor,
+               kb: torch.Tensor, scalars: list[list[float]], noise: list[torch.Tensor] | None,
+               encode: torch.Tensor | None) -> torch.Tensor | None:
+        """Underwater images (B, 3, P) float32, or None where a range is NaN, Inf or negative.
 
         ``clean``: uint8 levels (B, 3, H, W) whose H and W collapse to one stride (``decode``
         their 256-entry table), or linear float32 (B, 3, P) contiguous; ``range_m`` (B, P)
-        float32 contiguous; ``rows`` (B, F) from :meth:`rows` for ``n_nodes`` range nodes;
-        ``nodes_per_m`` per sample; ``veil`` (B, 3) float32.
+        float32 contiguous; ``t``, ``kb`` (B, 3, n) float32 contiguous range tables of T and
+        B / r (before k_veil); ``scalars`` per sample in the order of :data:`SCALARS`;
+        ``noise`` (3 P,) float32 standard normals per sample; ``encode`` the encode table.
+        Linear output (times ``scale``) without ``encode``.
         """
         b, p = range_m.shape
         out = torch.empty(b, 3, p, dtype=torch.float32)
-        sums = torch.zeros(b, 3, dtype=torch.float64)
         u8 = clean.dtype == torch.uint8
+        enc = None if encode is None else encode.data_ptr()
+        enc_last = float(encode.numel() - 1) if encode is not None else 0.0
+        n = t.shape[-1]
         for i in range(b):
             ci = clean[i]
-            self._physics(p, ci.data_ptr() if u8 else None, ci.stride(0) if u8 else 0, ci.stride(2) if u8 else 0,
-                          decode.data_ptr() if u8 else None, None if u8 else ci.data_ptr(), range_m[i].data_ptr(),
-                          rows[i].data_ptr(), n_nodes, nodes_per_m[i], veil[i].data_ptr(), out[i].data_ptr(),
-                          sums[i].data_ptr())
-        return out, sums
-
-    def camera(self, x: torch.Tensor, gain: list[list[float]], gain_shot: list[list[float]] | None,
-               read_var: list[float] | None, noise: list[torch.Tensor] | None, encode: torch.Tensor | None) -> None:
-        """In place on ``x`` (B, 3, P) float32: per-channel gains (B x 3), the noise (``gain_shot``
-        B x 3, ``read_var`` per sample in output units, ``noise`` (3 P,) float32 per sample),
-        then the encode table when given."""
-        b, _, p = x.shape
-        enc_last = float(encode.numel() - 1) if encode is not None else 0.0
-        enc = None if encode is None else encode.data_ptr()
-        for i in range(b):
-            for c in range(3):
-                nz = None if noise is None else noise[i][c * p:(c + 1) * p].data_ptr()
-                self._camera(p, x[i, c].data_ptr(), gain[i][c], 0.0 if gain_shot is None else gain_shot[i][c],
-                             0.0 if read_var is None else read_var[i], nz, enc, enc_last)
+            rc = self._render(p, ci.data_ptr() if u8 else None, ci.stride(0) if u8 else 0, ci.stride(2) if u8 else 0,
+                              decode.data_ptr() if u8 else None, None if u8 else ci.data_ptr(), range_m[i].data_ptr(),
+                              t[i].data_ptr(), kb[i].data_ptr(), n, self._scalars(*scalars[i]),
+                              None if noise is None else noise[i].data_ptr(), enc, enc_last, out[i].data_ptr())
+            if rc == 1:
+                return None
+            if rc:
+                raise MemoryError(f"the render kernel could not allocate its {n}-node table")
+        return out
 
 
 def load_kernel(out_dir: Path | None = None, cc: str | None = None,
