@@ -276,9 +276,6 @@ def _render_grey(clean: torch.Tensor, r: torch.Tensor, params: RenderParams, sta
     ``torch.compile`` instead (fused loops).
     """
     b, _, h, w = clean.shape
-    p = h * w
-    dev = clean.device
-    dtype = torch.float64 if clean.dtype == torch.float64 else torch.float32
     no_grad = not (torch.is_grad_enabled() and clean.requires_grad)
     table_encode = stages.decode_srgb and stages.quantize and no_grad
     # With the table encode, outputs are in table cells (linear * ENCODE_TABLE_SIZE): the
