@@ -111,19 +111,51 @@ def test_kernel_keeps_gradients_and_float64_on_torch():
     assert y.grad is not None and float(y.grad.abs().sum()) > 0
 
 
+def _cpu_flags() -> set[str]:
+    try:
+        with open("/proc/cpuinfo") as f:
+            return next((set(line.split(":", 1)[1].split()) for line in f if line.startswith("flags")), set())
+    except OSError:
+        return set()
+
+
+#: Builds besides this machine's: the portable loops (no -march), and the AVX2 loops where the
+#: CPU runs them.
+OTHER_BUILDS = {"portable": (native.flag_sets()[-1], "node-major"),
+                "avx2": (native.flag_sets()[-1] + ("-mavx2", "-mfma"), "planes")}
+
+
+def _other_build(name, tmp_path):
+    flags, layout = OTHER_BUILDS[name]
+    if name == "avx2" and not {"avx2", "fma"} <= _cpu_flags():
+        pytest.skip("this CPU does not run AVX2 with FMA")
+    k = native.load_kernel(tmp_path, flags=[flags])
+    assert k is not None and k.layout == layout
+    return k
+
+
 @pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
-def test_portable_build_without_march_native(tmp_path, monkeypatch):
-    """The flags used where -march=native is refused give the same images."""
-    k = native.load_kernel(tmp_path, flags=[native.flag_sets()[-1]])
-    assert k is not None
-    clean, range_m, params = _case(b=2)
-    ref = render(clean, range_m, params, Stages(quantize=False))
-    with monkeypatch.context() as m:
-        m.setattr(native, "kernel", lambda: k)
-        got = render(clean, range_m, params, Stages(quantize=False))
-    torch.testing.assert_close(got, ref, rtol=1e-6, atol=1e-7)
+@pytest.mark.parametrize("build", list(OTHER_BUILDS))
+def test_other_builds_equal_the_torch_code(tmp_path, monkeypatch, build):
+    """The loops that other machines build give the torch code's images too: random and
+    smooth ranges, interleaved and planar 8-bit input, partial last steps, 8-bit output."""
+    k = _other_build(build, tmp_path)
+    for smooth in (False, True):
+        clean, range_m, params = _case(b=2, smooth=smooth)
+        hwc = clean.permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)
+        for stages in (Stages(quantize=False), Stages()):
+            ref = _torch_render(monkeypatch, clean, range_m, params, stages)
+            with monkeypatch.context() as m:
+                m.setattr(native, "kernel", lambda: k)
+                for image in (clean, hwc):
+                    got = render(image, range_m, params, stages)
+                    if stages.quantize:
+                        off = (got - ref).abs()
+                        assert float(off.max()) <= 1 / 255 + 1e-6 and float((off > 0).float().mean()) < 2e-3
+                    else:
+                        torch.testing.assert_close(got, ref, rtol=1e-5, atol=2e-6)
     assert len(list(tmp_path.glob("grey_kernel-*.so"))) == 1
-    assert native.load_kernel(tmp_path, flags=[native.flag_sets()[-1]]).path == k.path  # built once, reused
+    assert native.load_kernel(tmp_path, flags=[OTHER_BUILDS[build][0]]).path == k.path  # built once, reused
 
 
 def test_no_compiler_falls_back_with_a_warning(tmp_path, monkeypatch):
@@ -154,13 +186,11 @@ def test_refusing_compiler_and_switch_off(tmp_path, monkeypatch):
 
 
 @pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
-@pytest.mark.parametrize("build", ["native", "portable"])
+@pytest.mark.parametrize("build", ["native", *OTHER_BUILDS])
 def test_kernel_tables_are_values_and_slopes_in_the_builds_layout(tmp_path, build):
     from ruig.optics.lut import range_slopes
 
-    kern = native.kernel() if build == "native" else native.load_kernel(tmp_path, flags=[native.flag_sets()[-1]])
-    if build == "portable":
-        assert kern.layout == "node-major"
+    kern = native.kernel() if build == "native" else _other_build(build, tmp_path)
     gen = torch.Generator().manual_seed(9)
     n = 41
     t, kb = torch.rand(2, 3, n, generator=gen), torch.rand(2, 3, n, generator=gen)

@@ -9,7 +9,9 @@
  *     the three channels are computed in the lanes of one vector;
  *   - AVX-512 (below): 16 pixels per step, the table values picked by register permutes from
  *     a window of 32 nodes, uint8 levels decoded by byte permutes (measured 2.0 -> 0.66 ms per
- *     640x480 frame for the physics pass on the same machine).
+ *     640x480 frame for the physics pass on the same machine);
+ *   - AVX2 (below): 8 pixels per step, a window of 8 nodes, decode by gathers (the whole
+ *     render of a frame 3.4 -> 1.1-1.3 ms against the portable loops, same machine).
  *
  * The model is _grey_pixels in functional.py. One call of ruig_grey_render renders one sample:
  *   the physics pass: x_c = min((K_c + f dK_c) r, veil_c) + lin_c (T_c + f dT_c), planar (3, P)
@@ -24,13 +26,21 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* The AVX-512 loops (end of file) where the compiler targets AVX-512 F, BW, VL and VBMI. */
+/* The AVX-512 loops (end of file) where the compiler targets AVX-512 F, BW, VL and VBMI, the
+ * AVX2 loops where it targets AVX2 and FMA, the portable loops elsewhere. */
 #if defined(__AVX512F__) && defined(__AVX512BW__) && defined(__AVX512VL__) && defined(__AVX512VBMI__)
 #include <immintrin.h>
-#define RUIG_PLANES 1
+#define RUIG_AVX512 1
+#define RUIG_AVX2 0
+#elif defined(__AVX2__) && defined(__FMA__)
+#include <immintrin.h>
+#define RUIG_AVX512 0
+#define RUIG_AVX2 1
 #else
-#define RUIG_PLANES 0
+#define RUIG_AVX512 0
+#define RUIG_AVX2 0
 #endif
+#define RUIG_PLANES (RUIG_AVX512 || RUIG_AVX2)
 
 typedef float v4f __attribute__((vector_size(16)));
 typedef int32_t v4i __attribute__((vector_size(16)));
@@ -148,13 +158,14 @@ static void camera_portable(int64_t P, float *x, float gain, float gain_shot, fl
 }
 #endif
 
-/* ------------------------------------------------------------------ AVX-512 path
+/* ------------------------------------------------------------ AVX-512 and AVX2 paths
  * Where the compiler targets AVX-512 (F, BW, VL and VBMI, as on Intel since Ice Lake and AMD
- * since Zen 4), the loops run over 16 pixels per step instead of one pixel's three channels.
- * The table is then plane-major: 12 planes [T0 T1 T2 K0 K1 K2 dT0 dT1 dT2 dK0 dK1 dK2] of
- * n_nodes + PLANE_PAD floats each. Depth maps are smooth, so the 16 nodes of a step nearly
- * always lie within 32 consecutive ones: each plane's window of 32 is then loaded once and
- * the 16 values picked by a register permute; elsewhere they are gathered. */
+ * since Zen 4), the loops run over 16 pixels per step instead of one pixel's three channels;
+ * with AVX2 and FMA (x86 since 2013), over 8. The table is then plane-major: 12 planes
+ * [T0 T1 T2 K0 K1 K2 dT0 dT1 dT2 dK0 dK1 dK2] of n_nodes + PLANE_PAD floats each. Depth maps
+ * are smooth, so the nodes of a step nearly always lie within a few consecutive ones: each
+ * plane's window (32 nodes with AVX-512, 8 with AVX2) is then loaded once and the values
+ * picked by a register permute; elsewhere they are gathered. */
 #define PLANE_PAD 32
 
 /* Table layout of this build: 0 node-major rows, 1 planes. */
@@ -187,7 +198,7 @@ void ruig_grey_rows(int64_t n, const float *restrict t, const float *restrict kb
     for (int q = 0; q < 12; q++) memset(rows + q * stride + n, 0, PLANE_PAD * sizeof(float));
 }
 
-#if RUIG_PLANES
+#if RUIG_AVX512
 static inline __mmask16 tail_mask(int64_t left) { return left >= 16 ? (__mmask16)0xFFFF : (__mmask16)((1u << left) - 1u); }
 
 /* The decode table as four byte planes (byte b of every entry), each as the two 128-byte
@@ -353,9 +364,139 @@ static void camera_planes(int64_t P, float *x, float gain, float gain_shot, floa
 }
 #endif
 
-#if RUIG_PLANES
+#if RUIG_AVX2
+/* The levels of channel c of 8 interleaved RGB pixels at q (24 bytes) as int32 lanes: two
+ * in-lane byte shuffles pick the channel's bytes from bytes 0-15 and 16-23. */
+static inline __m256i levels8_interleaved(__m128i a, __m128i b, int c)
+{
+    int8_t from_a[16], from_b[16];
+    for (int k = 0; k < 16; k++) {
+        const int src = 3 * k + c;
+        from_a[k] = (int8_t)(k < 8 && src < 16 ? src : -1);
+        from_b[k] = (int8_t)(k < 8 && src >= 16 ? src - 16 : -1);
+    }
+    const __m128i bytes = _mm_or_si128(_mm_shuffle_epi8(a, _mm_loadu_si128((const __m128i *)from_a)),
+                                       _mm_shuffle_epi8(b, _mm_loadu_si128((const __m128i *)from_b)));
+    return _mm256_cvtepu8_epi32(bytes);
+}
+
+static int physics_avx2(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
+                        const float *restrict decode, const float *restrict lin, const float *restrict range_m,
+                        const float *restrict planes, int64_t n_nodes, float nodes_per_m,
+                        const float *restrict veil, float *restrict out, double *restrict sums)
+{
+    const int64_t stride = n_nodes + PLANE_PAD;
+    const __m256 zero = _mm256_setzero_ps(), npm = _mm256_set1_ps(nodes_per_m);
+    const __m256 last = _mm256_set1_ps((float)(n_nodes - 1)), inf = _mm256_set1_ps(__builtin_inff());
+    const __m256i seven = _mm256_set1_epi32(7), lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    __m256 veil8[3], block[3];
+    __m256d acc[3];
+    for (int c = 0; c < 3; c++) {
+        veil8[c] = _mm256_set1_ps(veil[c]);
+        block[c] = zero;
+        acc[c] = _mm256_setzero_pd();
+    }
+    int bad = 0;
+    for (int64_t p = 0; p < P; p += 8) {
+        const int64_t n = P - p < 8 ? P - p : 8;
+        const __m256i m = _mm256_cmpgt_epi32(_mm256_set1_epi32((int)n), lanes); /* lanes in the image */
+        const __m256 r = _mm256_maskload_ps(range_m + p, m);
+        const __m256 ok = _mm256_and_ps(_mm256_cmp_ps(r, zero, _CMP_GE_OQ), _mm256_cmp_ps(r, inf, _CMP_LT_OQ));
+        bad |= _mm256_movemask_ps(_mm256_andnot_ps(ok, _mm256_castsi256_ps(m)));
+        /* max returns its second operand for NaN: NaN maps to node 0, never an out-of-table read */
+        const __m256 pos = _mm256_min_ps(_mm256_max_ps(_mm256_mul_ps(r, npm), zero), last);
+        const __m256i node = _mm256_cvttps_epi32(pos);
+        const __m256 f = _mm256_sub_ps(pos, _mm256_cvtepi32_ps(node));
+        int base = _mm_cvtsi128_si32(_mm256_castsi256_si128(node)) - 2;
+        base = base > 0 ? base : 0;
+        const __m256i off = _mm256_sub_epi32(node, _mm256_set1_epi32(base));
+        /* all 8 nodes (masked lanes sit at node 0) within base .. base + 7 */
+        const int inside = _mm256_testz_si256(_mm256_and_si256(_mm256_cmpgt_epi32(off, seven), m),
+                                              _mm256_set1_epi32(-1)) &&
+                           _mm256_testz_si256(_mm256_and_si256(off, m), _mm256_set1_epi32((int)0x80000000));
+        __m256 v[12];
+        if (inside) {
+            for (int q = 0; q < 12; q++) v[q] = _mm256_permutevar8x32_ps(_mm256_loadu_ps(planes + q * stride + base), off);
+        } else {
+            for (int q = 0; q < 12; q++)
+                v[q] = _mm256_mask_i32gather_ps(zero, planes + q * stride, node, _mm256_castsi256_ps(m), 4);
+        }
+        __m256 c3[3];
+        if (u8) {
+            const uint8_t *q = u8 + p * pixel_stride;
+            __m256i lv[3];
+            if (pixel_stride == 3 && channel_stride == 1) {
+                uint8_t tail[32] = {0};
+                if (n < 8) {
+                    memcpy(tail, q, (size_t)(3 * n));
+                    q = tail;
+                }
+                const __m128i a = _mm_loadu_si128((const __m128i *)q), b = _mm_loadl_epi64((const __m128i *)(q + 16));
+                for (int c = 0; c < 3; c++) lv[c] = levels8_interleaved(a, b, c);
+            } else {
+                int32_t tmp[3][8] = {{0}};
+                for (int64_t k = 0; k < n; k++)
+                    for (int c = 0; c < 3; c++) tmp[c][k] = q[k * pixel_stride + c * channel_stride];
+                for (int c = 0; c < 3; c++) lv[c] = _mm256_loadu_si256((const __m256i *)tmp[c]);
+            }
+            for (int c = 0; c < 3; c++) c3[c] = _mm256_i32gather_ps(decode, lv[c], 4);
+        } else {
+            for (int c = 0; c < 3; c++) c3[c] = _mm256_maskload_ps(lin + c * P + p, m);
+        }
+        for (int c = 0; c < 3; c++) {
+            const __m256 t = _mm256_fmadd_ps(f, v[6 + c], v[c]);
+            const __m256 k = _mm256_fmadd_ps(f, v[9 + c], v[3 + c]);
+            __m256 x = _mm256_fmadd_ps(c3[c], t, _mm256_min_ps(_mm256_mul_ps(k, r), veil8[c]));
+            x = _mm256_and_ps(x, _mm256_castsi256_ps(m));
+            _mm256_maskstore_ps(out + c * P + p, m, x);
+            block[c] = _mm256_add_ps(block[c], x);
+        }
+        if ((p & 255) == 248 || p + 8 >= P) { /* 256 pixels per float block, as the portable loop */
+            for (int c = 0; c < 3; c++) {
+                acc[c] = _mm256_add_pd(acc[c], _mm256_cvtps_pd(_mm256_castps256_ps128(block[c])));
+                acc[c] = _mm256_add_pd(acc[c], _mm256_cvtps_pd(_mm256_extractf128_ps(block[c], 1)));
+                block[c] = zero;
+            }
+        }
+    }
+    for (int c = 0; c < 3; c++) {
+        double lane[4];
+        _mm256_storeu_pd(lane, acc[c]);
+        sums[c] = (lane[0] + lane[1]) + (lane[2] + lane[3]);
+    }
+    return bad != 0;
+}
+
+static void camera_avx2(int64_t P, float *x, float gain, float gain_shot, float read_var,
+                        const float *restrict noise, const float *restrict enc, float enc_last)
+{
+    const __m256 g = _mm256_set1_ps(gain), gs = _mm256_set1_ps(gain_shot), rv = _mm256_set1_ps(read_var);
+    const __m256 zero = _mm256_setzero_ps(), top = _mm256_set1_ps(enc_last);
+    const __m256i lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    for (int64_t p = 0; p < P; p += 8) {
+        const int64_t n = P - p < 8 ? P - p : 8;
+        const __m256i m = _mm256_cmpgt_epi32(_mm256_set1_epi32((int)n), lanes);
+        const __m256 v = _mm256_maskload_ps(x + p, m);
+        __m256 y = _mm256_mul_ps(v, g);
+        if (noise) {
+            const __m256 s = _mm256_max_ps(_mm256_fmadd_ps(v, gs, rv), zero);
+            y = _mm256_fmadd_ps(_mm256_sqrt_ps(s), _mm256_maskload_ps(noise + p, m), y);
+        }
+        if (enc) {
+            y = _mm256_min_ps(_mm256_max_ps(y, zero), top); /* NaN -> 0 */
+            y = _mm256_mask_i32gather_ps(zero, enc, _mm256_cvttps_epi32(y), _mm256_castsi256_ps(m), 4);
+        }
+        _mm256_maskstore_ps(x + p, m, y);
+    }
+}
+#endif
+
+#if RUIG_AVX512
 #define physics_pass physics_planes
 #define camera_pass camera_planes
+#elif RUIG_AVX2
+#define physics_pass physics_avx2
+#define camera_pass camera_avx2
 #else
 #define physics_pass physics_portable
 #define camera_pass camera_portable

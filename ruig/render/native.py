@@ -3,10 +3,11 @@
 On a CPU the render's cost is its table lookups (T, k B/r and their slopes at each pixel's
 range, the sRGB decode and encode tables); torch, eager or compiled, does them as separate
 gathers per channel and pass. The portable build reads one 64-byte table row per pixel and
-works on the three channels at once; where the compiler targets AVX-512, 16 pixels share one
-window of table nodes in registers. On full 640x480 frames the portable build measured about
-2x faster than ``torch.compile`` and 4x faster than the eager torch code, the AVX-512 build
-2.4x faster again in its pixel loop (``scripts/bench_render.py``). It computes the same model as
+works on the three channels at once; where the compiler targets AVX-512 (or AVX2), 16 (or 8)
+pixels share one window of table nodes in registers. On full 640x480 frames the portable
+build measured about 2x faster than ``torch.compile`` and 4x faster than the eager torch
+code; the AVX-512 and AVX2 builds render a frame in 1.0-1.4 ms on one core, against
+3.4-3.8 ms for the portable loops (``scripts/bench_render.py``). It computes the same model as
 :func:`ruig.render.functional._grey_pixels`, in float32, and is used for float32 renders on the
 CPU when no gradient is wanted.
 
