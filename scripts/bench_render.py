@@ -10,14 +10,18 @@ Ratios are of images/s measured in this run, interleaved (median of 10 rounds of
 bursts per method). ``--compiled`` adds (a) and (b) with the per-pixel render through
 torch.compile (``compiled=True``) and reports the seconds its first calls spent compiling.
 The default path uses the fused C kernel of ``ruig.render.native`` where it builds
-(``"native_kernel"`` in the output says whether it did); ``RUIG_NATIVE=0`` measures the torch code.
-Usage: python scripts/bench_render.py [--seconds 3] [--compiled]
+(``"native_kernel"`` in the output says whether it did, ``"kernel_loops"`` which loops);
+``RUIG_NATIVE=0`` measures the torch code. ``--builds`` adds (b) with the kernel's other
+builds, as machines without AVX-512 get them: the portable loops, and the AVX2 loops on x86.
+Usage: python scripts/bench_render.py [--seconds 3] [--compiled] [--builds]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import platform
+import tempfile
 import time
 from pathlib import Path
 
@@ -55,6 +59,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=3.0)
     ap.add_argument("--compiled", action="store_true", help="also measure compiled=True")
+    ap.add_argument("--builds", action="store_true", help="also measure the kernel's portable and AVX2 builds")
     args = ap.parse_args()
     worker_init_fn(0)  # as in a DataLoader worker: one thread, freed memory kept for reuse
     frames = list(RGBDFolder(SHARED_RGBD)) if SHARED_RGBD.is_dir() else [EmbeddedScenes(5)[i] for i in range(1, 5)]
@@ -108,12 +113,35 @@ def main() -> None:
             fn()
             compile_s[name] = round(time.perf_counter() - start, 1)
         fns.update(train_compiled=train_compiled, full_compiled=full_compiled)
+    other_builds = {}
+    if args.builds:
+        base = native.flag_sets()[-1]
+        flag_sets = {"portable": base}
+        if platform.machine().lower() in ("x86_64", "amd64"):
+            flag_sets["avx2"] = base + ("-mavx2", "-mfma")
+        build_dir = Path(tempfile.mkdtemp(prefix="ruig-bench-"))
+        for name, flags in flag_sets.items():
+            kern = native.load_kernel(build_dir, flags=[flags])
+            if kern is None:
+                continue
+            other_builds[name] = kern.loops
+
+            def full_with(kern=kern):
+                saved = native.kernel
+                native.kernel = lambda: kern
+                try:
+                    full()
+                finally:
+                    native.kernel = saved
+
+            fns[f"full_{name}"] = full_with
     rates = interleaved_rates(fns, 4 * args.seconds)
     train, full_rate, crude_rate, floor_rate = rates["train"], rates["full"], rates["crude"], rates["floor"]
 
     out = {
         "threads": torch.get_num_threads(), "frames": len(frames), "resolution": "640x480",
         "native_kernel": native.kernel() is not None,
+        "kernel_loops": native.kernel().loops if native.kernel() is not None else None,
         "a_train_path_img_s": round(train, 2), "b_full_frame_img_s": round(full_rate, 2),
         "c_constant_coeff_numpy_img_s": round(crude_rate, 2), "d_memory_floor_img_s": round(floor_rate, 2),
         "a_over_c": round(train / crude_rate, 3), "b_over_c": round(full_rate / crude_rate, 3),
@@ -125,6 +153,11 @@ def main() -> None:
         out["compiled"] = {"a_train_path_img_s": round(tc, 2), "b_full_frame_img_s": round(fc, 2),
                            "a_over_c": round(tc / crude_rate, 3), "b_over_c": round(fc / crude_rate, 3),
                            "b_over_d": round(fc / floor_rate, 3), "first_call_s": compile_s}
+    if other_builds:
+        out["other_builds"] = {name: {"loops": loops, "b_full_frame_img_s": round(rates[f"full_{name}"], 2),
+                                      "b_over_c": round(rates[f"full_{name}"] / crude_rate, 3),
+                                      "b_over_d": round(rates[f"full_{name}"] / floor_rate, 3)}
+                               for name, loops in other_builds.items()}
     print(json.dumps(out, indent=1))
 
 

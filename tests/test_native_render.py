@@ -121,17 +121,30 @@ def _cpu_flags() -> set[str]:
 
 #: Builds besides this machine's: the portable loops (no -march), and the AVX2 loops where the
 #: CPU runs them.
-OTHER_BUILDS = {"portable": (native.flag_sets()[-1], "node-major"),
-                "avx2": (native.flag_sets()[-1] + ("-mavx2", "-mfma"), "planes")}
+OTHER_BUILDS = {"portable": (native.flag_sets()[-1], "portable"),
+                "avx2": (native.flag_sets()[-1] + ("-mavx2", "-mfma"), "avx2")}
 
 
 def _other_build(name, tmp_path):
-    flags, layout = OTHER_BUILDS[name]
+    flags, loops = OTHER_BUILDS[name]
     if name == "avx2" and not {"avx2", "fma"} <= _cpu_flags():
         pytest.skip("this CPU does not run AVX2 with FMA")
     k = native.load_kernel(tmp_path, flags=[flags])
-    assert k is not None and k.layout == layout
+    assert k is not None and k.loops == loops
+    assert k.layout == ("node-major" if loops == "portable" else "planes")
     return k
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+def test_native_build_runs_the_widest_loops_of_this_cpu():
+    cpu = _cpu_flags()
+    if {"avx512f", "avx512bw", "avx512vl", "avx512vbmi"} <= cpu:
+        expected = "avx512"
+    elif {"avx2", "fma"} <= cpu:
+        expected = "avx2"
+    else:
+        expected = "portable"
+    assert native.kernel().loops == expected
 
 
 @pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")

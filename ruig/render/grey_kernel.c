@@ -171,6 +171,9 @@ static void camera_portable(int64_t P, float *x, float gain, float gain_shot, fl
 /* Table layout of this build: 0 node-major rows, 1 planes. */
 int ruig_grey_layout(void) { return RUIG_PLANES; }
 
+/* Loops of this build: 0 portable, 1 AVX2, 2 AVX-512. */
+int ruig_grey_loops(void) { return RUIG_AVX512 ? 2 : RUIG_AVX2; }
+
 /* Floats of one sample's table for n nodes in this build's layout. */
 int64_t ruig_grey_table_floats(int64_t n) { return RUIG_PLANES ? 12 * (n + PLANE_PAD) : 16 * n; }
 

@@ -70,6 +70,8 @@ class Kernel:
         self.path = path
         #: table layout of this build: "node-major" rows or "planes" (the AVX-512 loops)
         self.layout = ("node-major", "planes")[lib.ruig_grey_layout()]
+        #: loops of this build: "portable", "avx2" or "avx512"
+        self.loops = ("portable", "avx2", "avx512")[lib.ruig_grey_loops()]
         self._table_floats = lib.ruig_grey_table_floats
         self._render = lib.ruig_grey_render
         self._rows = lib.ruig_grey_rows
