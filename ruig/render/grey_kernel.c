@@ -124,36 +124,36 @@ static int physics_portable(int64_t P, const uint8_t *restrict u8, int64_t chann
 }
 
 /* One channel of P values x, in place. noise NULL: no noise; enc NULL: no table (x stays
- * linear); enc has enc_last + 1 entries. Separate loops keep each one vectorised. */
+ * linear); enc has enc_last + 1 entries. In chunks: the arithmetic in one loop that the
+ * compiler vectorises (the square root included), the table lookups in a second one; a
+ * lookup in the first loop would keep it scalar (measured 2x slower). */
+#define CAMERA_CHUNK 256
 static void camera_portable(int64_t P, float *x, float gain, float gain_shot, float read_var,
-                      const float *restrict noise, const float *restrict enc, float enc_last)
+                            const float *restrict noise, const float *restrict enc, float enc_last)
 {
-    if (noise && enc) {
-        for (int64_t p = 0; p < P; p++) {
-            const float v = x[p];
-            float s = read_var + v * gain_shot;
-            s = s > 0.0f ? s : 0.0f;
-            float y = v * gain + __builtin_sqrtf(s) * noise[p];
+    int32_t cell[CAMERA_CHUNK];
+    for (int64_t p0 = 0; p0 < P; p0 += CAMERA_CHUNK) {
+        const int64_t n = P - p0 < CAMERA_CHUNK ? P - p0 : CAMERA_CHUNK;
+        float *restrict xc = x + p0;
+        const float *restrict nc = noise ? noise + p0 : NULL;
+        if (nc) {
+            for (int64_t k = 0; k < n; k++) {
+                const float v = xc[k];
+                float s = read_var + v * gain_shot;
+                s = s > 0.0f ? s : 0.0f;
+                xc[k] = v * gain + __builtin_sqrtf(s) * nc[k];
+            }
+        } else {
+            for (int64_t k = 0; k < n; k++) xc[k] *= gain;
+        }
+        if (!enc) continue;
+        for (int64_t k = 0; k < n; k++) {
+            float y = xc[k];
             y = y > 0.0f ? y : 0.0f; /* NaN -> 0 */
             y = y < enc_last ? y : enc_last;
-            x[p] = enc[(int32_t)y];
+            cell[k] = (int32_t)y;
         }
-    } else if (noise) {
-        for (int64_t p = 0; p < P; p++) {
-            const float v = x[p];
-            float s = read_var + v * gain_shot;
-            s = s > 0.0f ? s : 0.0f;
-            x[p] = v * gain + __builtin_sqrtf(s) * noise[p];
-        }
-    } else if (enc) {
-        for (int64_t p = 0; p < P; p++) {
-            float y = x[p] * gain;
-            y = y > 0.0f ? y : 0.0f;
-            y = y < enc_last ? y : enc_last;
-            x[p] = enc[(int32_t)y];
-        }
-    } else {
-        for (int64_t p = 0; p < P; p++) x[p] *= gain;
+        for (int64_t k = 0; k < n; k++) xc[k] = enc[cell[k]];
     }
 }
 #endif
