@@ -8,12 +8,16 @@ through torch.compile too, and reports:
   point rounding near a level boundary; must stay below 1e-3) and the largest difference;
 - ``render_on_device``: the DataModule's render-after-transfer path against rendering in
   the workers, as training uses it.
-Usage: python scripts/check_device_render.py [--device cuda] [--batch 8] [--compiled]
+On the CPU the default render runs the fused C kernel, on an accelerator the torch code;
+``--torch-on-device`` runs the device side with the torch code even where it is the CPU, so
+that ``--device cpu`` checks everything but the accelerator's arithmetic.
+Usage: python scripts/check_device_render.py [--device cuda] [--batch 8] [--compiled] [--torch-on-device]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 
@@ -21,7 +25,7 @@ import torch
 
 from ruig.data import EmbeddedScenes, ParameterSampler, UnderwaterDataset, collate
 from ruig.data.dataset import render_batch
-from ruig.render import RenderParams, Stages, render
+from ruig.render import RenderParams, Stages, native, render
 
 
 def compare(cpu: torch.Tensor, dev: torch.Tensor) -> dict:
@@ -34,7 +38,20 @@ def main() -> int:
     ap.add_argument("--device", default="cuda")
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--compiled", action="store_true")
+    ap.add_argument("--torch-on-device", action="store_true", help="the device side without the C kernel")
     args = ap.parse_args()
+
+    @contextlib.contextmanager
+    def on_device():
+        """The device side: the torch code where asked (the kernel switched off meanwhile)."""
+        saved = native.kernel
+        if args.torch_on_device:
+            native.kernel = lambda: None
+        try:
+            yield
+        finally:
+            native.kernel = saved
+
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         print(json.dumps({"error": "no CUDA device"}))
         return 2
@@ -48,16 +65,18 @@ def main() -> int:
         key = "compiled" if compiled else "eager"
         with torch.no_grad():
             lin_cpu = render(levels, batch["range_m"], params, Stages(quantize=False), compiled=compiled)
-            lin_dev = render(levels.to(args.device), batch["range_m"].to(args.device), params, Stages(quantize=False),
-                             compiled=compiled)
             q_cpu = render(levels, batch["range_m"], params, compiled=compiled)
-            q_dev = render(levels.to(args.device), batch["range_m"].to(args.device), params, compiled=compiled)
+            with on_device():
+                lin_dev = render(levels.to(args.device), batch["range_m"].to(args.device), params,
+                                 Stages(quantize=False), compiled=compiled)
+                q_dev = render(levels.to(args.device), batch["range_m"].to(args.device), params, compiled=compiled)
         lin, q = compare(lin_cpu, lin_dev), compare(q_cpu, q_dev)
         report[key] = {"linear_max_abs": lin["max_abs"], "levels_off_fraction": q["off_fraction"],
                        "levels_max_abs": q["max_abs"]}
         ok &= lin["max_abs"] <= 1e-5 and q["off_fraction"] < 1e-3 and q["max_abs"] <= 1 / 255 + 1e-6
     moved = {k: (v.to(args.device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items() if k != "degraded"}
-    report["render_on_device"] = compare(batch["degraded"], render_batch(moved, Stages()))
+    with on_device():
+        report["render_on_device"] = compare(batch["degraded"], render_batch(moved, Stages()))
     ok &= report["render_on_device"]["off_fraction"] < 1e-3
     report["ok"] = bool(ok)
     print(json.dumps(report, indent=1))

@@ -243,3 +243,27 @@ def test_kernel_finds_one_bad_range_anywhere(monkeypatch, bad, message):
         with pytest.raises(InvalidParameterError, match=message):
             _torch_render(monkeypatch, clean, r, params)
     assert len(calls) == 3
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+def test_kernel_caps_the_exposure_gain_as_the_torch_code(monkeypatch):
+    """A dark frame (deep, turbid, far) needs more than MAX_EXPOSURE_GAIN, and a black one
+    (no light, no veil) would divide by zero: both paths cap the gain alike."""
+    from ruig.render.functional import MAX_EXPOSURE_GAIN
+
+    clean, range_m, params = _case(b=2)
+    params.water = ["9C", "9C"]
+    params.depth_m = torch.tensor([20.0, 20.0], dtype=torch.float64)
+    params.k_veil = torch.tensor([0.05, 0.0])
+    clean[1] = 0
+    far = range_m + 6.0
+    linear_io = Stages(decode_srgb=False, quantize=False, noise=False, white_balance=False)
+    got = render(clean, far, params, linear_io)
+    torch.testing.assert_close(got, _torch_render(monkeypatch, clean, far, params, linear_io), rtol=1e-5, atol=2e-6)
+    assert torch.equal(got[1], torch.zeros_like(got[1]))  # black stays black
+    plain = render(clean, far, params, Stages(decode_srgb=False, exposure=False, quantize=False, noise=False,
+                                              white_balance=False))
+    lit = plain[0] > 1e-7
+    assert float(plain[0].max()) * MAX_EXPOSURE_GAIN < 1  # nothing clipped at 1
+    torch.testing.assert_close(got[0][lit] / plain[0][lit], torch.full_like(plain[0][lit], MAX_EXPOSURE_GAIN),
+                               rtol=1e-5, atol=0)

@@ -314,6 +314,13 @@ def test_device_check_script_runs_and_agrees_on_the_cpu():
     assert res.returncode == 0, res.stderr[-2000:]
     report = json.loads(res.stdout)
     assert report["ok"] and report["eager"]["linear_max_abs"] == 0.0
+    # the device side through the torch code, as on a GPU: the C kernel against it on real scenes
+    res = subprocess.run([sys.executable, str(script), "--device", "cpu", "--batch", "4", "--torch-on-device"],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    report = json.loads(res.stdout)
+    assert report["ok"] and 0.0 < report["eager"]["linear_max_abs"] <= 1e-5
+    assert report["render_on_device"]["off_fraction"] < 1e-3
 
 
 def test_compile_failure_is_one_clear_error(monkeypatch):

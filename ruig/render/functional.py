@@ -383,7 +383,8 @@ def _camera_gains(mean: torch.Tensor | None, target, wb, encode_scale: float, li
     """Per-sample, per-channel gains (B, 3, 1): ``encode_scale`` x auto-exposure (mean linear
     luminance of ``mean`` (B, 3) brought to ``target``, capped at MAX_EXPOSURE_GAIN) x the
     white-balance gains ``wb`` (B, 3, 1); ``None`` switches a factor off. ``like`` (B, 3, 1)
-    gives dtype and device."""
+    gives dtype and device. ``ruig_grey_render`` in ``grey_kernel.c`` computes the same gains
+    in C for the fused kernel (the kernel-against-torch tests hold the two equal)."""
     gain = torch.full_like(like, encode_scale)
     if target is not None:
         lum = 0.299 * mean[:, 0] + 0.587 * mean[:, 1] + 0.114 * mean[:, 2]  # kornia.color.rgb_to_grayscale's weights

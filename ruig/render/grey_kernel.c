@@ -3,15 +3,16 @@
  * Written by hand because neither torch nor torch.compile has it: the per-pixel work looks up
  * T, k B/r and their slopes at the pixel's range, and on a CPU those table lookups are the
  * cost. torch (eager or compiled) fetches every channel's four values as separate gathers from
- * twelve planes. Two builds of the same loops:
+ * twelve planes. Three builds of the same loops, chosen by what the compiler targets:
  *   - portable (GCC/Clang vector extensions: SSE/AVX on x86, NEON on Arm): one pixel reads one
  *     64-byte row holding all twelve values (rows are node-major) with four 4-lane loads, and
- *     the three channels are computed in the lanes of one vector;
+ *     the three channels are computed in the lanes of one vector (the whole render of a
+ *     640x480 frame measured 2.4-2.7 ms);
  *   - AVX-512 (below): 16 pixels per step, the table values picked by register permutes from
  *     a window of 32 nodes, uint8 levels decoded by byte permutes (measured 2.0 -> 0.66 ms per
  *     640x480 frame for the physics pass on the same machine);
  *   - AVX2 (below): 8 pixels per step, a window of 8 nodes, decode by gathers (the whole
- *     render of a frame 3.4 -> 1.1-1.3 ms against the portable loops, same machine).
+ *     render 1.1-1.3 ms, same machine).
  *
  * The model is _grey_pixels in functional.py. One call of ruig_grey_render renders one sample:
  *   the physics pass: x_c = min((K_c + f dK_c) r, veil_c) + lin_c (T_c + f dT_c), planar (3, P)
