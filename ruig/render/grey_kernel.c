@@ -369,19 +369,20 @@ static void camera_planes(int64_t P, float *x, float gain, float gain_shot, floa
 #endif
 
 #if RUIG_AVX2
-/* The levels of channel c of 8 interleaved RGB pixels at q (24 bytes) as int32 lanes: two
- * in-lane byte shuffles pick the channel's bytes from bytes 0-15 and 16-23. */
-static inline __m256i levels8_interleaved(__m128i a, __m128i b, int c)
+/* Byte shuffles that pick channel c of 8 interleaved RGB pixels from their bytes 0-15
+ * (from_a) and 16-23 (from_b); -1 leaves a zero. */
+static inline void interleaved_shuffles(__m128i from_a[3], __m128i from_b[3])
 {
-    int8_t from_a[16], from_b[16];
-    for (int k = 0; k < 16; k++) {
-        const int src = 3 * k + c;
-        from_a[k] = (int8_t)(k < 8 && src < 16 ? src : -1);
-        from_b[k] = (int8_t)(k < 8 && src >= 16 ? src - 16 : -1);
+    for (int c = 0; c < 3; c++) {
+        int8_t sa[16], sb[16];
+        for (int k = 0; k < 16; k++) {
+            const int src = 3 * k + c;
+            sa[k] = (int8_t)(k < 8 && src < 16 ? src : -1);
+            sb[k] = (int8_t)(k < 8 && src >= 16 ? src - 16 : -1);
+        }
+        from_a[c] = _mm_loadu_si128((const __m128i *)sa);
+        from_b[c] = _mm_loadu_si128((const __m128i *)sb);
     }
-    const __m128i bytes = _mm_or_si128(_mm_shuffle_epi8(a, _mm_loadu_si128((const __m128i *)from_a)),
-                                       _mm_shuffle_epi8(b, _mm_loadu_si128((const __m128i *)from_b)));
-    return _mm256_cvtepu8_epi32(bytes);
 }
 
 static int physics_avx2(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
@@ -400,6 +401,8 @@ static int physics_avx2(int64_t P, const uint8_t *restrict u8, int64_t channel_s
         block[c] = zero;
         acc[c] = _mm256_setzero_pd();
     }
+    __m128i from_a[3], from_b[3];
+    interleaved_shuffles(from_a, from_b);
     int bad = 0;
     for (int64_t p = 0; p < P; p += 8) {
         const int64_t n = P - p < 8 ? P - p : 8;
@@ -436,7 +439,8 @@ static int physics_avx2(int64_t P, const uint8_t *restrict u8, int64_t channel_s
                     q = tail;
                 }
                 const __m128i a = _mm_loadu_si128((const __m128i *)q), b = _mm_loadl_epi64((const __m128i *)(q + 16));
-                for (int c = 0; c < 3; c++) lv[c] = levels8_interleaved(a, b, c);
+                for (int c = 0; c < 3; c++)
+                    lv[c] = _mm256_cvtepu8_epi32(_mm_or_si128(_mm_shuffle_epi8(a, from_a[c]), _mm_shuffle_epi8(b, from_b[c])));
             } else {
                 int32_t tmp[3][8] = {{0}};
                 for (int64_t k = 0; k < n; k++)
