@@ -7,7 +7,7 @@
  *   - portable (GCC/Clang vector extensions: SSE/AVX on x86, NEON on Arm): one pixel reads one
  *     64-byte row holding all twelve values (rows are node-major) with four 4-lane loads, and
  *     the three channels are computed in the lanes of one vector (the whole render of a
- *     640x480 frame measured 2.4-2.7 ms);
+ *     640x480 frame measured 1.9-2.3 ms);
  *   - AVX-512 (below): 16 pixels per step, the table values picked by register permutes from
  *     a window of 32 nodes, uint8 levels decoded by byte permutes (measured 2.0 -> 0.66 ms per
  *     640x480 frame for the physics pass on the same machine);
@@ -79,45 +79,54 @@ static void rows_node_major(int64_t n, const float *restrict t, const float *res
  * range_m: (P,) metres; rows: (n_nodes, 16) [T0 T1 T2 0 K0 K1 K2 0 dT0 dT1 dT2 0 dK0 dK1 dK2 0],
  * node j at range j / nodes_per_m; veil: k_veil b_inf (3,). out: (3, P); sums: (3,). */
 #if !RUIG_PLANES
+/* In chunks of 256 pixels (one float block of the sums): the node positions in one loop that
+ * the compiler vectorises, then the lookups and the physics per pixel. */
+#define PHYSICS_CHUNK 256
 static int physics_portable(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
-                       const float *restrict decode, const float *restrict lin, const float *restrict range_m,
-                       const float *restrict rows, int64_t n_nodes, float nodes_per_m,
-                       const float *restrict veil, float *restrict out, double *restrict sums)
+                            const float *restrict decode, const float *restrict lin, const float *restrict range_m,
+                            const float *restrict rows, int64_t n_nodes, float nodes_per_m,
+                            const float *restrict veil, float *restrict out, double *restrict sums)
 {
     const float last = (float)(n_nodes - 1);
     const v4f veil4 = {veil[0], veil[1], veil[2], 0.0f};
     v4d acc = {0.0, 0.0, 0.0, 0.0};
-    v4f block = {0.0f, 0.0f, 0.0f, 0.0f};
+    int32_t node[PHYSICS_CHUNK];
+    float frac[PHYSICS_CHUNK];
     int bad = 0;
-    for (int64_t p = 0; p < P; p++) {
-        const float r = range_m[p];
-        bad |= !(r >= 0.0f && r < __builtin_inff()); /* NaN, Inf or negative */
-        float pos = r * nodes_per_m;
-        pos = pos > 0.0f ? pos : 0.0f; /* also maps NaN to node 0: never an out-of-table read */
-        pos = pos < last ? pos : last;
-        const int64_t i = (int64_t)pos;
-        const float f = pos - (float)i;
-        const float *row = rows + 16 * i;
-        const v4f t = load4(row) + f * load4(row + 8);
-        const v4f k = load4(row + 4) + f * load4(row + 12);
-        v4f c;
-        if (u8) {
-            const uint8_t *q = u8 + p * pixel_stride;
-            c = (v4f){decode[q[0]], decode[q[channel_stride]], decode[q[2 * channel_stride]], 0.0f};
-        } else {
-            c = (v4f){lin[p], lin[P + p], lin[2 * P + p], 0.0f};
+    for (int64_t p0 = 0; p0 < P; p0 += PHYSICS_CHUNK) {
+        const int64_t n = P - p0 < PHYSICS_CHUNK ? P - p0 : PHYSICS_CHUNK;
+        const float *restrict rc = range_m + p0;
+        for (int64_t k = 0; k < n; k++) {
+            const float r = rc[k];
+            bad |= !(r >= 0.0f && r < __builtin_inff()); /* NaN, Inf or negative */
+            float pos = r * nodes_per_m;
+            pos = pos > 0.0f ? pos : 0.0f; /* also maps NaN to node 0: never an out-of-table read */
+            pos = pos < last ? pos : last;
+            node[k] = (int32_t)pos;
+            frac[k] = pos - (float)node[k];
         }
-        const v4f x = vmin(k * r, veil4) + c * t;
-        out[p] = x[0];
-        out[P + p] = x[1];
-        out[2 * P + p] = x[2];
-        block += x;
-        if ((p & 255) == 255) {
-            acc += __builtin_convertvector(block, v4d);
-            block = (v4f){0.0f, 0.0f, 0.0f, 0.0f};
+        v4f block = {0.0f, 0.0f, 0.0f, 0.0f};
+        for (int64_t k = 0; k < n; k++) {
+            const int64_t p = p0 + k;
+            const float *row = rows + 16 * (int64_t)node[k];
+            const float f = frac[k], r = rc[k];
+            const v4f t = load4(row) + f * load4(row + 8);
+            const v4f kb = load4(row + 4) + f * load4(row + 12);
+            v4f c;
+            if (u8) {
+                const uint8_t *q = u8 + p * pixel_stride;
+                c = (v4f){decode[q[0]], decode[q[channel_stride]], decode[q[2 * channel_stride]], 0.0f};
+            } else {
+                c = (v4f){lin[p], lin[P + p], lin[2 * P + p], 0.0f};
+            }
+            const v4f x = vmin(kb * r, veil4) + c * t;
+            out[p] = x[0];
+            out[P + p] = x[1];
+            out[2 * P + p] = x[2];
+            block += x;
         }
+        acc += __builtin_convertvector(block, v4d);
     }
-    acc += __builtin_convertvector(block, v4d);
     sums[0] = acc[0];
     sums[1] = acc[1];
     sums[2] = acc[2];
