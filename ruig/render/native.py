@@ -7,7 +7,7 @@ works on the three channels at once; where the compiler targets AVX-512 (or AVX2
 pixels share one window of table nodes in registers. On full 640x480 frames the portable
 build measured about 2x faster than ``torch.compile`` and 4x faster than the eager torch
 code; the AVX-512 and AVX2 builds render a frame in 1.0-1.4 ms on one core, against
-3.4-3.8 ms for the portable loops (``scripts/bench_render.py``). It computes the same model as
+1.9-2.3 ms for the portable loops (``scripts/bench_render.py``). It computes the same model as
 :func:`ruig.render.functional._grey_pixels`, in float32, and is used for float32 renders on the
 CPU when no gradient is wanted.
 
