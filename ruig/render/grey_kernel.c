@@ -136,7 +136,7 @@ static int physics_portable(int64_t P, const uint8_t *restrict u8, int64_t chann
 /* One channel of P values x, in place. noise NULL: no noise; enc NULL: no table (x stays
  * linear); enc has enc_last + 1 entries. In chunks: the arithmetic in one loop that the
  * compiler vectorises (the square root included), the table lookups in a second one; a
- * lookup in the first loop would keep it scalar (measured 2x slower). */
+ * lookup in the first loop would keep it scalar (measured 3x slower). */
 #define CAMERA_CHUNK 256
 static void camera_portable(int64_t P, float *x, float gain, float gain_shot, float read_var,
                             const float *restrict noise, const float *restrict enc, float enc_last)
