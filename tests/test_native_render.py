@@ -267,3 +267,19 @@ def test_kernel_caps_the_exposure_gain_as_the_torch_code(monkeypatch):
     assert float(plain[0].max()) * MAX_EXPOSURE_GAIN < 1  # nothing clipped at 1
     torch.testing.assert_close(got[0][lit] / plain[0][lit], torch.full_like(plain[0][lit], MAX_EXPOSURE_GAIN),
                                rtol=1e-5, atol=0)
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+def test_half_precision_input_goes_to_the_torch_code():
+    """The kernel reads uint8 or float32 only: float16 images render through the torch code
+    (float32 out), as their float32 copies do within half precision."""
+    clean, range_m, params = _case(b=2)
+    as_float = clean.float() / 255
+    calls = []
+    kern = native.kernel()
+    unq = Stages(quantize=False)
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(kern, "render", lambda *a: calls.append(1) or native.Kernel.render(kern, *a))
+        half = render(as_float.half(), range_m, params, unq)
+    assert calls == [] and half.dtype == torch.float32
+    torch.testing.assert_close(half, render(as_float, range_m, params, unq), rtol=0, atol=2e-3)
