@@ -207,17 +207,19 @@ def test_kernel_tables_are_values_and_slopes_in_the_builds_layout(tmp_path, buil
     gen = torch.Generator().manual_seed(9)
     n = 41
     t, kb = torch.rand(2, 3, n, generator=gen), torch.rand(2, 3, n, generator=gen)
-    quantities = (t, kb, range_slopes(t), range_slopes(kb))
+    k_veil = [0.37, 1.9]
+    kbk = kb * torch.tensor(k_veil)[:, None, None]  # as the torch code scales it
+    quantities = (t, kbk, range_slopes(t), range_slopes(kbk))
     if kern.layout == "node-major":
         expected = torch.zeros(2, n, 16)
         for j, plane in enumerate(quantities):
             expected[:, :, 4 * j:4 * j + 3] = plane.transpose(1, 2)
-        got = kern.rows(t, kb).reshape(2, n, 16)
+        got = kern.rows(t, kb, k_veil).reshape(2, n, 16)
         assert torch.equal(got[:, -1, 8:], torch.zeros(2, 8))  # no slope past the last node
     else:
         expected = torch.zeros(2, 12, n + 32)
         expected[..., :n] = torch.cat(quantities, 1)
-        got = kern.rows(t, kb).reshape(2, 12, n + 32)
+        got = kern.rows(t, kb, k_veil).reshape(2, 12, n + 32)
         assert torch.equal(got[:, 6:, n - 1], torch.zeros(2, 6))  # no slope past the last node
     assert torch.equal(got, expected)
 

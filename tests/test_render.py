@@ -153,6 +153,12 @@ def test_bad_input_errors():
         render_one(img, torch.ones(4, 4), water="IV", depth_m=1.0)
     with pytest.raises(InvalidParameterError, match=r"\(3, H, W\)"):
         render_one(torch.rand(4, 4), torch.ones(4, 4), water="I", depth_m=1.0)
+    clean, two = torch.zeros(2, 3, 4, 6, dtype=torch.uint8), RenderParams.plain(["I", "I"], [1.0, 2.0])
+    for bad in (torch.ones(2, 6, 4), torch.ones(1, 4, 6), torch.ones(2, 4, 5)):  # transposed, one for two, narrower
+        with pytest.raises(InvalidParameterError, match=r"range_m must be \(B, H, W\) = \(2, 4, 6\)"):
+            render(clean, bad, two)
+    with pytest.raises(InvalidParameterError, match="params hold 1 samples, clean 2"):
+        render(clean, torch.ones(2, 4, 6), RenderParams.plain(["I"], [1.0]))
 
 
 def test_uint8_decode_table_equals_kornia():

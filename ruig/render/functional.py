@@ -318,7 +318,7 @@ def _render_grey_native(kern, clean, r, params: RenderParams, stages: Stages, op
     steps = optics.range_step_m.tolist()
     k_veil = params.k_veil.to(f32).tolist()
     b_inf = optics.b_inf.to(f32).tolist()
-    target = params.exposure_target.to(f32).tolist() if stages.exposure else [-1.0] * b
+    target = params.exposure_target.to(f32).tolist() if stages.exposure else [None] * b
     wb = params.wb_gains.to(f32).tolist() if stages.white_balance else [[1.0, 1.0, 1.0]] * b
     noise = None
     shot, read_var = [0.0] * b, [0.0] * b
@@ -326,7 +326,8 @@ def _render_grey_native(kern, clean, r, params: RenderParams, stages: Stages, op
         shot = [v * encode_scale for v in params.noise_shot.to(f32).tolist()]  # exact: the scale is 1 or 2^17
         read_var = [(v * encode_scale) ** 2 for v in params.noise_read.to(f32).tolist()]  # float32's square once rounded
         noise = [standard_normal(3 * p, s) for s in params.noise_seed.tolist()]
-    scalars = [[1.0 / steps[i], k_veil[i], *b_inf[i], encode_scale, target[i], *wb[i], shot[i], read_var[i]]
+    scalars = [{"nodes_per_m": 1.0 / steps[i], "k_veil": k_veil[i], "b_inf": b_inf[i], "scale": encode_scale,
+                "exposure_target": target[i], "wb_gains": wb[i], "noise_shot": shot[i], "noise_read_var": read_var[i]}
                for i in range(b)]
     x = kern.render(clean, decode, r.reshape(b, p).to(f32).contiguous(), optics.transmission.to(f32).contiguous(),
                     optics.backscatter_per_m.to(f32).contiguous(), scalars, noise,
@@ -534,6 +535,12 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
     """
     if clean.dim() != 4 or clean.shape[1] != 3:
         raise InvalidParameterError(f"clean must be (B, 3, H, W), got {tuple(clean.shape)}")
+    b, _, h, w = clean.shape
+    if tuple(range_m.shape) not in ((b, h, w), (b, 1, h, w)):
+        raise InvalidParameterError(f"range_m must be (B, H, W) = {(b, h, w)} as clean {tuple(clean.shape)}, "
+                                    f"got {tuple(range_m.shape)}")
+    if len(params.water) != b:
+        raise InvalidParameterError(f"params hold {len(params.water)} samples, clean {b}")
     if optics is None:
         optics = batch_optics(params.water, params.camera, params.depth_m, with_mallett=stages.reflectance,
                               dtype=torch.float64 if clean.dtype == torch.float64 else torch.float32,

@@ -54,32 +54,40 @@ static inline v4f vmin(v4f a, v4f b) {
 }
 
 /* Version of this interface; native.py refuses a library that reports another one. */
-int ruig_grey_version(void) { return 5; }
+int ruig_grey_version(void) { return 6; }
 
-/* The node-major table rows of one sample from its range tables t and kb (3, n) each:
- * row j = [t(j) 0 kb(j) 0 dt(j) 0 dkb(j) 0], the slopes to node j + 1 (0 at the last node). */
-static void rows_node_major(int64_t n, const float *restrict t, const float *restrict kb, float *restrict rows)
+/* The node-major table rows of one sample from its range tables t and kb (3, n) each, kb
+ * times k: row j = [t(j) 0 k kb(j) 0 dt(j) 0 d(k kb)(j) 0], the slopes to node j + 1 (0 at the
+ * last node). */
+static void rows_node_major(int64_t n, const float *restrict t, const float *restrict kb, float k, float *restrict rows)
 {
     for (int64_t j = 0; j < n; j++) {
         float *row = rows + 16 * j;
-        const int64_t next = j + 1 < n ? j + 1 : j;
         for (int c = 0; c < 3; c++) {
             row[c] = t[c * n + j];
-            row[4 + c] = kb[c * n + j];
-            row[8 + c] = t[c * n + next] - t[c * n + j];
-            row[12 + c] = kb[c * n + next] - kb[c * n + j];
+            row[4 + c] = kb[c * n + j] * k;
         }
         row[3] = row[7] = row[11] = row[15] = 0.0f;
     }
+    /* slopes from the stored values: k kb is rounded once, as torch's range_slopes(k * kb) */
+    for (int64_t j = 0; j < n; j++) {
+        float *row = rows + 16 * j;
+        const float *next = rows + 16 * (j + 1 < n ? j + 1 : j);
+        for (int c = 0; c < 3; c++) {
+            row[8 + c] = next[c] - row[c];
+            row[12 + c] = next[4 + c] - row[4 + c];
+        }
+    }
 }
 
-/* One image of P pixels.
+#if !RUIG_PLANES
+/* The physics pass over one image of P pixels (the AVX loops below take the same arguments).
  * Clean image: uint8 levels (u8 != NULL; channel c of pixel p at u8[c * channel_stride +
  * p * pixel_stride]) decoded through decode[256], or linear floats lin[c * P + p].
  * range_m: (P,) metres; rows: (n_nodes, 16) [T0 T1 T2 0 K0 K1 K2 0 dT0 dT1 dT2 0 dK0 dK1 dK2 0],
- * node j at range j / nodes_per_m; veil: k_veil b_inf (3,). out: (3, P); sums: (3,). */
-#if !RUIG_PLANES
-/* In chunks of 256 pixels (one float block of the sums): the node positions in one loop that
+ * node j at range j / nodes_per_m; veil: k_veil b_inf (3,). out: (3, P); sums: (3,).
+ * Returns 1 where a range is NaN, Inf or negative.
+ * In chunks of 256 pixels (one float block of the sums): the node positions in one loop that
  * the compiler vectorises, then the lookups and the physics per pixel. */
 #define PHYSICS_CHUNK 256
 static int physics_portable(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
@@ -187,13 +195,13 @@ int ruig_grey_loops(void) { return RUIG_AVX512 ? 2 : RUIG_AVX2; }
 /* Floats of one sample's table for n nodes in this build's layout. */
 int64_t ruig_grey_table_floats(int64_t n) { return RUIG_PLANES ? 12 * (n + PLANE_PAD) : 16 * n; }
 
-/* One sample's table from its range tables t and kb (3, n) each, in this build's layout:
- * values and slopes to node j + 1 (0 at the last node). Node-major: row j =
- * [t(j) 0 kb(j) 0 dt(j) 0 dkb(j) 0]; planes: see above, padded with zeros. */
-void ruig_grey_rows(int64_t n, const float *restrict t, const float *restrict kb, float *restrict rows)
+/* One sample's table from its range tables t and kb (3, n) each, kb times k (k_veil), in this
+ * build's layout: values and slopes to node j + 1 (0 at the last node). Node-major: row j =
+ * [t(j) 0 k kb(j) 0 dt(j) 0 d(k kb)(j) 0]; planes: see above, padded with zeros. */
+void ruig_grey_rows(int64_t n, const float *restrict t, const float *restrict kb, float k, float *restrict rows)
 {
     if (!RUIG_PLANES) {
-        rows_node_major(n, t, kb, rows);
+        rows_node_major(n, t, kb, k, rows);
         return;
     }
     const int64_t stride = n + PLANE_PAD;
@@ -201,11 +209,13 @@ void ruig_grey_rows(int64_t n, const float *restrict t, const float *restrict kb
         float *tp = rows + c * stride, *kp = rows + (3 + c) * stride;
         float *dtp = rows + (6 + c) * stride, *dkp = rows + (9 + c) * stride;
         for (int64_t j = 0; j < n; j++) {
-            const int64_t next = j + 1 < n ? j + 1 : j;
             tp[j] = t[c * n + j];
-            kp[j] = kb[c * n + j];
-            dtp[j] = t[c * n + next] - t[c * n + j];
-            dkp[j] = kb[c * n + next] - kb[c * n + j];
+            kp[j] = kb[c * n + j] * k;
+        }
+        for (int64_t j = 0; j < n; j++) { /* slopes from the stored values, as in rows_node_major */
+            const int64_t next = j + 1 < n ? j + 1 : j;
+            dtp[j] = tp[next] - tp[j];
+            dkp[j] = kp[next] - kp[j];
         }
     }
     for (int q = 0; q < 12; q++) memset(rows + q * stride + n, 0, PLANE_PAD * sizeof(float));
@@ -402,7 +412,7 @@ static int physics_avx2(int64_t P, const uint8_t *restrict u8, int64_t channel_s
     const int64_t stride = n_nodes + PLANE_PAD;
     const __m256 zero = _mm256_setzero_ps(), npm = _mm256_set1_ps(nodes_per_m);
     const __m256 last = _mm256_set1_ps((float)(n_nodes - 1)), inf = _mm256_set1_ps(__builtin_inff());
-    const __m256i seven = _mm256_set1_epi32(7), lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    const __m256i last_off = _mm256_set1_epi32(7), lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
     __m256 veil8[3], block[3];
     __m256d acc[3];
     for (int c = 0; c < 3; c++) {
@@ -426,12 +436,11 @@ static int physics_avx2(int64_t P, const uint8_t *restrict u8, int64_t channel_s
         int base = _mm_cvtsi128_si32(_mm256_castsi256_si128(node)) - 2;
         base = base > 0 ? base : 0;
         const __m256i off = _mm256_sub_epi32(node, _mm256_set1_epi32(base));
-        /* all 8 nodes (masked lanes sit at node 0) within base .. base + 7 */
-        const int inside = _mm256_testz_si256(_mm256_and_si256(_mm256_cmpgt_epi32(off, seven), m),
-                                              _mm256_set1_epi32(-1)) &&
-                           _mm256_testz_si256(_mm256_and_si256(off, m), _mm256_set1_epi32((int)0x80000000));
+        /* lanes of the image whose node lies outside base .. base + 7 (off > 7 as unsigned) */
+        const __m256i outside = _mm256_andnot_si256(
+            _mm256_cmpeq_epi32(_mm256_max_epu32(off, last_off), last_off), m);
         __m256 v[12];
-        if (inside) {
+        if (_mm256_testz_si256(outside, outside)) {
             for (int q = 0; q < 12; q++) v[q] = _mm256_permutevar8x32_ps(_mm256_loadu_ps(planes + q * stride + base), off);
         } else {
             for (int q = 0; q < 12; q++)
@@ -442,8 +451,9 @@ static int physics_avx2(int64_t P, const uint8_t *restrict u8, int64_t channel_s
             const uint8_t *q = u8 + p * pixel_stride;
             __m256i lv[3];
             if (pixel_stride == 3 && channel_stride == 1) {
-                uint8_t tail[32] = {0};
+                uint8_t tail[24]; /* the two loads below read 24 bytes */
                 if (n < 8) {
+                    memset(tail, 0, sizeof tail);
                     memcpy(tail, q, (size_t)(3 * n));
                     q = tail;
                 }
@@ -533,7 +543,7 @@ enum {
 };
 
 /* Render one sample of P pixels into out (3, P): its table from the range tables t and kb
- * (3, n each; kb is k B / r before k_veil), the physics pass with its channel sums, the camera
+ * (3, n each; kb is B / r before k_veil), the physics pass with its channel sums, the camera
  * gains from them, and the camera pass per channel. The gains follow _camera_gains in
  * functional.py in float32: encode scale x min(target / max(lum, 1e-8), 64) x wb, lum with
  * kornia's grey weights. noise: (3 P,) standard normals or NULL; enc: the encode table of
@@ -545,16 +555,9 @@ int ruig_grey_render(int64_t P, const uint8_t *restrict u8, int64_t channel_stri
                      const float *restrict noise, const float *restrict enc, float enc_last, float *restrict out)
 {
     const float k = (float)s[S_K_VEIL];
-    float *kbk = malloc((size_t)(3 * n) * sizeof(float));
     float *table = malloc((size_t)ruig_grey_table_floats(n) * sizeof(float));
-    if (!kbk || !table) {
-        free(kbk);
-        free(table);
-        return 2;
-    }
-    for (int64_t j = 0; j < 3 * n; j++) kbk[j] = kb[j] * k;
-    ruig_grey_rows(n, t, kbk, table);
-    free(kbk);
+    if (!table) return 2;
+    ruig_grey_rows(n, t, kb, k, table);
     float veil[3];
     for (int c = 0; c < 3; c++) veil[c] = (float)s[S_B_INF + c] * k;
     double sums[3];

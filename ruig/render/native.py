@@ -35,7 +35,7 @@ __all__ = ["ENV_SWITCH", "KERNEL_VERSION", "SCALARS", "Kernel", "build_kernel", 
            "kernel", "kernel_source", "load_kernel"]
 
 #: ``ruig_grey_version()`` of the source this module speaks to.
-KERNEL_VERSION = 5
+KERNEL_VERSION = 6
 
 
 def kernel_source() -> str:
@@ -48,9 +48,13 @@ def build_kernel(cc: str, flags: tuple[str, ...], out_dir: Path, source: str | N
     return build_library(cc, flags, out_dir, "grey_kernel", kernel_source() if source is None else source)
 
 
-#: Per-sample scalars of ``ruig_grey_render``, in the kernel's order.
-SCALARS = ("nodes_per_m", "k_veil", "b_inf_0", "b_inf_1", "b_inf_2", "scale", "exposure_target",
-           "wb_0", "wb_1", "wb_2", "shot", "read_var")
+#: Per-sample values of ``ruig_grey_render`` (its ``S_*`` order) and how many numbers each is:
+#: range nodes per metre of the tables; k_veil; b_inf per channel (linear); the output scale
+#: (ENCODE_TABLE_SIZE with the encode table, else 1); the auto-exposure target (mean linear
+#: luminance, None: no auto-exposure); white-balance gains; the noise's shot factor and read
+#: variance, both in output units.
+SCALARS = (("nodes_per_m", 1), ("k_veil", 1), ("b_inf", 3), ("scale", 1), ("exposure_target", 1),
+           ("wb_gains", 3), ("noise_shot", 1), ("noise_read_var", 1))
 
 
 class Kernel:
@@ -63,7 +67,7 @@ class Kernel:
         i64, f32, ptr = ctypes.c_int64, ctypes.c_float, ctypes.c_void_p
         lib.ruig_grey_render.argtypes = [i64, ptr, i64, i64, ptr, ptr, ptr, ptr, ptr, i64, ptr, ptr, ptr, f32, ptr]
         lib.ruig_grey_render.restype = ctypes.c_int
-        lib.ruig_grey_rows.argtypes = [i64, ptr, ptr, ptr]
+        lib.ruig_grey_rows.argtypes = [i64, ptr, ptr, f32, ptr]
         lib.ruig_grey_rows.restype = None
         lib.ruig_grey_table_floats.argtypes = [i64]
         lib.ruig_grey_table_floats.restype = i64
@@ -75,30 +79,30 @@ class Kernel:
         self._table_floats = lib.ruig_grey_table_floats
         self._render = lib.ruig_grey_render
         self._rows = lib.ruig_grey_rows
-        self._scalars = ctypes.c_double * len(SCALARS)
+        self._scalars = ctypes.c_double * sum(count for _, count in SCALARS)
 
-    def rows(self, t: torch.Tensor, kb: torch.Tensor) -> torch.Tensor:
-        """The tables (B, F) of the range tables ``t`` and ``kb`` (B, 3, n) float32 in this
-        build's layout, as the render builds them: values and slopes to the next node (0 at
-        the last). "node-major": F = 16 n, row j = [T 0 kB/r 0 dT 0 d(kB/r) 0] at node j;
-        "planes": F = 12 (n + 32), the planes T0 T1 T2 K0 K1 K2 dT0 dT1 dT2 dK0 dK1 dK2 of
-        n + 32 floats, zero-padded."""
+    def rows(self, t: torch.Tensor, kb: torch.Tensor, k_veil: list[float] | None = None) -> torch.Tensor:
+        """The tables (B, F) of the range tables ``t`` and ``kb`` (B, 3, n) float32, ``kb``
+        times ``k_veil`` (per sample, default 1), in this build's layout, as the render builds
+        them: values and slopes to the next node (0 at the last). "node-major": F = 16 n, row
+        j = [T 0 kB/r 0 dT 0 d(kB/r) 0] at node j; "planes": F = 12 (n + 32), the planes T0 T1
+        T2 K0 K1 K2 dT0 dT1 dT2 dK0 dK1 dK2 of n + 32 floats, zero-padded."""
         t, kb = t.contiguous(), kb.contiguous()
         b, _, n = t.shape
         rows = torch.empty(b, self._table_floats(n), dtype=torch.float32)
         for i in range(b):
-            self._rows(n, t[i].data_ptr(), kb[i].data_ptr(), rows[i].data_ptr())
+            self._rows(n, t[i].data_ptr(), kb[i].data_ptr(), 1.0 if k_veil is None else k_veil[i], rows[i].data_ptr())
         return rows
 
     def render(self, clean: torch.Tensor, decode: torch.Tensor | None, range_m: torch.Tensor, t: torch.Tensor,
-               kb: torch.Tensor, scalars: list[list[float]], noise: list[torch.Tensor] | None,
+               kb: torch.Tensor, scalars: list[dict], noise: list[torch.Tensor] | None,
                encode: torch.Tensor | None) -> torch.Tensor | None:
         """Underwater images (B, 3, P) float32, or None where a range is NaN, Inf or negative.
 
         ``clean``: uint8 levels (B, 3, H, W) whose H and W collapse to one stride (``decode``
         their 256-entry table), or linear float32 (B, 3, P) contiguous; ``range_m`` (B, P)
         float32 contiguous; ``t``, ``kb`` (B, 3, n) float32 contiguous range tables of T and
-        B / r (before k_veil); ``scalars`` per sample in the order of :data:`SCALARS`;
+        B / r (before k_veil); ``scalars`` per sample, a dict of the :data:`SCALARS`;
         ``noise`` (3 P,) float32 standard normals per sample; ``encode`` the encode table.
         Linear output (times ``scale``) without ``encode``.
         """
@@ -110,9 +114,15 @@ class Kernel:
         n = t.shape[-1]
         for i in range(b):
             ci = clean[i]
+            values = []
+            for name, count in SCALARS:
+                v = scalars[i][name]
+                if name == "exposure_target" and v is None:
+                    v = -1.0  # the kernel's "no auto-exposure"
+                values.extend(v if count > 1 else (v,))
             rc = self._render(p, ci.data_ptr() if u8 else None, ci.stride(0) if u8 else 0, ci.stride(2) if u8 else 0,
                               decode.data_ptr() if u8 else None, None if u8 else ci.data_ptr(), range_m[i].data_ptr(),
-                              t[i].data_ptr(), kb[i].data_ptr(), n, self._scalars(*scalars[i]),
+                              t[i].data_ptr(), kb[i].data_ptr(), n, self._scalars(*values),
                               None if noise is None else noise[i].data_ptr(), enc, enc_last, out[i].data_ptr())
             if rc == 1:
                 return None
