@@ -1,9 +1,9 @@
-# ruig-restore ckpt_path=CKPT input=FILE_OR_DIR output=DIR
+# ruig-restore input=FILE_OR_DIR output=DIR [ckpt_path=CKPT or weights.safetensors]
 defaults:
   - restore_schema
   - _self_
 
-ckpt_path: ???
+ckpt_path: null         # null: the restorer shipped in the package (ruig/weights/)
 input: ???
 output: ???
 recursive: false

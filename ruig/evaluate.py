@@ -15,6 +15,7 @@ import json
 import math
 from pathlib import Path
 
+import kornia
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -120,6 +121,40 @@ def _resize(x: torch.Tensor, size: int | None) -> torch.Tensor:
     return F.interpolate(x[None], (size, size), mode="bicubic", antialias=True, align_corners=False)[0].clamp(0, 1)
 
 
+def ciede2000(x: torch.Tensor, y: torch.Tensor) -> float:
+    """Mean CIEDE2000 colour difference of two sRGB images (3, H, W) in [0, 1]: CIELab
+    (D65) by kornia, the difference formula by colour-science."""
+    import colour
+
+    lab = kornia.color.rgb_to_lab(torch.stack([x, y]).clamp(0, 1).float()).permute(0, 2, 3, 1).double().numpy()
+    return float(np.mean(colour.difference.delta_E_CIE2000(lab[0], lab[1])))
+
+
+def read_scenes(path: str | None) -> dict[str, str]:
+    """Optional ``file stem prefix,scene`` CSV (``#`` comments): which photographs show
+    the same scene, for per-scene spread. Stems not listed are their own scene."""
+    if not path:
+        return {}
+    p = Path(path)
+    if not p.is_file():
+        raise InputFileError(p, "real.scenes must be a CSV file of `name,scene` lines")
+    out = {}
+    for n, line in enumerate(p.read_text().splitlines(), 1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = [v.strip() for v in line.split(",")]
+        if len(parts) != 2 or not all(parts):
+            raise InputFileError(p, f"line {n}: expected `name,scene`, got {line!r}")
+        out[parts[0]] = parts[1]
+    return out
+
+
+def _scene_of(stem: str, scenes: dict[str, str]) -> str:
+    name = stem.replace("_input", "")
+    return scenes.get(name, scenes.get(stem, name))
+
+
 def real_benchmark(model, cfg: dict, baselines) -> dict:
     root = Path(cfg["input"])
     if not root.is_dir():
@@ -130,7 +165,8 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
     if not files:
         raise InputFileError(root, "no photographs found")
     methods = _restorers(model, baselines)
-    metrics = nr_metrics(cfg.get("canny", "octave"))
+    metrics = nr_metrics(cfg.get("canny", "octave")) if cfg.get("no_reference", True) else {}
+    scenes = read_scenes(cfg.get("scenes"))
     extra = {name: Path(d) for name, d in (cfg["methods"] or {}).items()}
     for name, folder in extra.items():
         if not folder.is_dir():
@@ -139,7 +175,7 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
     def photo(path: Path) -> torch.Tensor:
         return _resize(torch.from_numpy(read_photo(path)[0]).permute(2, 0, 1), cfg["eval_size"])
 
-    rows, failed = [], []
+    rows, failed, keep = [], [], []
     for f in files:
         ref_path = next(iter(sorted(root.glob(f.stem.replace("_input", "_reference") + ".*"))), None) \
             if "_input" in f.stem else None
@@ -152,22 +188,110 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
             failed.append(str(err))
             continue
         outputs = {m: fn(x).clamp(0, 1) for m, fn in methods.items()} | others
-        row = {"file": f.name, "methods": {}}
+        row = {"file": f.name, "scene": _scene_of(f.stem, scenes), "size": list(x.shape[-2:]), "methods": {}}
         for m, o in outputs.items():
-            levels = quantise_for_metrics(o[None])  # quantised once (SPEC 0) for the three metrics
+            if metrics:
+                levels = quantise_for_metrics(o[None])  # quantised once (SPEC 0) for the three metrics
             values = {k: float(fn(levels)[0]) for k, fn in metrics.items()}
             if reference is not None and reference.shape == o.shape:
-                values["PSNR"] = float(peak_signal_noise_ratio(o[None], reference[None], data_range=1.0))
-                values["SSIM"] = float(structural_similarity_index_measure(o[None], reference[None], data_range=1.0))
+                # Full-reference metrics on the 8-bit images a user would save and compare.
+                o8, r8 = (torch.round(v.clamp(0, 1) * 255) / 255 for v in (o[None], reference[None]))
+                values["PSNR"] = float(peak_signal_noise_ratio(o8, r8, data_range=1.0))
+                values["SSIM"] = float(structural_similarity_index_measure(o8, r8, data_range=1.0))
+                values["CIEDE2000"] = ciede2000(o8[0], r8[0])
             row["methods"][m] = values
         rows.append(row)
+        if cfg.get("grids") is not None and reference is not None:
+            keep.append((f.stem, x, outputs, reference))
     means = {}
     for m in rows[0]["methods"] if rows else []:
         keys = {k for r in rows if m in r["methods"] for k in r["methods"][m]}
         means[m] = {k: float(np.nanmean([r["methods"][m][k] for r in rows if m in r["methods"] and k in r["methods"][m]]))
                     for k in sorted(keys)}
-    return {"resolution": "native" if cfg["eval_size"] is None else f"{cfg['eval_size']}x{cfg['eval_size']} (bicubic)",
-            "canny": cfg.get("canny", "octave"), "images": rows, "mean": means, "failed": failed}
+    result = {"resolution": "native" if cfg["eval_size"] is None else f"{cfg['eval_size']}x{cfg['eval_size']} (bicubic)",
+              "canny": cfg.get("canny", "octave"), "images": rows, "mean": means, "failed": failed,
+              "scenes": per_scene(rows)}
+    if keep:
+        result["grids"] = write_real_grids(keep, rows, cfg, Path(cfg["grids"]))
+    return result
+
+
+def per_scene(rows: list[dict]) -> dict:
+    """Per scene and method: mean of each full-reference metric; and across scenes, the
+    mean and spread (min, max) of the per-scene means, so that a long clip of one scene
+    does not pass for many independent photographs."""
+    by_scene: dict[str, list[dict]] = {}
+    for r in rows:
+        by_scene.setdefault(r.get("scene", r["file"]), []).append(r)
+    table = {}
+    for scene, rs in sorted(by_scene.items()):
+        table[scene] = {"n": len(rs), "methods": {}}
+        for m in rs[0]["methods"]:
+            vals = {k: float(np.mean([r["methods"][m][k] for r in rs if k in r["methods"].get(m, {})]))
+                    for k in ("PSNR", "SSIM", "CIEDE2000") if k in rs[0]["methods"][m]}
+            table[scene]["methods"][m] = vals
+    spread = {}
+    methods = next(iter(table.values()))["methods"] if table else {}
+    for m in methods:
+        spread[m] = {}
+        for k in methods[m]:
+            v = [t["methods"][m][k] for t in table.values() if k in t["methods"].get(m, {})]
+            spread[m][k] = {"mean_of_scenes": float(np.mean(v)), "min": float(np.min(v)), "max": float(np.max(v))}
+    return {"per_scene": table, "across_scenes": spread}
+
+
+GRID_METHODS = ("input", "gray_world", "clahe", "udcp", "model")
+
+
+def _label(tile: torch.Tensor, text: str) -> torch.Tensor:
+    """Write ``text`` on a dark band at the top of a (3, H, W) tile (Pillow's default font)."""
+    from PIL import Image, ImageDraw
+
+    arr = (tile.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+    im = Image.fromarray(arr)
+    draw = ImageDraw.Draw(im)
+    draw.rectangle([0, 0, im.width, 14], fill=(0, 0, 0))
+    draw.text((3, 1), text, fill=(255, 255, 255))
+    return torch.from_numpy(np.array(im)).permute(2, 0, 1).float() / 255
+
+
+def write_real_grids(keep, rows, cfg: dict, out_dir: Path) -> list[str]:
+    """Grids input | gray world | CLAHE | UDCP | model | reference, one row per photograph,
+    each tile labelled with the method and its PSNR / CIEDE2000 against the reference.
+    ``real.grid_files``: the stems to show; by default the best, median and worst pairs by
+    the model's PSNR gain over the input (or by the input's PSNR without a model)."""
+    by_stem = {k[0]: k for k in keep}
+    scores = {r["file"].rsplit(".", 1)[0]: r["methods"] for r in rows}
+    chosen = list(cfg.get("grid_files") or [])
+    if not chosen:
+        key = (lambda s: scores[s]["model"]["PSNR"] - scores[s]["input"]["PSNR"]) if "model" in next(iter(scores.values())) \
+            else (lambda s: scores[s]["input"]["PSNR"])
+        order = sorted(by_stem, key=key)
+        n = len(order)
+        chosen = list(dict.fromkeys([order[-1], order[-2 if n > 1 else -1], order[n // 2], order[1 if n > 1 else 0], order[0]]))
+    size = int(cfg.get("grid_tile") or 256)
+    strips = []
+    for stem in chosen:
+        if stem not in by_stem:
+            raise InputFileError(stem, "real.grid_files names a photograph without a reference in real.input")
+        _, x, outputs, ref = by_stem[stem]
+        h, w = x.shape[-2:]
+        th, tw = size, max(1, round(w * size / h))
+        tiles = []
+        for m in [m for m in GRID_METHODS if m in outputs] + ["reference"]:
+            img = ref if m == "reference" else outputs[m]
+            img = F.interpolate(img[None], (th, tw), mode="bilinear", antialias=True, align_corners=False)[0].clamp(0, 1)
+            v = scores[stem].get(m, {})
+            text = f"{stem.replace('_input', '')} input" if m == "input" else m
+            if "PSNR" in v:
+                text += f" {v['PSNR']:.1f} dB dE {v['CIEDE2000']:.1f}"
+            tiles.append(_label(img, text))
+        strips.append(torch.cat(tiles, 2))
+    width = max(s.shape[-1] for s in strips)
+    strips = [F.pad(s, (0, width - s.shape[-1])) for s in strips]
+    path = out_dir / "real_pairs_grid.png"
+    write_image(path, (torch.cat(strips, 1).permute(1, 2, 0).numpy() * 255).round().astype(np.uint8))
+    return [str(path), *chosen]
 
 
 def write_report(results: dict, out_dir: Path) -> None:
@@ -188,14 +312,31 @@ def write_report(results: dict, out_dir: Path) -> None:
         lines += [f"## Real photographs (means over {len(real['images'])} images, evaluated at {real['resolution']})", "",
                   f"Conventions: UCIQE `matlab`, UIQM `paper`, CCF `matlab` "
                   f"({ {'octave': 'Octave', 'matlab': 'MATLAB'}[real.get('canny', 'octave')]} Canny); "
-                  "see shared/metrics/SPEC.md.", "",
+                  "see the README's metric conventions.", "",
                   "| method | " + " | ".join(metric_names) + " |", "|---|" + "---|" * len(metric_names)]
         for m, vals in real["mean"].items():
             lines.append(f"| {m} | " + " | ".join(f"{vals[k]:.4f}" if k in vals and not math.isnan(vals[k]) else "-"
                                                    for k in metric_names) + " |")
         n_ref = sum(1 for r in real["images"] if "PSNR" in r["methods"].get("input", {}))
         if n_ref:
-            lines += ["", f"PSNR and SSIM are against the `*_reference` images, on the {n_ref} inputs that have one."]
+            lines += ["", f"PSNR, SSIM and CIEDE2000 are against the `*_reference` images, on the {n_ref} inputs "
+                          "that have one (8-bit levels of both; CIEDE2000 is the mean per-pixel difference, lower is better)."]
+            spread = real["scenes"]["across_scenes"]
+            n_scenes = len(real["scenes"]["per_scene"])
+            lines += ["", f"Per scene ({n_scenes} scenes): mean of the per-scene means [worst scene, best scene]", "",
+                      "| method | PSNR | SSIM | CIEDE2000 |", "|---|---|---|---|"]
+            for m, d in spread.items():
+                cells = []
+                for k in ("PSNR", "SSIM", "CIEDE2000"):
+                    if k in d:
+                        lo, hi = (d[k]["max"], d[k]["min"]) if k == "CIEDE2000" else (d[k]["min"], d[k]["max"])
+                        cells.append(f"{d[k]['mean_of_scenes']:.3f} [{lo:.3f}, {hi:.3f}]")
+                    else:
+                        cells.append("-")
+                lines.append(f"| {m} | " + " | ".join(cells) + " |")
+        if real.get("grids"):
+            rel = Path(real["grids"][0]).name
+            lines += ["", f"![real pairs]({rel})", "", "Rows: " + ", ".join(real["grids"][1:])]
         if real["failed"]:
             lines += ["", "Skipped: " + "; ".join(real["failed"])]
     write_text_atomic(out_dir / "report.md", "\n".join(lines) + "\n")

@@ -21,3 +21,4 @@ stages:
   white_balance: true
   noise: true
   quantize: true
+  classic: false          # the classic constant-coefficient model (beta_D = beta_B), for ablations

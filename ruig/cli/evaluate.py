@@ -30,6 +30,11 @@ class RealConfig:
     limit: Optional[int] = None
     methods: dict = field(default_factory=dict)
     canny: str = "octave"
+    no_reference: bool = True
+    scenes: Optional[str] = None
+    grids: Optional[str] = None
+    grid_files: list = field(default_factory=list)
+    grid_tile: int = 256
 
 
 @dataclass

@@ -1,6 +1,10 @@
 """``ruig-export ckpt_path=CKPT output=FILE.onnx``: the generator as ONNX, [0, 1] in and out,
 dynamic batch, height and width (multiples of the generator's downsample factor), checked
-against PyTorch with onnxruntime when it is installed."""
+against PyTorch with onnxruntime when it is installed.
+
+``output=FILE.safetensors`` writes the generator's weights with its hyperparameters instead
+(what ``ruig-restore ckpt_path=FILE.safetensors`` and the shipped restorer load), checked by
+reloading and comparing outputs."""
 
 from __future__ import annotations
 
@@ -42,7 +46,7 @@ def export_onnx(ckpt_path: str | Path, output: str | Path, opset: int = 17, chec
     model = load_restorer(ckpt_path).eval()
     out = Path(output)
     if out.suffix.lower() != ".onnx":
-        raise InputFileError(out, "output must end in .onnx")
+        raise InputFileError(out, "output must end in .onnx or .safetensors")
     f = model.downsample_factor
     example = torch.rand(1, 3, f, 2 * f)
     dyn = {0: "batch", 2: "height", 3: "width"}
@@ -64,8 +68,28 @@ def export_onnx(ckpt_path: str | Path, output: str | Path, opset: int = 17, chec
     return {"output": str(out), "max_abs_diff": diff}
 
 
+def export_safetensors(ckpt_path: str | Path, output: str | Path) -> dict:
+    """Generator weights + hyperparameters as safetensors; returns {"output", "max_abs_diff"}."""
+    import torch
+
+    from ruig.lit.checkpoint import load_restorer, save_weights
+
+    model = load_restorer(ckpt_path).eval()
+    out = save_weights(model, output)
+    again = load_restorer(out)
+    x = torch.rand(1, 3, 64, 96, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        diff = float((again(x) - model(x)).abs().max())
+    return {"output": str(out), "max_abs_diff": diff, "bytes": out.stat().st_size}
+
+
 @report_user_errors("ruig-export")
 def run(cfg: ExportConfig) -> dict:
+    if str(cfg.output).lower().endswith(".safetensors"):
+        result = export_safetensors(cfg.ckpt_path, cfg.output)
+        print(f"wrote {result['output']} ({result['bytes'] / 2**20:.1f} MiB); reloaded, max |difference| = "
+              f"{result['max_abs_diff']:.2e}")
+        return result
     result = export_onnx(cfg.ckpt_path, cfg.output, cfg.opset, cfg.check)
     check = "not checked (onnxruntime not installed)" if result["max_abs_diff"] is None else \
         f"max |onnxruntime - torch| = {result['max_abs_diff']:.2e}"

@@ -1,4 +1,5 @@
-"""``ruig-restore ckpt_path=CKPT input=FILE_OR_DIR output=DIR``: restore real photographs.
+"""``ruig-restore [ckpt_path=CKPT] input=FILE_OR_DIR output=DIR``: restore real photographs,
+with the shipped restorer unless ``ckpt_path`` names a checkpoint or ``.safetensors`` weights.
 
 Output names mirror the inputs under ``output``. Existing outputs are kept unless
 ``overwrite=true`` (so a re-run completes only what is missing); inputs are never
@@ -8,6 +9,7 @@ overwritten; unreadable files are reported and skipped, with exit status 1 at th
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 from pathlib import Path
 
 import hydra
@@ -20,7 +22,7 @@ from ruig.errors import InputFileError, InvalidParameterError, RUIGError
 
 @dataclass
 class RestoreConfig:
-    ckpt_path: str = MISSING
+    ckpt_path: Optional[str] = None
     input: str = MISSING
     output: str = MISSING
     recursive: bool = False

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+
+import numpy as np
 
 import lightning as L
 from torch.utils.data import DataLoader, Subset
@@ -14,19 +17,70 @@ from ruig.data.sources import NYUDepthV2, RGBDFolder
 from ruig.errors import InvalidParameterError, UnknownNameError
 from ruig.render.functional import Stages
 
-SOURCES = ("embedded", "nyu", "folder")
+SOURCES = ("embedded", "nyu", "folder", "mix")
 #: Embedded scenes of the validation and test splits start at these procedural indices.
 EMBEDDED_VAL_OFFSET, EMBEDDED_TEST_OFFSET = 100_000, 200_000
 
 
+class Concat(Sequence):
+    """Several frame sequences as one (a plain list of sources; frames keep their names)."""
+
+    def __init__(self, parts: Sequence):
+        self.parts = [p for p in parts if len(p)]
+        self.starts = np.cumsum([0] + [len(p) for p in self.parts])
+
+    def __len__(self) -> int:
+        return int(self.starts[-1])
+
+    def __getitem__(self, i: int):
+        if not 0 <= i < len(self):
+            raise IndexError(i)
+        k = int(np.searchsorted(self.starts, i, side="right")) - 1
+        return self.parts[k][i - int(self.starts[k])]
+
+
+def mix_sources(photo_dirs=(), rgbd_dirs=(), embedded: int = 0, variants: int = 4, max_side: int = 512,
+                val_every: int = 10, scene_height: int = 480, scene_width: int = 640):
+    """(train, val, test) of a mix: photographs with depth priors (:mod:`ruig.data.photos`),
+    RGB-D folders and ``embedded`` procedural scenes. Every ``val_every``-th photograph and
+    RGB-D frame (in sorted order, starting at the last) is held out for validation and test."""
+    from ruig.data.photos import PhotoScenes, list_photos
+
+    if not photo_dirs and not rgbd_dirs and not embedded:
+        raise InvalidParameterError("data source 'mix' needs photo_dirs, rgbd_dirs or embedded > 0")
+    train, val = [], []
+    if photo_dirs:
+        files = list_photos(photo_dirs)
+        held = set(range(len(files) - 1, -1, -val_every))
+        train.append(PhotoScenes(files=[f for i, f in enumerate(files) if i not in held], variants=variants,
+                                 max_side=max_side))
+        val.append(PhotoScenes(files=[files[i] for i in sorted(held)], variants=1, max_side=max_side, seed=1))
+    for d in rgbd_dirs:
+        src = RGBDFolder(Path(d))
+        held = set(range(len(src) - 1, -1, -val_every)) if len(src) > 1 else set()
+        train.append(Subset(src, [i for i in range(len(src)) if i not in held]))
+        val.append(Subset(src, sorted(held)))
+    if embedded:
+        size = dict(height=scene_height, width=scene_width)
+        train.append(EmbeddedScenes(int(embedded), include_real=True, **size))
+        val.append(EmbeddedScenes(max(1, int(embedded) // val_every), include_real=False,
+                                  offset=EMBEDDED_VAL_OFFSET, **size))
+    return Concat(train), Concat(val), Concat(val)
+
+
 def make_sources(kind: str, *, path: str | None = None, splits_path: str | None = None,
                  depth_field: str = "depths", n_train: int = 64, n_val: int = 8, n_test: int = 8,
-                 val_fraction: float = 0.1, scene_height: int = 480, scene_width: int = 640):
-    """(train, val, test) sources of a kind: ``embedded``, ``nyu`` or ``folder``.
+                 val_fraction: float = 0.1, scene_height: int = 480, scene_width: int = 640, **mix):
+    """(train, val, test) sources of a kind: ``embedded``, ``nyu``, ``folder`` or ``mix``
+    (keyword arguments of :func:`mix_sources`).
 
     NYU uses the official split when ``splits_path`` is given (validation = the last
     ``val_fraction`` of the official train frames); a folder is split by sorted order.
     """
+    if kind == "mix":
+        return mix_sources(scene_height=scene_height, scene_width=scene_width, **mix)
+    if mix:
+        raise InvalidParameterError(f"data source {kind!r} does not take {sorted(mix)}")
     if kind == "embedded":
         size = dict(height=scene_height, width=scene_width)
         return (EmbeddedScenes(n_train, include_real=True, **size),

@@ -76,6 +76,8 @@ def restore_tensor(model, image: torch.Tensor, *, tile: int = 512, overlap: int 
     was_training = model.training
     model.train(train_mode)
     try:
+        if getattr(model, "whole_image", False):  # sees the whole photograph at its working size
+            return model(image.to(device, torch.float32)[None])[0].clamp(0, 1).to(image.device)
         x, h, w = _pad_to(image.to(device, torch.float32)[None], factor)
         H, W = x.shape[-2:]
         if H <= tile and W <= tile:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import kornia
 import lightning as L
 import numpy as np
 import torch
@@ -20,10 +21,22 @@ from torchmetrics.functional.image import peak_signal_noise_ratio, structural_si
 from torchmetrics.image import PeakSignalNoiseRatio, StructuralSimilarityIndexMeasure
 
 from ruig.errors import UnknownNameError
-from ruig.nn import PatchDiscriminator, UNetGenerator, init_weights
+from ruig.nn import AffineRestorer, PatchDiscriminator, UNetGenerator, init_weights
 from ruig.optics.spectra import WATER_TYPES
 
 GAN_MODES = ("vanilla", "lsgan")
+#: ``unet``: pix2pix's U-Net (pixels out); ``affine``: :class:`~ruig.nn.AffineRestorer`
+#: (smooth per-pixel colour transforms out).
+GENERATORS = ("unet", "affine")
+
+
+def build_generator(hp) -> torch.nn.Module:
+    """The generator network named by the hyperparameters (a mapping or namespace)."""
+    get = hp.get if hasattr(hp, "get") else lambda k, d=None: getattr(hp, k, d)
+    if get("generator", "unet") == "affine":
+        return AffineRestorer(get("width", 32), get("work_size", 128))
+    return init_weights(UNetGenerator(3, 3, get("num_downs", 8), get("ngf", 64), get("norm", "batch"),
+                                      get("dropout", 0.5)))
 
 
 class PerWaterTypeMean(Metric):
@@ -73,14 +86,18 @@ class RestorationGAN(L.LightningModule):
     def __init__(self, num_downs: int = 8, ngf: int = 64, ndf: int = 64, n_layers_d: int = 3, norm: str = "batch",
                  dropout: float = 0.5, gan_mode: str = "vanilla", lambda_l1: float = 100.0, lr: float = 1e-4,
                  beta1: float = 0.5, beta2: float = 0.999, epochs_constant: int = 100, epochs_decay: int = 100,
-                 grad_clip: float | None = None, sample_grid: int = 4):
+                 grad_clip: float | None = None, sample_grid: int = 4, generator: str = "unet",
+                 width: int = 32, work_size: int = 128, lambda_gan: float = 1.0, lambda_ssim: float = 0.0):
         super().__init__()
         if gan_mode not in GAN_MODES:
             raise UnknownNameError("gan_mode", gan_mode, GAN_MODES)
+        if generator not in GENERATORS:
+            raise UnknownNameError("generator", generator, GENERATORS)
         self.save_hyperparameters()
         self.automatic_optimization = False
-        self.generator = init_weights(UNetGenerator(3, 3, num_downs, ngf, norm, dropout))
-        self.discriminator = init_weights(PatchDiscriminator(6, ndf, n_layers_d, norm))
+        self.generator = build_generator(self.hparams)
+        # lambda_gan = 0: a plain regression restorer, trained without a discriminator.
+        self.discriminator = init_weights(PatchDiscriminator(6, ndf, n_layers_d, norm)) if lambda_gan > 0 else None
         self.val_restored = _image_metrics()
         self.val_input = _image_metrics()
         self.val_type_psnr, self.val_type_ssim = PerWaterTypeMean(), PerWaterTypeMean()
@@ -89,11 +106,18 @@ class RestorationGAN(L.LightningModule):
     # ------------------------------------------------------------------ inference
     def forward(self, degraded: torch.Tensor) -> torch.Tensor:
         """[0, 1] in, [0, 1] out; (B, 3, H, W) with H, W multiples of ``downsample_factor``."""
+        if self.hparams.get("generator", "unet") == "affine":
+            return self.generator(degraded)
         return (self.generator(degraded * 2 - 1) + 1) / 2
 
     @property
     def downsample_factor(self) -> int:
         return self.generator.downsample_factor
+
+    @property
+    def whole_image(self) -> bool:
+        """True when the generator restores any image size in one pass (no tiling)."""
+        return isinstance(self.generator, AffineRestorer)
 
     # ------------------------------------------------------------------- training
     def _gan_loss(self, logits: torch.Tensor, real: bool) -> torch.Tensor:
@@ -105,13 +129,40 @@ class RestorationGAN(L.LightningModule):
     def configure_optimizers(self):
         hp = self.hparams
         opt_g = torch.optim.Adam(self.generator.parameters(), lr=hp.lr, betas=(hp.beta1, hp.beta2))
-        opt_d = torch.optim.Adam(self.discriminator.parameters(), lr=hp.lr, betas=(hp.beta1, hp.beta2))
         rule = constant_then_linear(hp.epochs_constant, hp.epochs_decay)
+        if self.discriminator is None:
+            return [opt_g], [torch.optim.lr_scheduler.LambdaLR(opt_g, rule)]
+        opt_d = torch.optim.Adam(self.discriminator.parameters(), lr=hp.lr, betas=(hp.beta1, hp.beta2))
         return [opt_g, opt_d], [torch.optim.lr_scheduler.LambdaLR(opt_g, rule), torch.optim.lr_scheduler.LambdaLR(opt_d, rule)]
 
+    @property
+    def optimizers_per_batch(self) -> int:
+        """Optimizer steps per batch (Lightning's ``global_step`` counts each)."""
+        return 1 if self.discriminator is None else 2
+
+    def _regression_loss(self, fake: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, dict]:
+        hp = self.hparams
+        loss_l1 = F.l1_loss(fake, y)
+        parts = {"loss_l1": loss_l1}
+        loss = hp.lambda_l1 * loss_l1
+        if hp.get("lambda_ssim", 0.0) > 0:
+            parts["loss_ssim"] = kornia.losses.ssim_loss(fake, y, window_size=11)
+            loss = loss + hp.lambda_ssim * parts["loss_ssim"]
+        return loss, parts
+
     def training_step(self, batch: dict, batch_idx: int) -> None:
-        opt_g, opt_d = self.optimizers()
         x, y = batch["degraded"], batch["clean"]
+        if self.discriminator is None:
+            opt_g = self.optimizers()
+            loss_g, parts = self._regression_loss(self(x), y)
+            opt_g.zero_grad(set_to_none=True)
+            self.manual_backward(loss_g)
+            if self.hparams.grad_clip:
+                self.clip_gradients(opt_g, gradient_clip_val=self.hparams.grad_clip, gradient_clip_algorithm="norm")
+            opt_g.step()
+            self._log_losses({"loss_g": loss_g, **parts}, x.shape[0])
+            return
+        opt_g, opt_d = self.optimizers()
         fake = self(x)
 
         self.toggle_optimizer(opt_d)
@@ -126,8 +177,8 @@ class RestorationGAN(L.LightningModule):
 
         self.toggle_optimizer(opt_g)
         loss_gan = self._gan_loss(self.discriminator(x, fake), True)
-        loss_l1 = F.l1_loss(fake, y)
-        loss_g = loss_gan + self.hparams.lambda_l1 * loss_l1
+        loss_reg, parts = self._regression_loss(fake, y)
+        loss_g = self.hparams.get("lambda_gan", 1.0) * loss_gan + loss_reg
         opt_g.zero_grad(set_to_none=True)
         self.manual_backward(loss_g)
         if self.hparams.grad_clip:
@@ -135,13 +186,17 @@ class RestorationGAN(L.LightningModule):
         opt_g.step()
         self.untoggle_optimizer(opt_g)
 
-        for name, value in (("loss_d", loss_d), ("loss_g", loss_g), ("loss_g_gan", loss_gan), ("loss_l1", loss_l1)):
+        self._log_losses({"loss_d": loss_d, "loss_g": loss_g, "loss_g_gan": loss_gan, **parts}, x.shape[0])
+
+    def _log_losses(self, losses: dict, batch_size: int) -> None:
+        for name, value in losses.items():
             if not torch.isfinite(value):
                 raise FloatingPointError(f"{name} is {float(value)} at step {self.global_step}")
-            self.log(f"train/{name}", value, prog_bar=name in ("loss_d", "loss_l1"), batch_size=x.shape[0])
+            self.log(f"train/{name}", value, prog_bar=name in ("loss_d", "loss_l1"), batch_size=batch_size)
 
     def on_train_epoch_end(self) -> None:
-        for sched in self.lr_schedulers():
+        scheds = self.lr_schedulers()
+        for sched in scheds if isinstance(scheds, list) else [scheds]:
             sched.step()  # by hand: manual optimisation does not step schedulers
 
     # ----------------------------------------------------------------- validation

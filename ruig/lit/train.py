@@ -74,7 +74,7 @@ def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trai
         callbacks = [c for c in callbacks if not isinstance(c, LearningRateMonitor)]
     extra = {}
     if cfg.train_steps is not None:
-        extra["max_steps"] = 2 * int(cfg.train_steps)  # D and G steps both count
+        extra["max_steps"] = model.optimizers_per_batch * int(cfg.train_steps)  # D and G steps both count
     trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, **extra)
     return dm, model, trainer
 

@@ -121,6 +121,34 @@ def underwater_linear(linear: torch.Tensor, range_m: torch.Tensor, optics: Optic
     return direct + k * veil
 
 
+#: Range (m) at which the classic model's constant coefficients are taken.
+CLASSIC_RANGE_M = 5.0
+
+
+@lru_cache(maxsize=None)
+def _classic_coefficients(water: str, camera: str, depth_m: float):
+    from ruig.optics.wideband import wideband
+
+    return wideband(water, depth_m, CLASSIC_RANGE_M, camera)
+
+
+def constant_coefficient_model(linear: torch.Tensor, range_m: torch.Tensor, water: Sequence[str],
+                               camera: Sequence[str], depth_m: torch.Tensor, k_veil: torch.Tensor) -> torch.Tensor:
+    """The classic model of earlier synthetic sets (UWCNN style), for ablations:
+    ``J t_vertical e^{-beta r} + k_veil b_inf (1 - e^{-beta r})`` with ONE wideband
+    coefficient per channel for both terms (beta_D = beta_B = beta_d at
+    :data:`CLASSIC_RANGE_M`), whatever the range. (B, 3, H, W) linear in and out."""
+    rows = [_classic_coefficients(w, c, round(float(d) * 2) / 2) for w, c, d in zip(water, camera, depth_m)]
+
+    def col(name):
+        return torch.tensor([getattr(r, name) for r in rows], dtype=linear.dtype, device=linear.device)[..., None, None]
+
+    r = _check_range(range_m).to(linear.dtype).reshape(linear.shape[0], 1, *linear.shape[-2:])
+    t = torch.exp(-col("beta_d") * r)
+    k = torch.as_tensor(k_veil, dtype=linear.dtype, device=linear.device).reshape(-1, 1, 1, 1)
+    return linear * col("t_vertical") * t + k * col("b_inf") * (1 - t)
+
+
 # ----------------------------------------------------------------------- camera stages
 #: Largest auto-exposure gain: a real camera does not record a black frame at 20 m.
 MAX_EXPOSURE_GAIN = 64.0
@@ -500,6 +528,8 @@ class Stages:
     white_balance: bool = True
     noise: bool = True
     quantize: bool = True
+    #: The classic constant-coefficient model instead of the revised one (ablations only).
+    classic: bool = False
 
     @classmethod
     def physics_only(cls) -> "Stages":
@@ -545,7 +575,7 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
         optics = batch_optics(params.water, params.camera, params.depth_m, with_mallett=stages.reflectance,
                               dtype=torch.float64 if clean.dtype == torch.float64 else torch.float32,
                               device=clean.device)
-    grey = not (stages.reflectance or stages.forward_scatter)
+    grey = not (stages.reflectance or stages.forward_scatter or stages.classic)
     kern = _grey_kernel(clean) if grey and not compiled else None
     range_m = range_m.to(clean.device)
     range_m = range_m.squeeze(1) if range_m.dim() == 4 else range_m  # (B, H, W)
@@ -559,7 +589,10 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
     if not stages.decode_srgb and clean.dtype == torch.uint8:
         clean = clean.float() / 255.0
     x = srgb_to_linear(clean) if stages.decode_srgb else clean
-    if stages.forward_scatter and params.forward_scatter_px_per_m is not None:
+    if stages.classic:
+        x = constant_coefficient_model(x, range_m, params.water, params.camera, params.depth_m,
+                                       params.k_veil.to(clean.device))
+    elif stages.forward_scatter and params.forward_scatter_px_per_m is not None:
         direct, veil = direct_and_backscatter(x, range_m, optics, stages.reflectance)
         direct = forward_scatter(direct, range_m.to(x.dtype), params.forward_scatter_px_per_m.to(clean.device))
         x = direct + params.k_veil.to(clean.device, x.dtype).reshape(-1, 1, 1, 1) * veil

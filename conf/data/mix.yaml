@@ -1,0 +1,18 @@
+# In-air photographs with depth priors + RGB-D folders (ruig.data.photos, mix_sources).
+# The default folders are the third-party sets beside the repository (RUIG_SHARED, default
+# ../shared); point them at your own: data.source_kwargs.photo_dirs=[/my/photos].
+defaults:
+  - embedded
+  - _self_
+source: mix
+source_kwargs:
+  photo_dirs:
+    - ${oc.env:RUIG_SHARED,../shared}/data/inair_kodak
+    - ${oc.env:RUIG_SHARED,../shared}/data/inair_bsds
+  rgbd_dirs:
+    - ${oc.env:RUIG_SHARED,../shared}/data/rgbd
+    - ${oc.env:RUIG_SHARED,../shared}/data/rgbd_slambook
+  embedded: 0          # procedural scenes added to the mix
+  variants: 4          # depth-prior draws per photograph
+  max_side: 512        # photographs are downscaled to this long side
+  val_every: 10        # every 10th photograph / RGB-D frame is held out for validation

@@ -1,0 +1,112 @@
+"""A compact restorer that predicts smooth per-pixel colour transforms instead of pixels.
+
+The revised image formation model is affine per pixel in linear RGB: ``I = T(r) J + B(r)``,
+so its inverse ``J = (I - B) / T`` is an affine map whose coefficients vary with range, i.e.
+smoothly over most of an image. :class:`AffineRestorer` predicts such maps: a small CNN sees
+the photograph at a low working resolution (short side ``work_size``), with a global branch
+for the water's overall cast, and outputs a 3x4 colour transform for every cell of a grid
+at a quarter of that resolution. The grid is upsampled bilinearly to the photograph's own
+resolution and applied to its linear RGB, and the result is sRGB-encoded.
+
+What follows from the design: the output keeps every edge and texture of the input (it is
+the input times a smooth field), so no checkerboard, GAN texture or tiling seams can appear;
+any image size runs in one pass, and the cost at full resolution is one multiply-add per
+channel. Written by hand: no library ships this network (HDRNet, Gharbi et al. 2017, is the
+closest published design; this one has no bilateral grid).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ruig.errors import InvalidParameterError
+from ruig.render.functional import linear_to_srgb, srgb_to_linear
+
+
+def _block(c_in: int, c_out: int, stride: int) -> nn.Sequential:
+    return nn.Sequential(nn.Conv2d(c_in, c_out, 3, stride, 1), nn.LeakyReLU(0.2, True),
+                         nn.Conv2d(c_out, c_out, 3, 1, 1), nn.LeakyReLU(0.2, True))
+
+
+def work_shape(h: int, w: int, work_size: int, multiple: int = 16) -> tuple[int, int]:
+    """The working resolution for an (h, w) image: short side ``work_size``, the aspect kept
+    (at most 4:1), both sides multiples of ``multiple``."""
+    short = min(h, w)
+    scale = work_size / short
+    hh, ww = (max(multiple, round(h * scale / multiple) * multiple), max(multiple, round(w * scale / multiple) * multiple))
+    cap = 4 * work_size
+    return min(hh, cap), min(ww, cap)
+
+
+class AffineRestorer(nn.Module):
+    """(B, 3, H, W) sRGB in [0, 1] -> restored sRGB in [0, 1], any H, W >= 1.
+
+    ``width``: channels of the first level (the four levels have width x 1, 2, 4, 8).
+    ``work_size``: short side at which the network looks at the image.
+
+    >>> net = AffineRestorer(width=8, work_size=32)
+    >>> x = torch.rand(2, 3, 40, 70)
+    >>> bool(torch.allclose(net(x), x, atol=1e-5))  # starts as the identity
+    True
+    """
+
+    def __init__(self, width: int = 32, work_size: int = 128):
+        super().__init__()
+        if width < 1 or work_size < 16:
+            raise InvalidParameterError(f"width must be >= 1 and work_size >= 16, got {width}, {work_size}")
+        self.width, self.work_size = int(width), int(work_size)
+        w = self.width
+        self.enc = nn.ModuleList([_block(3, w, 2), _block(w, 2 * w, 2), _block(2 * w, 4 * w, 2), _block(4 * w, 8 * w, 2)])
+        self.global_mlp = nn.Sequential(nn.Linear(8 * w, 8 * w), nn.LeakyReLU(0.2, True), nn.Linear(8 * w, 8 * w))
+        self.dec3 = _block(8 * w + 4 * w, 4 * w, 1)  # at 1/8
+        self.dec2 = _block(4 * w + 2 * w, 2 * w, 1)  # at 1/4
+        self.head = nn.Conv2d(2 * w, 12, 3, 1, 1)
+        nn.init.zeros_(self.head.weight)
+        nn.init.zeros_(self.head.bias)
+
+    downsample_factor = 1  # any input size (the working copy is resized internally)
+
+    def coefficients(self, x: torch.Tensor) -> torch.Tensor:
+        """The 3x4 transforms (B, 3, 4, h, w) on the quarter-resolution grid of the working copy."""
+        h, w = work_shape(*x.shape[-2:], self.work_size)
+        small = F.interpolate(x, (h, w), mode="bilinear", antialias=True, align_corners=False)
+        f = small * 2 - 1
+        skips = []
+        for level in self.enc:
+            f = level(f)
+            skips.append(f)
+        f = f + self.global_mlp(f.mean(dim=(-2, -1)))[..., None, None]
+        f = F.interpolate(f, size=skips[2].shape[-2:], mode="bilinear", align_corners=False)
+        f = self.dec3(torch.cat([f, skips[2]], 1))
+        f = F.interpolate(f, size=skips[1].shape[-2:], mode="bilinear", align_corners=False)
+        d = self.head(self.dec2(torch.cat([f, skips[1]], 1)))
+        b, _, gh, gw = d.shape
+        d = d.view(b, 3, 4, gh, gw)
+        # Diagonal gains as exponentials (they span orders of magnitude in deep water), the
+        # rest additive; all zeros is the identity.
+        eye = torch.eye(3, 4, device=x.device, dtype=x.dtype)[None, :, :, None, None]
+        diag = torch.diagonal(d[:, :, :3], dim1=1, dim2=2).permute(0, 3, 1, 2)  # (B, 3, gh, gw)
+        gains = torch.diag_embed(torch.expm1(diag).permute(0, 2, 3, 1)).permute(0, 3, 4, 1, 2)  # (B, 3, 3, gh, gw)
+        off = d[:, :, :3] * (1 - torch.eye(3, device=x.device, dtype=x.dtype))[None, :, :, None, None]
+        return eye + torch.cat([gains + off, d[:, :, 3:]], 2)
+
+    def apply(self, x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
+        """Apply (B, 3, 4, h, w) transforms, upsampled to x's size, to x's linear RGB."""
+        b, _, H, W = x.shape
+        grid = F.interpolate(coeffs.flatten(1, 2), (H, W), mode="bilinear", align_corners=False).view(b, 3, 4, H, W)
+        lin = srgb_to_linear(x.clamp(0, 1))
+        out = (grid[:, :, :3] * lin[:, None]).sum(2) + grid[:, :, 3]
+        return linear_to_srgb(out.clamp(0, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dim() != 4 or x.shape[1] != 3:
+            raise InvalidParameterError(f"input must be (B, 3, H, W), got {tuple(x.shape)}")
+        return self.apply(x, self.coefficients(x))
+
+    def extra_repr(self) -> str:
+        n = sum(p.numel() for p in self.parameters())
+        return f"width={self.width}, work_size={self.work_size}, parameters={n:,} ({math.ceil(n * 4 / 2**20)} MiB fp32)"

@@ -1,0 +1,232 @@
+"""The compact restorer: its colour-transform network, photo sources with depth priors, the
+classic model of the ablation, shipped safetensors weights and the real-pair benchmark."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from ruig.errors import InputFileError
+from ruig.lit import load_restorer
+from ruig.lit.checkpoint import save_weights, shipped_weights
+from ruig.lit.inference import restore_tensor
+from ruig.nn import AffineRestorer
+from ruig.nn.affine import work_shape
+from ruig.render.functional import (RenderParams, Stages, constant_coefficient_model, linear_to_srgb, render,
+                                    srgb_to_linear)
+
+BIN = Path(sys.executable).parent
+
+
+def test_affine_restorer_starts_as_identity_and_applies_gains_in_linear_rgb():
+    net = AffineRestorer(width=4, work_size=32)
+    x = torch.rand(2, 3, 45, 77, generator=torch.Generator().manual_seed(0))
+    assert torch.allclose(net(x), x, atol=1e-5)
+    # A head that outputs log 2 on the red diagonal and 0.01 on the green offset everywhere.
+    with torch.no_grad():
+        net.head.bias[0] = math.log(2.0)  # channel 0 = row R, column R
+        net.head.bias[7] = 0.01  # row G (4..7), column 3 = offset
+    want = linear_to_srgb(srgb_to_linear(x) * torch.tensor([2.0, 1.0, 1.0]).view(1, 3, 1, 1)
+                          + torch.tensor([0.0, 0.01, 0.0]).view(1, 3, 1, 1))
+    assert torch.allclose(net(x), want, atol=1e-5)
+
+
+def test_affine_restorer_output_is_smooth_on_a_flat_image():
+    """No checkerboard by construction: a flat image stays flat away from its border, for
+    random weights (a transposed-convolution U-Net does not)."""
+    torch.manual_seed(0)
+    net = AffineRestorer(width=8, work_size=64)
+    torch.nn.init.normal_(net.head.weight, 0, 0.05)
+    flat = torch.full((1, 3, 256, 256), 0.4)
+    with torch.no_grad():
+        y = net(flat)[0, :, 32:-32, 32:-32]
+    second_difference = (y[:, :, 2:] - 2 * y[:, :, 1:-1] + y[:, :, :-2]).abs().max()
+    assert float(second_difference) < 2e-3
+    assert float((y - 0.4).abs().max()) > 1e-3  # the weights do change the colour
+
+
+def test_work_shape_keeps_aspect_and_multiples():
+    assert work_shape(720, 1280, 128) == (128, 224)
+    assert work_shape(512, 512, 128) == (128, 128)
+    h, w = work_shape(10, 5000, 128)
+    assert h % 16 == 0 and w == 512  # at most 4:1
+
+
+def _photos(folder: Path, n: int = 6, size=(90, 120)) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(1)
+    for i in range(n):
+        Image.fromarray(rng.integers(0, 255, (*size, 3), dtype=np.uint8)).save(folder / f"p{i}.png")
+    return folder
+
+
+def test_photo_scenes_priors_are_deterministic_and_plausible(tmp_path):
+    from ruig.data.photos import PhotoScenes, prior_range
+
+    src = PhotoScenes([_photos(tmp_path / "ph")], variants=3, max_side=100)
+    assert len(src) == 18
+    a, b = src[4], src[4]
+    assert a.depth_is_range and a.rgb.shape[:2] == a.depth_m.shape == (75, 100)
+    assert np.array_equal(a.depth_m, b.depth_m) and a.name == "p1_v1"
+    assert not np.array_equal(src[3].depth_m, src[4].depth_m)  # variants differ
+    rng = np.random.default_rng(0)
+    r, _ = prior_range(rng, (120, 160), "seabed")
+    assert np.isfinite(r).all() and r.min() > 0.2
+    # Looking down at a bottom: the lower rows are nearer than the upper ones.
+    assert np.median(r[-10:]) < np.median(r[:10])
+    r_full, _ = prior_range(np.random.default_rng(3), (120, 160), "wall", step=1)
+    r_fast, _ = prior_range(np.random.default_rng(3), (120, 160), "wall")
+    assert np.abs(r_fast - r_full).max() / r_full.max() < 0.02  # the coarse grid is a fair approximation
+    with pytest.raises(InputFileError, match="no photographs"):
+        PhotoScenes([tmp_path])
+
+
+def test_mix_source_holds_out_every_tenth_frame(tmp_path):
+    from ruig.data.datamodule import make_sources
+
+    train, val, test = make_sources("mix", photo_dirs=[str(_photos(tmp_path / "ph", n=12))], variants=2)
+    assert len(train) == 10 * 2 and len(val) == 2 and len(test) == 2
+    held = {val[i].name.split("_")[0] for i in range(len(val))}
+    names = sorted(f"p{i}" for i in range(12))  # p0, p1, p10, p11, p2, ...: sorted as strings
+    assert held == {names[11], names[1]}  # every 10th, counted from the last
+    assert not held & {train[i].name.split("_")[0] for i in range(len(train))}
+
+
+def test_classic_model_has_one_coefficient_for_both_terms():
+    from ruig.optics import wideband
+
+    clean = torch.full((1, 3, 4, 4), 0.5)
+    params = RenderParams.plain(["III"], [5.0])
+    w = wideband("III", 5.0, 5.0)
+    stages = Stages(classic=True, exposure=False, white_balance=False, noise=False, quantize=False, decode_srgb=False)
+    for r in (0.5, 2.0, 8.0):
+        out = render(clean, torch.full((1, 4, 4), r), params, stages)[0, :, 0, 0]
+        t = torch.exp(-torch.tensor(w.beta_d) * r)
+        want = 0.5 * torch.tensor(w.t_vertical) * t + torch.tensor(w.b_inf) * (1 - t)
+        assert torch.allclose(out, want.float(), rtol=1e-5)
+    lin = constant_coefficient_model(clean, torch.zeros(1, 4, 4), ["III"], ["nikon_d90"], torch.tensor([5.0]),
+                                     torch.ones(1))
+    assert torch.allclose(lin[0, :, 0, 0], 0.5 * torch.tensor(w.t_vertical).float(), rtol=1e-6)  # r = 0
+    # In clear water the revised model's backscatter differs (beta_b != beta_d there).
+    clear = RenderParams.plain(["I"], [5.0])
+    r = torch.full((1, 4, 4), 1.0)
+    revised = render(clean, r, clear, Stages(exposure=False, white_balance=False, noise=False, quantize=False,
+                                             decode_srgb=False))
+    classic = render(clean, r, clear, stages)
+    assert float((revised - classic).abs().max()) > 1e-3
+
+
+def _affine_ckpt(tmp_path) -> Path:
+    from hydra import compose, initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    from ruig.lit.train import train
+
+    GlobalHydra.instance().clear()
+    with initialize_config_module(config_module="ruig.conf", version_base="1.3"):
+        cfg = compose("train", overrides=[f"paths.output_dir={tmp_path}", "experiment=smoke", "model=affine",
+                                          "model.width=4", "model.work_size=32", "train_steps=4",
+                                          "callbacks.progress_bar=null", "logger=none"])
+    train(cfg)
+    return tmp_path / "checkpoints" / "last.ckpt"
+
+
+def test_affine_training_export_and_reload(tmp_path):
+    ckpt = _affine_ckpt(tmp_path / "run")
+    model = load_restorer(ckpt)
+    assert model.discriminator is None and model.whole_image and model.optimizers_per_batch == 1
+    state = torch.load(ckpt, weights_only=True)
+    assert state["global_step"] == 4  # one optimizer step per batch (a GAN counts two)
+    out = tmp_path / "w.safetensors"
+    res = subprocess.run([str(BIN / "ruig-export"), f"ckpt_path={ckpt}", f"output={out}"], capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-1500:]
+    again = load_restorer(out)
+    x = torch.rand(3, 70, 90)
+    assert torch.equal(restore_tensor(model, x), restore_tensor(again, x))
+    (tmp_path / "bad.safetensors").write_bytes(b"not a safetensors file")
+    with pytest.raises(InputFileError, match="bad.safetensors.*corrupt or not a safetensors"):
+        load_restorer(tmp_path / "bad.safetensors")
+    from safetensors.torch import save_file
+
+    save_file({"x": torch.zeros(2)}, str(tmp_path / "other.safetensors"))
+    with pytest.raises(InputFileError, match="not RUIG restorer weights"):
+        load_restorer(tmp_path / "other.safetensors")
+    res = subprocess.run([str(BIN / "ruig-restore"), f"ckpt_path={tmp_path / 'other.safetensors'}",
+                          f"input={_photos(tmp_path / 'imgs', n=1)}", f"output={tmp_path / 'o'}"], capture_output=True, text=True, timeout=120)
+    assert res.returncode != 0 and "not RUIG restorer weights" in res.stderr.strip().splitlines()[-1]
+    save_weights(model, tmp_path / "again.safetensors")
+    assert (tmp_path / "again.safetensors").stat().st_size < 1_000_000
+
+
+def test_shipped_restorer_is_small_and_used_by_default(tmp_path):
+    path = shipped_weights()
+    assert path.stat().st_size <= 12 * 2**20
+    card = (path.parent / "MODEL_CARD.md").read_text()
+    assert "ruig-train experiment=restorer" in card
+    model = load_restorer()
+    assert model.whole_image
+    src = tmp_path / "in"
+    src.mkdir()
+    rng = np.random.default_rng(0)
+    greenish = (rng.random((60, 80, 3)) * [0.2, 0.6, 0.5] * 255).astype(np.uint8)
+    Image.fromarray(greenish).save(src / "a.png")
+    res = subprocess.run([str(BIN / "ruig-restore"), f"input={src}", f"output={tmp_path / 'out'}"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-1500:]
+    out = np.asarray(Image.open(tmp_path / "out" / "a.png"))
+    assert out.shape == greenish.shape
+    # The restorer moves a green-cast image towards neutral: red up relative to green.
+    assert out[..., 0].mean() / out[..., 1].mean() > greenish[..., 0].mean() / greenish[..., 1].mean()
+
+
+def _pairs(folder: Path, n: int = 3) -> Path:
+    folder.mkdir(parents=True)
+    rng = np.random.default_rng(2)
+    for i in range(n):
+        ref = rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)
+        cast = (ref * np.array([0.3, 0.9, 0.8])).astype(np.uint8)
+        Image.fromarray(cast).save(folder / f"x_{i}_input.png")
+        Image.fromarray(ref).save(folder / f"x_{i}_reference.png")
+    return folder
+
+
+def test_real_pairs_report_full_reference_metrics_scenes_and_grid(tmp_path):
+    from ruig.evaluate import ciede2000, read_scenes
+
+    img = torch.rand(3, 16, 16)
+    assert ciede2000(img, img) == 0.0
+    grey = torch.full((3, 8, 8), 0.5)
+    assert ciede2000(grey, grey * 0 + torch.tensor([0.6, 0.5, 0.5]).view(3, 1, 1)) > 1.0
+    pairs = _pairs(tmp_path / "pairs")
+    scenes = tmp_path / "scenes.csv"
+    scenes.write_text("# name,scene\nx_0,clipA\nx_1,clipA\n")
+    assert read_scenes(str(scenes)) == {"x_0": "clipA", "x_1": "clipA"}
+    out = tmp_path / "ev"
+    res = subprocess.run([str(BIN / "ruig-evaluate"), "synthetic.enabled=false", f"real.input={pairs}",
+                          "real.eval_size=null", "real.no_reference=false", f"real.scenes={scenes}",
+                          f"output_dir={out}"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-1500:]
+    results = json.loads((out / "results.json").read_text())["real"]
+    assert results["resolution"] == "native"
+    mean = results["mean"]
+    assert {"PSNR", "SSIM", "CIEDE2000"} <= set(mean["input"]) and "UIQM[paper]" not in mean["input"]
+    # Gray world removes a pure channel-gain cast (almost) exactly: far better than the input.
+    assert mean["gray_world"]["CIEDE2000"] < mean["input"]["CIEDE2000"] - 5
+    assert mean["gray_world"]["PSNR"] > mean["input"]["PSNR"] + 3
+    assert set(results["scenes"]["per_scene"]) == {"clipA", "x_2"}
+    assert results["scenes"]["per_scene"]["clipA"]["n"] == 2
+    grid = Image.open(out / "real_pairs_grid.png")
+    assert grid.height == 3 * 256 and grid.width == 5 * round(64 * 256 / 48)  # input, 3 baselines, reference
+    scenes.write_text("x_0 clipA\n")
+    res = subprocess.run([str(BIN / "ruig-evaluate"), "synthetic.enabled=false", f"real.input={pairs}",
+                          f"real.scenes={scenes}", f"output_dir={out}"], capture_output=True, text=True, timeout=300)
+    assert res.returncode != 0 and "line 1: expected `name,scene`" in res.stderr.strip().splitlines()[-1]
