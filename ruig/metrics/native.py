@@ -288,4 +288,6 @@ def levels_for_kernel(x: torch.Tensor) -> tuple[MetricKernel, torch.Tensor] | No
     else:
         q = to_8bit_levels(x)
         q = q.to(torch.uint8) if bool(torch.isfinite(q).all()) else None
-    return None if q is None else (k, q)
+    # The kernel reads dense (B, 3, H, W) levels: any other layout of the input (a permuted
+    # HWC photo, a slice, channels-last) is copied into that order here, for every dtype.
+    return None if q is None else (k, q.contiguous())
