@@ -3,6 +3,7 @@
 defaults:
   - evaluate_schema
   - _self_
+  - override hydra/job_logging: stdout   # no evaluate.log left in the working folder
 
 ckpt_path: null            # the model to evaluate; null = input and baselines only
 output_dir: evaluation     # report.md, results.json and figures go here

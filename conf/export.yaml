@@ -2,6 +2,7 @@
 defaults:
   - export_schema
   - _self_
+  - override hydra/job_logging: stdout   # no export.log left in the working folder
 
 ckpt_path: ???
 output: ???

@@ -2,6 +2,7 @@
 defaults:
   - restore_schema
   - _self_
+  - override hydra/job_logging: stdout   # no restore.log left in the working folder
 
 ckpt_path: null         # null: the restorer shipped in the package (ruig/weights/)
 input: ???

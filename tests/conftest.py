@@ -2,18 +2,27 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared"
+#: The third-party data (photographs, RGB-D frames, metric references) that some tests use:
+#: never copied into the repository. One setting: RUIG_SHARED, default ../shared.
+SHARED = Path(os.environ.get("RUIG_SHARED", REPO.parent / "shared"))
 
 
 @pytest.fixture(scope="session")
 def shared_dir() -> Path:
-    if not SHARED.is_dir():
-        pytest.fail(f"the shared data folder {SHARED} is missing (CI has it beside the clone)")
+    """The shared data folder; outside CI a test that needs it is skipped when it is
+    missing, under CI (CI=true) that is an error, so that CI never skips silently."""
+    if not (SHARED / "data").is_dir():
+        message = (f"third-party test data not found at {SHARED} (set RUIG_SHARED to the folder holding "
+                   "data/ and metrics/)")
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(message)
+        pytest.skip(message)
     return SHARED
 
 

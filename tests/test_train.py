@@ -55,7 +55,8 @@ def test_every_option_composes_and_instantiates(tmp_path, shared_dir, group, opt
         return
     dm, model, trainer = build(cfg)
     dm.setup()
-    assert len(dm.train_set) > 0 and model.downsample_factor == 2 ** cfg.model.num_downs
+    affine = cfg.model.get("generator", "unet") == "affine"
+    assert len(dm.train_set) > 0 and model.downsample_factor == (1 if affine else 2 ** cfg.model.num_downs)
 
 
 def test_smoke_fit_writes_checkpoint_and_finite_losses(tmp_path):

@@ -13,14 +13,33 @@ from ruig.memory import retain_freed_memory
 CONFIG_PATH = "pkg://ruig.conf"
 
 
-def report_user_errors(prog: str) -> Callable:
-    """Decorate a Hydra task so a :class:`RUIGError` prints one line and exits with status 2."""
+def required_values(cfg, keys: tuple[str, ...] = ()) -> None:
+    """Refuse a config with a mandatory value (``???``) left unset, or one of ``keys`` set
+    to an empty string (``output=`` would otherwise mean the current folder)."""
+    from omegaconf import DictConfig, OmegaConf
+
+    if not isinstance(cfg, DictConfig):
+        return
+    missing = sorted(OmegaConf.missing_keys(cfg))
+    empty = [k for k in keys if k not in missing and OmegaConf.select(cfg, k) is not None
+             and not str(OmegaConf.select(cfg, k)).strip()]
+    if missing or empty:
+        key = (missing or empty)[0]
+        what = "missing required value" if missing else "empty value"
+        raise RUIGError(f"{what} for {', '.join(missing or empty)}: pass {key}=...")
+
+
+def report_user_errors(prog: str, required: tuple[str, ...] = ()) -> Callable:
+    """Decorate a Hydra task so a :class:`RUIGError` prints one line and exits with status 2;
+    so does a mandatory value left unset or a ``required`` key given as an empty string."""
 
     def wrap(task: Callable) -> Callable:
         @functools.wraps(task)
         def run(*args, **kwargs):
             retain_freed_memory()
             try:
+                if args:
+                    required_values(args[0], required)
                 return task(*args, **kwargs)
             except RUIGError as err:
                 print(f"{prog}: error: {err}", file=sys.stderr)

@@ -50,7 +50,7 @@ class EvaluateConfig:
 ConfigStore.instance().store(name="evaluate_schema", node=EvaluateConfig)
 
 
-@report_user_errors("ruig-evaluate")
+@report_user_errors("ruig-evaluate", required=("output_dir",))
 def run(cfg) -> dict:
     from ruig.evaluate import evaluate
 

@@ -83,7 +83,7 @@ def export_safetensors(ckpt_path: str | Path, output: str | Path) -> dict:
     return {"output": str(out), "max_abs_diff": diff, "bytes": out.stat().st_size}
 
 
-@report_user_errors("ruig-export")
+@report_user_errors("ruig-export", required=("ckpt_path", "output"))
 def run(cfg: ExportConfig) -> dict:
     if str(cfg.output).lower().endswith(".safetensors"):
         result = export_safetensors(cfg.ckpt_path, cfg.output)

@@ -117,7 +117,7 @@ def _process(index: int) -> dict:
     return {"index": index, "rows": rows, "rendered": done}
 
 
-@report_user_errors("ruig-generate")
+@report_user_errors("ruig-generate", required=("output_dir",))
 def run(cfg: GenerateConfig) -> int:
     from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
 

@@ -29,7 +29,7 @@ class OpticsConfig:
 ConfigStore.instance().store(name="optics_schema", node=OpticsConfig)
 
 
-@report_user_errors("ruig-optics")
+@report_user_errors("ruig-optics", required=("output_dir",))
 def run(cfg: OpticsConfig) -> list[dict]:
     waters = parse_water_types(cfg.water_types)
     rows = wideband_table(waters, cfg.depth_m, cfg.range_m, cfg.camera, cfg.kd_source)

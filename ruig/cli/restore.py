@@ -65,7 +65,7 @@ def plan(input_path: Path, output_dir: Path, recursive: bool) -> list[tuple[Path
     return pairs
 
 
-@report_user_errors("ruig-restore")
+@report_user_errors("ruig-restore", required=("input", "output"))
 def run(cfg: RestoreConfig) -> int:
     import torch
     from rich.progress import Progress
