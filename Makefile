@@ -7,6 +7,8 @@ STAMP := $(VENV)/.installed
 # The CPU wheel of torch is installed first and pinned, so that the package's
 # normal range `torch>=2.4` is already satisfied and no CUDA build is pulled.
 TORCH_PIN := torch==2.13.0
+# Third-party photographs and test data beside the repository (never copied into it).
+RUIG_SHARED ?= ../shared
 
 .PHONY: install test test-fast demo wheel-check clean
 
@@ -37,6 +39,13 @@ demo: $(STAMP)
 	rm -rf demo_out/train
 	$(VENV)/bin/ruig-train experiment=demo hydra.run.dir=demo_out/train
 	$(PY) scripts/demo_restore.py demo_out/train/checkpoints/last.ckpt demo_out/restored_side_by_side.png
+	@# Real photographs restored by the shipped restorer, against the baselines and the references.
+	@if [ -d "$(RUIG_SHARED)/data/real_paired_lsui" ]; then \
+	  $(VENV)/bin/ruig-restore input=$(RUIG_SHARED)/data/real_underwater output=demo_out/real_restored && \
+	  $(VENV)/bin/ruig-evaluate synthetic.enabled=false real.input=$(RUIG_SHARED)/data/real_paired_lsui \
+	    real.no_reference=false real.scenes=benchmarks/lsui_scenes.csv output_dir=demo_out/real_pairs && \
+	  echo "real photographs: demo_out/real_restored/, demo_out/real_pairs/report.md, demo_out/real_pairs/real_pairs_grid.png"; \
+	else echo "skipped the real photographs: $(RUIG_SHARED)/data not found (set RUIG_SHARED)"; fi
 
 wheel-check: $(STAMP)
 	$(PY) scripts/check_wheel_install.py

@@ -26,7 +26,7 @@ from ruig.data.dataset import Augment, UnderwaterDataset
 from ruig.data.datamodule import make_sources
 from ruig.data.sampling import ParameterSampler, SamplerConfig
 from ruig.errors import InputFileError, RUIGError
-from ruig.io import PHOTO_SUFFIXES, atomic_output, read_photo, write_image, write_text_atomic
+from ruig.io import PHOTO_SUFFIXES, atomic_output, label_tile, read_photo, write_image, write_text_atomic
 from ruig.metrics import ccf, uciqe, uiqm
 from ruig.metrics.ccf import CANNY_VARIANTS
 from ruig.metrics.common import check_convention, quantise_for_metrics
@@ -243,18 +243,6 @@ def per_scene(rows: list[dict]) -> dict:
 GRID_METHODS = ("input", "gray_world", "clahe", "udcp", "model")
 
 
-def _label(tile: torch.Tensor, text: str) -> torch.Tensor:
-    """Write ``text`` on a dark band at the top of a (3, H, W) tile (Pillow's default font)."""
-    from PIL import Image, ImageDraw
-
-    arr = (tile.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
-    im = Image.fromarray(arr)
-    draw = ImageDraw.Draw(im)
-    draw.rectangle([0, 0, im.width, 14], fill=(0, 0, 0))
-    draw.text((3, 1), text, fill=(255, 255, 255))
-    return torch.from_numpy(np.array(im)).permute(2, 0, 1).float() / 255
-
-
 def write_real_grids(keep, rows, cfg: dict, out_dir: Path) -> list[str]:
     """Grids input | gray world | CLAHE | UDCP | model | reference, one row per photograph,
     each tile labelled with the method and its PSNR / CIEDE2000 against the reference.
@@ -285,7 +273,7 @@ def write_real_grids(keep, rows, cfg: dict, out_dir: Path) -> list[str]:
             text = f"{stem.replace('_input', '')} input" if m == "input" else m
             if "PSNR" in v:
                 text += f" {v['PSNR']:.1f} dB dE {v['CIEDE2000']:.1f}"
-            tiles.append(_label(img, text))
+            tiles.append(label_tile(img, text))
         strips.append(torch.cat(tiles, 2))
     width = max(s.shape[-1] for s in strips)
     strips = [F.pad(s, (0, width - s.shape[-1])) for s in strips]

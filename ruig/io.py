@@ -156,3 +156,22 @@ def write_image(path: Path, array: np.ndarray) -> None:
            ".webp": "WEBP"}.get(path.suffix.lower(), "PNG")
     with atomic_output(path) as tmp:
         Image.fromarray(array).save(tmp, format=fmt, **({"quality": 95} if fmt == "JPEG" else {}))
+
+
+def label_tile(tile, text: str):
+    """Write ``text`` in white on a dark band across the top of a (3, H, W) float tile in
+    [0, 1] (Pillow's default font); returns a new tile. For the figures' captions."""
+    import torch
+    from PIL import ImageDraw, ImageFont
+
+    arr = (tile.clamp(0, 1).permute(1, 2, 0).cpu().numpy() * 255).round().astype(np.uint8)
+    im = Image.fromarray(arr)
+    size = max(11, round(im.height / 20))  # readable on the tile at its own scale
+    try:
+        font = ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1: the fixed bitmap font
+        font = ImageFont.load_default()
+    draw = ImageDraw.Draw(im)
+    draw.rectangle([0, 0, im.width, size + 4], fill=(0, 0, 0))
+    draw.text((3, 1), text, fill=(255, 255, 255), font=font)
+    return torch.from_numpy(np.array(im)).permute(2, 0, 1).float() / 255

@@ -18,7 +18,7 @@ from torchmetrics.functional.image import peak_signal_noise_ratio
 
 from ruig.data import Augment, EmbeddedScenes, ParameterSampler, SamplerConfig, UnderwaterDataset
 from ruig.data.datamodule import EMBEDDED_TEST_OFFSET
-from ruig.io import write_image
+from ruig.io import label_tile, write_image
 from ruig.lit import load_restorer
 from ruig.lit.inference import restore_tensor
 
@@ -39,7 +39,8 @@ def main() -> None:
         psnr_in = float(peak_signal_noise_ratio(item["degraded"][None], item["clean"][None], data_range=1.0))
         psnr_out = float(peak_signal_noise_ratio(restored[None], item["clean"][None], data_range=1.0))
         report.append({"water": water, "psnr_input": round(psnr_in, 2), "psnr_restored": round(psnr_out, 2)})
-        rows.append(torch.cat([item["degraded"], restored, item["clean"]], 2))
+        rows.append(torch.cat([label_tile(item["degraded"], f"input: Jerlov {water}, 5 m, {psnr_in:.1f} dB"),
+                               label_tile(restored, f"restored, {psnr_out:.1f} dB"), label_tile(item["clean"], "clean")], 2))
     grid = (torch.cat(rows, 1).permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
     write_image(args.out, grid)
     mean_in = float(np.mean([r["psnr_input"] for r in report]))

@@ -59,6 +59,8 @@ PRESETS = {
     "old": dict(depth_m=(0.5, 20.0), optical_depth=(0.2, 3.0), exposure_target=(0.10, 0.25)),
     # SamplerConfig() as it is now.
     "default": {},
+    # conf/physics/realistic.yaml (the shipped restorer's): the defaults without 7C and 9C.
+    "realistic": dict(water_types=("I", "IA", "IB", "II", "III", "1C", "3C", "5C")),
 }
 
 
@@ -111,7 +113,7 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--source", default="mix")
-    ap.add_argument("--presets", default="old,default", help="comma-separated: " + ", ".join(PRESETS))
+    ap.add_argument("--presets", default="old,default,realistic", help="comma-separated: " + ", ".join(PRESETS))
     ap.add_argument("--try", dest="try_", default=None, help="an extra preset as JSON of SamplerConfig fields")
     ap.add_argument("--out", type=Path, default=Path("realism.png"))
     ap.add_argument("--samples-out", type=Path, default=None, help="also write a grid of rendered samples")

@@ -17,7 +17,7 @@ from PIL import Image
 from ruig.data import Augment, motorcycle
 from ruig.data.dataset import prepare_clean
 from ruig.data.sampling import c_at_550
-from ruig.io import write_image
+from ruig.io import label_tile, write_image
 from ruig.optics import WATER_TYPES
 from ruig.render import RenderParams, Stages, render
 
@@ -30,11 +30,12 @@ def main() -> None:
     levels, range_m = prepare_clean(motorcycle(), Augment(None, 480, False), None)
     clean = levels.float() / 255
     median = float(range_m.median())
-    tiles = [clean]
+    tiles = [label_tile(clean, "clean (in air)")]
     for water in WATER_TYPES:
         params = RenderParams.plain([water], [args.depth_m])
         scale = 1.0 / (c_at_550(water) * median)
-        tiles.append(render(levels[None], (range_m * scale)[None], params, Stages(white_balance=False, noise=False))[0])
+        img = render(levels[None], (range_m * scale)[None], params, Stages(white_balance=False, noise=False))[0]
+        tiles.append(label_tile(img, f"Jerlov {water}, depth {args.depth_m:g} m, median c(550 nm) r = 1"))
     rows = [torch.cat(tiles[i : i + 4] + [torch.ones_like(clean)] * (4 - len(tiles[i : i + 4])), 2) for i in range(0, 12, 4)]
     grid = (torch.cat(rows, 1).permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
     half = Image.fromarray(grid).resize((grid.shape[1] // 2, grid.shape[0] // 2), Image.LANCZOS)

@@ -1,12 +1,13 @@
 # Rendering physics and camera stages (DESIGN sections 1-2). All 10 Jerlov types.
 water_types: [I, IA, IB, II, III, 1C, 3C, 5C, 7C, 9C]
-depth_m: [0.5, 20.0]          # vertical depth range (m), sampled uniformly
+# Depth, optical depth and exposure: matched to real photographs (scripts/realism_stats.py).
+depth_m: [1.0, 15.0]          # vertical depth range (m), sampled uniformly
 discrete_depths_m: null       # or a list: sample only these depths
 cameras: [nikon_d90]
 k_veil: [1.0, 1.0]
-optical_depth: [0.2, 3.0]     # median c(550) * range per sample; null = unscaled depth
+optical_depth: [0.05, 1.2]    # median c(550) * range per sample; null = unscaled depth
 min_t_vertical: 0.01          # skip (type, depth) with green t_vertical below; null = keep all
-exposure_target: [0.10, 0.25]
+exposure_target: [0.08, 0.25]
 wb_log_sigma: 0.05
 noise_shot: [0.0, 0.002]
 noise_read: [0.0, 0.004]

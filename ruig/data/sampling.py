@@ -30,13 +30,16 @@ class SamplerConfig:
     """What to draw. Pairs ``(lo, hi)`` are ranges; ``lo == hi`` fixes a value."""
 
     water_types: tuple[str, ...] = WATER_TYPES
-    depth_m: tuple[float, float] = (0.5, 20.0)
+    # Defaults matched to real photographs (scripts/realism_stats.py against real_underwater/:
+    # per-image contrast, lightness and chromaticity); before: depth 0.5-20 m, optical
+    # depth 0.2-3, exposure 0.10-0.25, which gave renders half as contrasted as real ones.
+    depth_m: tuple[float, float] = (1.0, 15.0)
     discrete_depths_m: tuple[float, ...] | None = None
     cameras: tuple[str, ...] = ("nikon_d90",)
     k_veil: tuple[float, float] = (1.0, 1.0)
-    optical_depth: tuple[float, float] | None = (0.2, 3.0)
+    optical_depth: tuple[float, float] | None = (0.05, 1.2)
     min_t_vertical: float | None = 0.01
-    exposure_target: tuple[float, float] = (0.10, 0.25)
+    exposure_target: tuple[float, float] = (0.08, 0.25)
     wb_log_sigma: float = 0.05
     noise_shot: tuple[float, float] = (0.0, 0.002)
     noise_read: tuple[float, float] = (0.0, 0.004)
