@@ -27,7 +27,8 @@ PAPER_DEPTHS_M = tuple(float(d) for d in range(1, 21))
 
 @dataclass(frozen=True)
 class SamplerConfig:
-    """What to draw. Pairs ``(lo, hi)`` are ranges; ``lo == hi`` fixes a value."""
+    """What to draw. Pairs ``(lo, hi)`` are ranges; ``lo == hi`` fixes a value.
+    ``discrete_depths_m``, when given, replaces the ``depth_m`` range."""
 
     water_types: tuple[str, ...] = WATER_TYPES
     # Defaults matched to real photographs (scripts/realism_stats.py against real_underwater/:
@@ -109,6 +110,8 @@ class ParameterSampler:
     def _allowed(self, camera: str) -> list[tuple[str, float]]:
         """(water, max depth) pairs that admit at least one depth."""
         lo, hi = self.config.depth_m
+        if self.config.discrete_depths_m is not None:  # an explicit list replaces the range
+            hi = max(self.config.discrete_depths_m)
         out = []
         for w in self.config.water_types:
             limit = hi if self.config.min_t_vertical is None else min(hi, max_depth_for_floor(w, camera, self.config.min_t_vertical))
