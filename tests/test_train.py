@@ -174,3 +174,16 @@ def test_logger_none_keeps_validation_grids_in_the_run_folder(smoke_ckpt):
     run = smoke_ckpt.parent.parent  # conftest trains with logger=none
     assert list((run / "val_samples").glob("*.png"))
     assert not (Path.cwd() / "val_samples").exists()
+
+
+def test_last_checkpoint_is_the_final_state_even_without_a_new_best(tmp_path):
+    """Monitoring the input's PSNR, which is the same every epoch (fixed validation samples),
+    no epoch after the first is a new best, so Lightning's own ModelCheckpoint would leave
+    last.ckpt at that first epoch."""
+    cfg = cfg_for(tmp_path, "experiment=smoke", "train_steps=6", "callbacks.model_checkpoint.monitor=val/input_psnr",
+                  "callbacks.progress_bar=null", "logger=none")
+    train(cfg)
+    state = torch.load(tmp_path / "checkpoints" / "last.ckpt", weights_only=True)
+    assert state["global_step"] == 12  # 6 batches, a D and a G step each
+    best = [p for p in (tmp_path / "checkpoints").glob("epoch*.ckpt")]
+    assert len(best) == 1 and torch.load(best[0], weights_only=True)["global_step"] < 12

@@ -1,5 +1,5 @@
 model_checkpoint:
-  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  _target_: ruig.lit.callbacks.CheckpointWithLast   # ModelCheckpoint, last.ckpt always the latest state
   dirpath: ${paths.output_dir}/checkpoints
   filename: "epoch{epoch:04d}-step{step:08d}"
   auto_insert_metric_name: false

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import lightning as L
+from lightning.pytorch.callbacks import ModelCheckpoint
 
 
 class SampleLedger(L.Callback):
@@ -43,3 +44,29 @@ class DatasetEpoch(L.Callback):
         dataset = getattr(trainer.datamodule, "train_set", None)
         if dataset is not None and hasattr(dataset, "set_epoch"):
             dataset.set_epoch(trainer.current_epoch)
+
+
+class CheckpointWithLast(ModelCheckpoint):
+    """Lightning's :class:`ModelCheckpoint` whose ``last.ckpt`` is the latest state at every
+    save point and at the end of training. Lightning 2.6 writes ``last.ckpt`` only alongside a
+    new best checkpoint, so a run whose monitored metric stopped improving ended with a stale
+    ``last.ckpt``: the final weights were lost and ``ckpt_path=last`` resumed from the best.
+    Only that is added here; every setting of ModelCheckpoint works as documented."""
+
+    def _refresh_last(self, trainer: "L.Trainer") -> None:
+        if self.save_last and not self._should_skip_saving_checkpoint(trainer):
+            self._save_last_checkpoint(trainer, self._monitor_candidates(trainer))
+
+    def on_validation_end(self, trainer, pl_module) -> None:
+        super().on_validation_end(trainer, pl_module)
+        if not self._should_save_on_train_epoch_end(trainer):
+            self._refresh_last(trainer)
+
+    def on_train_epoch_end(self, trainer, pl_module) -> None:
+        super().on_train_epoch_end(trainer, pl_module)
+        if self._should_save_on_train_epoch_end(trainer):
+            self._refresh_last(trainer)
+
+    def on_train_end(self, trainer, pl_module) -> None:
+        super().on_train_end(trainer, pl_module)
+        self._refresh_last(trainer)
