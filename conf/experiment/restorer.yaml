@@ -1,6 +1,11 @@
 # @package _global_
-# The shipped compact restorer: trained on 2 CPU cores in about an hour.
+# The shipped compact restorer (ruig/weights/MODEL_CARD.md): 700 batches of 16, about 10
+# minutes on 2 CPU cores.
 #   ruig-train experiment=restorer
+# Longer is not better on real photographs: 3500 batches (48 min) raised the synthetic
+# validation PSNR from 18.3 to 19.1 dB but lowered the real-pair PSNR (LSUI, 256 px) from
+# 18.4 to 17.5 dB; the network learns to invert the renders more fully than real
+# photographs need (open water turned dark blue, green seabeds warmed to cream).
 defaults:
   - override /data: mix
   - override /model: affine
@@ -12,10 +17,10 @@ data:
   batch_size: 16
   num_workers: 1
   train_length: 1600     # samples per epoch (100 batches)
-train_steps: 3500
+train_steps: 700
 model:
-  epochs_constant: 20   # then the learning rate falls linearly to 0 over 15 epochs
-  epochs_decay: 15
+  epochs_constant: 4    # then the learning rate falls linearly to 0 over 3 epochs
+  epochs_decay: 3
 trainer:
   max_epochs: 1000
   log_every_n_steps: 20

@@ -59,6 +59,7 @@ def save_weights(model, path: str | Path) -> Path:
     path = Path(path)
     with atomic_output(path) as tmp:
         save_file(state, str(tmp), metadata={"ruig_kind": WEIGHTS_KIND, "hyper_parameters": json.dumps(hp)})
+        tmp.chmod(0o644)  # safetensors creates the file private to its owner
     return path
 
 
