@@ -222,7 +222,8 @@ def per_scene(rows: list[dict]) -> dict:
     does not pass for many independent photographs."""
     by_scene: dict[str, list[dict]] = {}
     for r in rows:
-        by_scene.setdefault(r.get("scene", r["file"]), []).append(r)
+        if "PSNR" in r["methods"].get("input", {}):  # photographs with a reference only
+            by_scene.setdefault(r.get("scene", r["file"]), []).append(r)
     table = {}
     for scene, rs in sorted(by_scene.items()):
         table[scene] = {"n": len(rs), "methods": {}}
@@ -300,7 +301,7 @@ def write_report(results: dict, out_dir: Path) -> None:
         lines += [f"## Real photographs (means over {len(real['images'])} images, evaluated at {real['resolution']})", "",
                   f"Conventions: UCIQE `matlab`, UIQM `paper`, CCF `matlab` "
                   f"({ {'octave': 'Octave', 'matlab': 'MATLAB'}[real.get('canny', 'octave')]} Canny); "
-                  "see the README's metric conventions.", "",
+                  "see the Metrics section of the README.", "",
                   "| method | " + " | ".join(metric_names) + " |", "|---|" + "---|" * len(metric_names)]
         for m, vals in real["mean"].items():
             lines.append(f"| {m} | " + " | ".join(f"{vals[k]:.4f}" if k in vals and not math.isnan(vals[k]) else "-"
@@ -309,7 +310,7 @@ def write_report(results: dict, out_dir: Path) -> None:
         if n_ref:
             lines += ["", f"PSNR, SSIM and CIEDE2000 are against the `*_reference` images, on the {n_ref} inputs "
                           "that have one (8-bit levels of both; CIEDE2000 is the mean per-pixel difference, lower is better)."]
-            spread = real["scenes"]["across_scenes"]
+            spread = real["scenes"]["across_scenes"]  # scenes with references only
             n_scenes = len(real["scenes"]["per_scene"])
             lines += ["", f"Per scene ({n_scenes} scenes): mean of the per-scene means [worst scene, best scene]", "",
                       "| method | PSNR | SSIM | CIEDE2000 |", "|---|---|---|---|"]

@@ -207,6 +207,7 @@ def test_real_pairs_report_full_reference_metrics_scenes_and_grid(tmp_path):
     grey = torch.full((3, 8, 8), 0.5)
     assert ciede2000(grey, grey * 0 + torch.tensor([0.6, 0.5, 0.5]).view(3, 1, 1)) > 1.0
     pairs = _pairs(tmp_path / "pairs")
+    Image.fromarray(np.full((48, 64, 3), 90, np.uint8)).save(pairs / "lonely.png")  # no reference
     scenes = tmp_path / "scenes.csv"
     scenes.write_text("# name,scene\nx_0,clipA\nx_1,clipA\n")
     assert read_scenes(str(scenes)) == {"x_0": "clipA", "x_1": "clipA"}
@@ -222,7 +223,8 @@ def test_real_pairs_report_full_reference_metrics_scenes_and_grid(tmp_path):
     # Gray world removes a pure channel-gain cast (almost) exactly: far better than the input.
     assert mean["gray_world"]["CIEDE2000"] < mean["input"]["CIEDE2000"] - 5
     assert mean["gray_world"]["PSNR"] > mean["input"]["PSNR"] + 3
-    assert set(results["scenes"]["per_scene"]) == {"clipA", "x_2"}
+    assert len(results["images"]) == 4
+    assert set(results["scenes"]["per_scene"]) == {"clipA", "x_2"}  # scenes of photographs with references
     assert results["scenes"]["per_scene"]["clipA"]["n"] == 2
     grid = Image.open(out / "real_pairs_grid.png")
     assert grid.height == 3 * 256 and grid.width == 5 * round(64 * 256 / 48)  # input, 3 baselines, reference
