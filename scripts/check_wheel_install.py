@@ -3,7 +3,7 @@
 metric kernels) ship inside the package.
 
 Prints JSON: {"wheel": ..., "package_dir": ..., "configs_found": true, "rc": 0,
-"kernel_source_found": true}. Exit status is non-zero if anything fails. Dependencies come
+"kernel_source_found": true, "weights_found": true}. Exit status is non-zero if anything fails. Dependencies come
 from the running interpreter's environment.
 """
 
@@ -39,9 +39,16 @@ def main() -> int:
                                  "from ruig.metrics.native import kernel_source as b; print(min(len(a()), len(b())))"],
                                 cwd=tmp, env=env, capture_output=True, text=True)
         kernel_ok = kernel.returncode == 0 and int(kernel.stdout.strip() or 0) > 1000
+        # the shipped restorer's weights and model card are package data too
+        weights = subprocess.run([sys.executable, "-c", "from ruig.lit.checkpoint import shipped_weights as w; p = w(); "
+                                  "print(p.stat().st_size, (p.parent / 'MODEL_CARD.md').is_file())"],
+                                 cwd=tmp, env=env, capture_output=True, text=True)
+        weights_ok = weights.returncode == 0 and weights.stdout.split()[1:] == ["True"] \
+            and int(weights.stdout.split()[0]) > 1_000_000
         print(json.dumps({"wheel": wheel.name, "package_dir": where, "configs_found": ok, "rc": run.returncode,
-                          "kernel_source_found": kernel_ok, "stderr": (run.stderr + kernel.stderr)[-500:]}))
-        return 0 if ok and kernel_ok else 1
+                          "kernel_source_found": kernel_ok, "weights_found": weights_ok,
+                          "stderr": (run.stderr + kernel.stderr + weights.stderr)[-500:]}))
+        return 0 if ok and kernel_ok and weights_ok else 1
 
 
 if __name__ == "__main__":
