@@ -43,7 +43,7 @@ demo: $(STAMP)
 	@if [ -d "$(RUIG_SHARED)/data/real_paired_lsui" ]; then \
 	  $(VENV)/bin/ruig-restore input=$(RUIG_SHARED)/data/real_underwater output=demo_out/real_restored && \
 	  $(VENV)/bin/ruig-evaluate synthetic.enabled=false real.input=$(RUIG_SHARED)/data/real_paired_lsui \
-	    real.no_reference=false real.scenes=benchmarks/lsui_scenes.csv output_dir=demo_out/real_pairs && \
+	    real.no_reference_metrics=false real.scenes=benchmarks/lsui_scenes.csv output_dir=demo_out/real_pairs && \
 	  echo "real photographs: demo_out/real_restored/, demo_out/real_pairs/report.md, demo_out/real_pairs/real_pairs_grid.png"; \
 	else echo "skipped the real photographs: $(RUIG_SHARED)/data not found (set RUIG_SHARED)"; fi
 

@@ -26,7 +26,7 @@ real:
   limit: null              # at most this many photographs
   methods: {}              # other methods' outputs, added as +real.methods.NAME=FOLDER; files matched by stem
   canny: octave            # Canny inside CCF's CONI: octave (validated) | matlab (SPEC 3.3.a)
-  no_reference: true       # UCIQE, UIQM and CCF too (false: full-reference metrics only)
+  no_reference_metrics: true   # UCIQE, UIQM and CCF too (false: full-reference metrics only)
   scenes: null             # CSV `name,scene`: photographs of one scene, for per-scene spread (benchmarks/lsui_scenes.csv)
   grids: ${output_dir}     # folder for real_pairs_grid.png (null: none)
   grid_files: []           # stems to show; [] = best, median and worst by the model's PSNR gain

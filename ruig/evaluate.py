@@ -165,7 +165,7 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
     if not files:
         raise InputFileError(root, "no photographs found")
     methods = _restorers(model, baselines)
-    metrics = nr_metrics(cfg.get("canny", "octave")) if cfg.get("no_reference", True) else {}
+    metrics = nr_metrics(cfg.get("canny", "octave")) if cfg.get("no_reference_metrics", True) else {}
     scenes = read_scenes(cfg.get("scenes"))
     extra = {name: Path(d) for name, d in (cfg["methods"] or {}).items()}
     for name, folder in extra.items():

@@ -213,7 +213,7 @@ def test_real_pairs_report_full_reference_metrics_scenes_and_grid(tmp_path):
     assert read_scenes(str(scenes)) == {"x_0": "clipA", "x_1": "clipA"}
     out = tmp_path / "ev"
     res = subprocess.run([str(BIN / "ruig-evaluate"), "synthetic.enabled=false", f"real.input={pairs}",
-                          "real.eval_size=null", "real.no_reference=false", f"real.scenes={scenes}",
+                          "real.eval_size=null", "real.no_reference_metrics=false", f"real.scenes={scenes}",
                           f"output_dir={out}"], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-1500:]
     results = json.loads((out / "results.json").read_text())["real"]

@@ -30,7 +30,7 @@ class RealConfig:
     limit: Optional[int] = None
     methods: dict = field(default_factory=dict)
     canny: str = "octave"
-    no_reference: bool = True
+    no_reference_metrics: bool = True
     scenes: Optional[str] = None
     grids: Optional[str] = None
     grid_files: list = field(default_factory=list)
