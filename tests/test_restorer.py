@@ -14,7 +14,7 @@ import pytest
 import torch
 from PIL import Image
 
-from ruig.errors import InputFileError
+from ruig.errors import InputFileError, InvalidParameterError
 from ruig.lit import load_restorer
 from ruig.lit.checkpoint import save_weights, shipped_weights
 from ruig.lit.inference import restore_tensor
@@ -101,20 +101,20 @@ def test_mix_source_holds_out_every_tenth_frame(tmp_path):
 
 
 def test_classic_model_has_one_coefficient_for_both_terms():
-    from ruig.optics import wideband
+    from ruig.optics import batch_optics, wideband
 
     clean = torch.full((1, 3, 4, 4), 0.5)
     params = RenderParams.plain(["III"], [5.0])
-    w = wideband("III", 5.0, 5.0)
+    w = wideband("III", 5.0, 5.0)  # spectral integration, independent of the lookup tables
     stages = Stages(classic=True, exposure=False, white_balance=False, noise=False, quantize=False, decode_srgb=False)
-    for r in (0.5, 2.0, 8.0):
+    for r in (0.0, 0.5, 2.0, 8.0, 40.0):
         out = render(clean, torch.full((1, 4, 4), r), params, stages)[0, :, 0, 0]
         t = torch.exp(-torch.tensor(w.beta_d) * r)
         want = 0.5 * torch.tensor(w.t_vertical) * t + torch.tensor(w.b_inf) * (1 - t)
-        assert torch.allclose(out, want.float(), rtol=1e-5)
-    lin = constant_coefficient_model(clean, torch.zeros(1, 4, 4), ["III"], ["nikon_d90"], torch.tensor([5.0]),
-                                     torch.ones(1))
-    assert torch.allclose(lin[0, :, 0, 0], 0.5 * torch.tensor(w.t_vertical).float(), rtol=1e-6)  # r = 0
+        torch.testing.assert_close(out, want.float(), rtol=2e-3, atol=1e-5)  # the tables' accuracy
+    optics = batch_optics(["III"], ["nikon_d90"], torch.tensor([5.0]))
+    far = constant_coefficient_model(clean, torch.full((1, 4, 4), 1e3), optics, 0.0)
+    assert float(far.abs().max()) < 1e-6  # no veil, and the direct signal is gone
     # In clear water the revised model's backscatter differs (beta_b != beta_d there).
     clear = RenderParams.plain(["I"], [5.0])
     r = torch.full((1, 4, 4), 1.0)
@@ -122,6 +122,8 @@ def test_classic_model_has_one_coefficient_for_both_terms():
                                              decode_srgb=False))
     classic = render(clean, r, clear, stages)
     assert float((revised - classic).abs().max()) > 1e-3
+    with pytest.raises(InvalidParameterError, match="does not combine"):
+        render(clean, r, clear, Stages(classic=True, reflectance=True))
 
 
 def _affine_ckpt(tmp_path) -> Path:

@@ -22,7 +22,8 @@ import kornia
 import torch
 
 from ruig.errors import InvalidParameterError
-from ruig.optics.lut import RANGE_NODES_CAP, Optics, backscatter_at, batch_optics, interp_range, optics_at, range_slopes
+from ruig.optics.lut import (RANGE_NODES_CAP, Optics, backscatter_at, batch_optics, interp_range, optics_at,
+                             range_slopes, transmission_at)
 
 #: NYU Depth v2 colour camera at 640x480: fx, fy, cx, cy (pixels).
 NYU_INTRINSICS = (518.8579, 519.46961, 325.58245, 253.73617)
@@ -121,32 +122,26 @@ def underwater_linear(linear: torch.Tensor, range_m: torch.Tensor, optics: Optic
     return direct + k * veil
 
 
-#: Range (m) at which the classic model's constant coefficients are taken.
+#: Range (m) at which the classic model's constant coefficient is taken.
 CLASSIC_RANGE_M = 5.0
 
 
-@lru_cache(maxsize=None)
-def _classic_coefficients(water: str, camera: str, depth_m: float):
-    from ruig.optics.wideband import wideband
-
-    return wideband(water, depth_m, CLASSIC_RANGE_M, camera)
-
-
-def constant_coefficient_model(linear: torch.Tensor, range_m: torch.Tensor, water: Sequence[str],
-                               camera: Sequence[str], depth_m: torch.Tensor, k_veil: torch.Tensor) -> torch.Tensor:
+def constant_coefficient_model(linear: torch.Tensor, range_m: torch.Tensor, optics: Optics,
+                               k_veil: torch.Tensor | float = 1.0) -> torch.Tensor:
     """The classic model of earlier synthetic sets (UWCNN style), for ablations:
     ``J t_vertical e^{-beta r} + k_veil b_inf (1 - e^{-beta r})`` with ONE wideband
-    coefficient per channel for both terms (beta_D = beta_B = beta_d at
-    :data:`CLASSIC_RANGE_M`), whatever the range. (B, 3, H, W) linear in and out."""
-    rows = [_classic_coefficients(w, c, round(float(d) * 2) / 2) for w, c, d in zip(water, camera, depth_m)]
-
-    def col(name):
-        return torch.tensor([getattr(r, name) for r in rows], dtype=linear.dtype, device=linear.device)[..., None, None]
-
-    r = _check_range(range_m).to(linear.dtype).reshape(linear.shape[0], 1, *linear.shape[-2:])
-    t = torch.exp(-col("beta_d") * r)
+    coefficient per channel for both terms, whatever the range: beta_D = beta_B = beta_d at
+    :data:`CLASSIC_RANGE_M`. The constants come from the batch's own tables (``optics``):
+    t_vertical = T(0; d), beta = -ln(T(5 m; d) / T(0; d)) / 5 m. (B, 3, H, W) linear in and
+    out; ``range_m`` (B, H, W) in metres, already checked."""
+    b = linear.shape[0]
+    probe = torch.tensor([0.0, CLASSIC_RANGE_M], device=linear.device).expand(b, 1, 2)
+    t = transmission_at(optics, probe).to(linear.dtype)  # (B, 3, 1, 2): T(0; d), T(5 m; d)
+    t_vertical = t[..., :1]
+    beta = torch.log(t_vertical / t[..., 1:]) / CLASSIC_RANGE_M  # 1/m
+    decay = torch.exp(-beta * range_m.to(linear.dtype).unsqueeze(1))
     k = torch.as_tensor(k_veil, dtype=linear.dtype, device=linear.device).reshape(-1, 1, 1, 1)
-    return linear * col("t_vertical") * t + k * col("b_inf") * (1 - t)
+    return linear * t_vertical * decay + k * optics.b_inf.to(linear.dtype)[..., None, None] * (1 - decay)
 
 
 # ----------------------------------------------------------------------- camera stages
@@ -575,6 +570,9 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
         optics = batch_optics(params.water, params.camera, params.depth_m, with_mallett=stages.reflectance,
                               dtype=torch.float64 if clean.dtype == torch.float64 else torch.float32,
                               device=clean.device)
+    if stages.classic and (stages.reflectance or stages.forward_scatter):
+        raise InvalidParameterError("Stages(classic=True) is the constant-coefficient model alone; it does not "
+                                    "combine with reflectance or forward_scatter")
     grey = not (stages.reflectance or stages.forward_scatter or stages.classic)
     kern = _grey_kernel(clean) if grey and not compiled else None
     range_m = range_m.to(clean.device)
@@ -590,8 +588,7 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
         clean = clean.float() / 255.0
     x = srgb_to_linear(clean) if stages.decode_srgb else clean
     if stages.classic:
-        x = constant_coefficient_model(x, range_m, params.water, params.camera, params.depth_m,
-                                       params.k_veil.to(clean.device))
+        x = constant_coefficient_model(x, range_m, optics, params.k_veil.to(clean.device))
     elif stages.forward_scatter and params.forward_scatter_px_per_m is not None:
         direct, veil = direct_and_backscatter(x, range_m, optics, stages.reflectance)
         direct = forward_scatter(direct, range_m.to(x.dtype), params.forward_scatter_px_per_m.to(clean.device))
