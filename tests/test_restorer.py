@@ -234,3 +234,21 @@ def test_real_pairs_report_full_reference_metrics_scenes_and_grid(tmp_path):
     res = subprocess.run([str(BIN / "ruig-evaluate"), "synthetic.enabled=false", f"real.input={pairs}",
                           f"real.scenes={scenes}", f"output_dir={out}"], capture_output=True, text=True, timeout=300)
     assert res.returncode != 0 and "line 1: expected `name,scene`" in res.stderr.strip().splitlines()[-1]
+
+
+def test_transforms_applied_in_bands_equal_one_whole_upsampling():
+    """Large photographs are processed in bands of rows (bounded memory): the result must be
+    the same bilinear upsampling as one F.interpolate of the whole image."""
+    torch.manual_seed(1)
+    net = AffineRestorer(width=4, work_size=32)
+    torch.nn.init.normal_(net.head.weight, 0, 0.1)
+    x = torch.rand(2, 3, 61, 97)
+    with torch.no_grad():
+        c = net.coefficients(x)
+        whole = torch.nn.functional.interpolate(c.flatten(1, 2), (61, 97), mode="bilinear", align_corners=False)
+        whole = whole.view(2, 3, 4, 61, 97)
+        want = linear_to_srgb(((whole[:, :, :3] * srgb_to_linear(x)[:, None]).sum(2) + whole[:, :, 3]).clamp(0, 1))
+        net.band_pixels = 97 * 5  # 13 bands, the last one short
+        got = net.apply(x, c)
+    torch.testing.assert_close(got, want, rtol=0, atol=1e-5)
+    assert float((got - x).abs().max()) > 1e-2  # the transforms are not the identity

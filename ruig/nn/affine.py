@@ -38,7 +38,7 @@ def work_shape(h: int, w: int, work_size: int, multiple: int = 16) -> tuple[int,
     short = min(h, w)
     scale = work_size / short
     hh, ww = (max(multiple, round(h * scale / multiple) * multiple), max(multiple, round(w * scale / multiple) * multiple))
-    cap = 4 * work_size
+    cap = max(multiple, 4 * work_size // multiple * multiple)
     return min(hh, cap), min(ww, cap)
 
 
@@ -87,20 +87,31 @@ class AffineRestorer(nn.Module):
         b, _, gh, gw = d.shape
         d = d.view(b, 3, 4, gh, gw)
         # Diagonal gains as exponentials (they span orders of magnitude in deep water), the
-        # rest additive; all zeros is the identity.
-        eye = torch.eye(3, 4, device=x.device, dtype=x.dtype)[None, :, :, None, None]
-        diag = torch.diagonal(d[:, :, :3], dim1=1, dim2=2).permute(0, 3, 1, 2)  # (B, 3, gh, gw)
-        gains = torch.diag_embed(torch.expm1(diag).permute(0, 2, 3, 1)).permute(0, 3, 4, 1, 2)  # (B, 3, 3, gh, gw)
-        off = d[:, :, :3] * (1 - torch.eye(3, device=x.device, dtype=x.dtype))[None, :, :, None, None]
-        return eye + torch.cat([gains + off, d[:, :, 3:]], 2)
+        # cross terms and offsets as they are; all zeros is the identity.
+        diagonal = torch.eye(3, 4, dtype=torch.bool, device=x.device)[None, :, :, None, None]
+        return torch.where(diagonal, d.exp(), d)
+
+    #: Pixels per band when the transforms are applied at full resolution: memory stays
+    #: bounded (12 upsampled coefficient planes per band) for photographs of any size.
+    band_pixels = 1 << 22
 
     def apply(self, x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
-        """Apply (B, 3, 4, h, w) transforms, upsampled to x's size, to x's linear RGB."""
+        """Apply (B, 3, 4, h, w) transforms, upsampled bilinearly to x's size, to x's linear
+        RGB; in bands of rows, each sampled exactly as one ``F.interpolate`` of the whole
+        image would (``align_corners=False``)."""
         b, _, H, W = x.shape
-        grid = F.interpolate(coeffs.flatten(1, 2), (H, W), mode="bilinear", align_corners=False).view(b, 3, 4, H, W)
-        lin = srgb_to_linear(x.clamp(0, 1))
-        out = (grid[:, :, :3] * lin[:, None]).sum(2) + grid[:, :, 3]
-        return linear_to_srgb(out.clamp(0, 1))
+        planes = coeffs.flatten(1, 2)  # (B, 12, h, w)
+        rows = max(1, self.band_pixels // W)
+        xs = (torch.arange(W, device=x.device, dtype=planes.dtype) + 0.5) / W * 2 - 1
+        out = torch.empty_like(x)
+        for top in range(0, H, rows):
+            ys = (torch.arange(top, min(H, top + rows), device=x.device, dtype=planes.dtype) + 0.5) / H * 2 - 1
+            where = torch.stack(torch.meshgrid(xs, ys, indexing="xy"), -1).expand(b, -1, -1, -1)
+            m = F.grid_sample(planes, where, mode="bilinear", padding_mode="border", align_corners=False)
+            m = m.view(b, 3, 4, *m.shape[-2:])
+            lin = srgb_to_linear(x[..., top : top + rows, :].clamp(0, 1))
+            out[..., top : top + rows, :] = linear_to_srgb(((m[:, :, :3] * lin[:, None]).sum(2) + m[:, :, 3]).clamp(0, 1))
+        return out
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.dim() != 4 or x.shape[1] != 3:
