@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from ruig.data.dataset import Augment, UnderwaterDataset  # noqa: E402
 from ruig.data.datamodule import make_sources  # noqa: E402
 from ruig.data.sampling import ParameterSampler, SamplerConfig  # noqa: E402
-from ruig.io import PHOTO_SUFFIXES, read_photo  # noqa: E402
+from ruig.io import PHOTO_SUFFIXES, atomic_output, read_photo  # noqa: E402
 from ruig.render import Stages  # noqa: E402
 from ruig.render.functional import srgb_to_linear  # noqa: E402
 
@@ -101,8 +101,8 @@ def plot(real: dict, rendered: dict[str, dict], path: Path) -> None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
+    with atomic_output(path) as tmp:  # no half-written figure
+        fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)
 
 

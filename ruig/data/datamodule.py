@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
 
 import lightning as L
-from torch.utils.data import DataLoader, Subset
+from torch.utils.data import ConcatDataset, DataLoader, Subset
 
 from ruig.data.dataset import Augment, UnderwaterDataset, collate, render_batch, worker_init_fn
 from ruig.data.embedded import EmbeddedScenes
@@ -20,23 +18,6 @@ from ruig.render.functional import Stages
 SOURCES = ("embedded", "nyu", "folder", "mix")
 #: Embedded scenes of the validation and test splits start at these procedural indices.
 EMBEDDED_VAL_OFFSET, EMBEDDED_TEST_OFFSET = 100_000, 200_000
-
-
-class Concat(Sequence):
-    """Several frame sequences as one (a plain list of sources; frames keep their names)."""
-
-    def __init__(self, parts: Sequence):
-        self.parts = [p for p in parts if len(p)]
-        self.starts = np.cumsum([0] + [len(p) for p in self.parts])
-
-    def __len__(self) -> int:
-        return int(self.starts[-1])
-
-    def __getitem__(self, i: int):
-        if not 0 <= i < len(self):
-            raise IndexError(i)
-        k = int(np.searchsorted(self.starts, i, side="right")) - 1
-        return self.parts[k][i - int(self.starts[k])]
 
 
 def mix_sources(photo_dirs=(), rgbd_dirs=(), embedded: int = 0, variants: int = 4, max_side: int = 512,
@@ -65,7 +46,7 @@ def mix_sources(photo_dirs=(), rgbd_dirs=(), embedded: int = 0, variants: int = 
         train.append(EmbeddedScenes(int(embedded), include_real=True, **size))
         val.append(EmbeddedScenes(max(1, int(embedded) // val_every), include_real=False,
                                   offset=EMBEDDED_VAL_OFFSET, **size))
-    return Concat(train), Concat(val), Concat(val)
+    return ConcatDataset(train), ConcatDataset(val), ConcatDataset(val)
 
 
 def make_sources(kind: str, *, path: str | None = None, splits_path: str | None = None,

@@ -22,6 +22,8 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+import torch
+import torch.nn.functional as F
 
 from ruig.data.sources import IMAGE_SUFFIXES, RGBD, read_rgb
 from ruig.errors import InputFileError
@@ -31,17 +33,9 @@ PRIORS = ("seabed", "wall")
 
 def _smooth_field(rng: np.random.Generator, shape: tuple[int, int], cells: int = 5) -> np.ndarray:
     """A zero-mean smooth random field of about unit amplitude: a coarse Gaussian grid
-    upsampled bilinearly."""
-    h, w = shape
-    coarse = rng.normal(size=(cells, cells))
-    ys, xs = np.linspace(0, cells - 1, h), np.linspace(0, cells - 1, w)
-    y0, x0 = np.minimum(ys.astype(int), cells - 2), np.minimum(xs.astype(int), cells - 2)
-    fy, fx = (ys - y0)[:, None], (xs - x0)[None, :]
-    a = coarse[y0][:, x0]
-    b = coarse[y0][:, x0 + 1]
-    c = coarse[y0 + 1][:, x0]
-    d = coarse[y0 + 1][:, x0 + 1]
-    return (a * (1 - fy) * (1 - fx) + b * (1 - fy) * fx + c * fy * (1 - fx) + d * fy * fx)
+    upsampled bilinearly (torch)."""
+    coarse = torch.from_numpy(rng.normal(size=(1, 1, cells, cells)))
+    return F.interpolate(coarse, shape, mode="bilinear", align_corners=True)[0, 0].numpy()
 
 
 def prior_range(rng: np.random.Generator, shape: tuple[int, int], kind: str, step: int = 4) -> tuple[np.ndarray, tuple]:
@@ -51,11 +45,10 @@ def prior_range(rng: np.random.Generator, shape: tuple[int, int], kind: str, ste
     bilinearly (torch), 10x faster than at full resolution."""
     H, W = shape
     fov = np.deg2rad(rng.uniform(50, 70))
-    F = W / (2 * np.tan(fov / 2))
-    h, w = -(-H // step) + 1, -(-W // step) + 1
-    f, cx, cy = F / step, (W - 1) / 2 / step, (H - 1) / 2 / step
-    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
-    x, y = (u - cx) / f, (v - cy) / f  # ray (x, y, 1), y down
+    focal_px = W / (2 * np.tan(fov / 2))
+    h, w = -(-H // step) + 1, -(-W // step) + 1  # the coarse grid covers the image
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64) * step  # full-resolution pixel coordinates
+    x, y = (u - (W - 1) / 2) / focal_px, (v - (H - 1) / 2) / focal_px  # ray (x, y, 1), y down
     norm = np.sqrt(1 + x * x + y * y)
     if kind == "seabed":
         pitch = np.deg2rad(rng.uniform(5, 60))
@@ -71,20 +64,17 @@ def prior_range(rng: np.random.Generator, shape: tuple[int, int], kind: str, ste
         z0 = rng.uniform(0.8, 6.0)
         tilt = rng.normal(scale=0.5, size=2)  # plane normal (tx, ty, 1): up to ~45 degrees
         denom = 1 + tilt[0] * x + tilt[1] * y
-        r = np.where(denom > 0.2, z0 * norm / np.maximum(denom, 0.2), z0 * norm / 0.2)
-        r = np.minimum(r, z0 * 8)
+        r = np.minimum(z0 * norm / np.maximum(denom, 0.2), z0 * 8)  # grazing rays capped
     else:
         raise InputFileError("depth prior", f"unknown kind {kind!r}; choose from {PRIORS}")
     relief = np.exp(rng.uniform(0.0, 0.25) * _smooth_field(rng, (h, w), int(rng.integers(3, 8))))
-    import torch
-
     small = torch.from_numpy((r * relief).astype(np.float32))[None, None]
     # Pixel centres: full-resolution pixel y sits at y / step on the coarse grid.
     ys = torch.arange(H, dtype=torch.float32) / step / (h - 1) * 2 - 1
     xs = torch.arange(W, dtype=torch.float32) / step / (w - 1) * 2 - 1
     grid = torch.stack(torch.meshgrid(xs, ys, indexing="xy"), -1)[None]
-    full = torch.nn.functional.grid_sample(small, grid, mode="bilinear", align_corners=True)[0, 0]
-    return full.numpy(), (F, F, (W - 1) / 2, (H - 1) / 2)
+    full = F.grid_sample(small, grid, mode="bilinear", align_corners=True)[0, 0]
+    return full.numpy(), (focal_px, focal_px, (W - 1) / 2, (H - 1) / 2)
 
 
 @lru_cache(maxsize=256)
