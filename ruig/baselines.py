@@ -19,11 +19,18 @@ from ruig.render.functional import linear_to_srgb, srgb_to_linear
 BASELINES = ("gray_world", "clahe", "udcp")
 
 
-def gray_world(x: torch.Tensor) -> torch.Tensor:
-    """Gray-world white balance in linear RGB: each channel scaled to the mean of the three."""
+def gray_world(x: torch.Tensor, strength: float | torch.Tensor = 1.0) -> torch.Tensor:
+    """Gray-world white balance in linear RGB: each channel scaled to the mean of the three.
+
+    ``strength`` in [0, 1] (a float, or one per image as (B,)) raises the gains to that
+    power: 0 leaves the image as it is, 1 is the full balance.
+    """
     lin = srgb_to_linear(x)
     means = lin.mean(dim=(-2, -1), keepdim=True).clamp_min(1e-6)
-    return linear_to_srgb(lin * means.mean(dim=1, keepdim=True) / means)
+    gains = means.mean(dim=1, keepdim=True) / means
+    if not isinstance(strength, torch.Tensor) or strength.dim() == 0:
+        strength = torch.as_tensor(strength, dtype=gains.dtype).expand(gains.shape[0])
+    return linear_to_srgb(lin * gains.pow(strength.to(gains).view(-1, 1, 1, 1)))
 
 
 def clahe(x: torch.Tensor, clip_limit: float = 2.0, grid: tuple[int, int] = (8, 8)) -> torch.Tensor:

@@ -48,3 +48,14 @@ def test_clahe_and_udcp_shapes_and_effect():
         assert float(out.std()) > float(hazy.std())  # more contrast than the hazy input
     with pytest.raises(UnknownNameError, match="gray_world, clahe, udcp"):
         apply_baseline("retinex", hazy)
+
+
+def test_gray_world_strength_is_a_power_of_the_gains():
+    gen = torch.Generator().manual_seed(3)
+    x = torch.rand(2, 3, 8, 8, generator=gen, dtype=torch.float64) * 0.5 + 0.1
+    lin = srgb_to_linear(x)
+    gains = lin.mean(dim=(-2, -1), keepdim=True).mean(dim=1, keepdim=True) / lin.mean(dim=(-2, -1), keepdim=True)
+    torch.testing.assert_close(gray_world(x, 0.0), x)  # strength 0: unchanged
+    half = srgb_to_linear(gray_world(x, torch.tensor([0.5, 1.0])))
+    torch.testing.assert_close(half[0], (lin[0] * gains[0].sqrt()).clamp(0, 1))
+    torch.testing.assert_close(half[1], srgb_to_linear(gray_world(x))[1])

@@ -16,7 +16,8 @@ from ruig.data import (
 from ruig.data.sampling import c_at_550
 from ruig.errors import InputFileError, InvalidParameterError, UnknownNameError
 from ruig.optics import wideband
-from ruig.render import RenderParams, Stages, render
+from ruig.data.sources import RGBD
+from ruig.render import RenderParams, Stages, linear_to_srgb, render, srgb_to_linear
 
 
 @pytest.fixture(scope="module")
@@ -257,3 +258,28 @@ def test_nyu_official_split_is_one_based(tmp_path, rgbd_dir):
     savemat(tmp_path / "bad.mat", {"trainNdxs": np.array([[7]]), "testNdxs": np.array([[1]])})
     with pytest.raises(InputFileError, match="bad.mat: index 7 beyond the 2 frames"):
         NYUDepthV2(mat, "train", tmp_path / "bad.mat")
+
+
+def test_grey_balance_neutralises_the_clean_scene_and_is_replayable():
+    # A warm scene (linear means 0.5 : 0.35 : 0.2): full balance makes the clean crop's linear
+    # channel means equal, within 8-bit rounding; the render still replays from the item.
+    warm = np.empty((96, 96, 3), np.float64)
+    ramp = np.linspace(0.3, 1.0, 96)[None, :, None]
+    warm[:] = ramp * np.array([0.5, 0.35, 0.2])
+    rgb = (np.asarray(linear_to_srgb(torch.from_numpy(warm).permute(2, 0, 1)[None]))[0].transpose(1, 2, 0) * 255).round()
+    frame = RGBD(rgb.astype(np.uint8), np.full((96, 96), 2.0, np.float32), (80.0, 80.0, 48.0, 48.0), "warm")
+    full = UnderwaterDataset([frame], augment=Augment(None, 64, False, grey_balance=(1.0, 1.0)))[0]
+    means = srgb_to_linear(full["clean"][None]).mean(dim=(-2, -1))[0]
+    assert float(means.max() - means.min()) < 0.01
+    plain = UnderwaterDataset([frame], augment=Augment(None, 64, False))[0]
+    plain_means = srgb_to_linear(plain["clean"][None]).mean(dim=(-2, -1))[0]
+    assert float(plain_means[0] / plain_means[2]) > 2.0  # off by default
+    half = UnderwaterDataset([frame], augment=Augment(None, 64, False, grey_balance=(0.5, 0.5)))[0]
+    half_means = srgb_to_linear(half["clean"][None]).mean(dim=(-2, -1))[0]
+    ratio = float(half_means[0] / half_means[2])
+    assert abs(ratio - float(plain_means[0] / plain_means[2]) ** 0.5) < 0.05  # half the cast, in log terms
+    levels = (full["clean"] * 255).round().to(torch.uint8)
+    replay = render(levels[None], full["range_m"][None], RenderParams.collate([full["params"]]), Stages())
+    assert torch.equal(replay[0], full["degraded"])
+    with pytest.raises(ValueError, match="grey_balance"):
+        Augment(grey_balance=(0.8, 0.2))

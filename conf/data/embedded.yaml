@@ -7,6 +7,7 @@ source_kwargs:
 load_size: 286   # pix2pix: resize to 286, random crop 256, flip
 crop_size: 256
 flip: true
+grey_balance: [0.0, 0.0]  # strength range of a gray-world balance of the clean crop (ruig.data.dataset.Augment)
 batch_size: 1    # per device; the global batch is batch_size x devices x num_nodes
 num_workers: 2
 train_length: null   # samples per epoch (null: one per source frame)

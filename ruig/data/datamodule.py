@@ -109,7 +109,8 @@ class UnderwaterDataModule(L.LightningDataModule):
         if self.train_set is not None:
             return
         train, val, test = make_sources(self.kind, **self.source_kwargs)
-        centre = Augment(self.augment.load_size, self.augment.crop_size, flip=False)
+        centre = Augment(self.augment.load_size, self.augment.crop_size, flip=False,
+                         grey_balance=self.augment.grey_balance)
         kw = dict(stages=self.stages, render_now=self.render_on == "cpu", compiled=self.compile_render)
         self.train_set = UnderwaterDataset(train, self.sampler, seed=self.seed, augment=self.augment,
                                            length=self.train_length, **kw)

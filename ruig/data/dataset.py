@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from ruig.baselines import gray_world
 from ruig.data.sampling import ParameterSampler, generator_for
 from ruig.data.sources import RGBD, scale_intrinsics
 from ruig.memory import retain_freed_memory
@@ -24,11 +25,27 @@ from ruig.render.functional import RenderParams, Stages, depth_to_range, render
 @dataclass(frozen=True)
 class Augment:
     """pix2pix's paired augmentation: resize to ``load_size`` (square), random crop to
-    ``crop_size``, horizontal flip. ``load_size=None`` crops at native resolution."""
+    ``crop_size``, horizontal flip. ``load_size=None`` crops at native resolution.
+
+    ``grey_balance=(low, high)``: before rendering, the clean crop is gray-world balanced
+    (:func:`ruig.baselines.gray_world`) with a strength drawn from that range (its middle
+    for centre crops). The clean image is both the render's scene and the training target,
+    so this moves the scene colours the network learns to expect towards neutral; in-air
+    photographs are warmer on average (mean CIELab b* about +13 for the mix) than the
+    references of real underwater pairs. ``(0, 0)``, the default, leaves the photographs
+    as they are.
+    """
 
     load_size: int | None = 286
     crop_size: int = 256
     flip: bool = True
+    grey_balance: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self):
+        low, high = (float(v) for v in self.grey_balance)
+        if not 0.0 <= low <= high <= 1.0:
+            raise ValueError(f"grey_balance must be (low, high) with 0 <= low <= high <= 1, got {self.grey_balance}")
+        object.__setattr__(self, "grey_balance", (low, high))
 
 
 def _to_tensor(rgb: np.ndarray) -> torch.Tensor:
@@ -39,8 +56,8 @@ def _to_tensor(rgb: np.ndarray) -> torch.Tensor:
 def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor]:
     """Resize, crop and flip a frame identically for image and depth; returns the sRGB image
     as uint8 levels (3, h, w) and the range (h, w) in metres, computed after cropping with
-    the adjusted intrinsics. Resized images are rounded back to 8 bits, as pix2pix's PIL
-    resize does. ``gen=None`` means a centre crop and no flip."""
+    the adjusted intrinsics. Resized (or grey-balanced) images are rounded back to 8 bits,
+    as pix2pix's PIL resize does. ``gen=None`` means a centre crop and no flip."""
     img = _to_tensor(frame.rgb)[None]
     depth = torch.from_numpy(np.ascontiguousarray(frame.depth_m))[None, None].float()
     fx, fy, cx, cy = frame.intrinsics
@@ -66,6 +83,10 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
         flip = augment.flip and bool(torch.rand((), generator=gen) < 0.5)
     img = img[..., top : top + crop, left : left + crop]
     depth = depth[..., top : top + crop, left : left + crop]
+    low, high = augment.grey_balance
+    if high > 0.0:
+        strength = (low + high) / 2 if gen is None else low + (high - low) * float(torch.rand((), generator=gen))
+        img = (gray_world(img.float() / 255.0, strength) * 255.0).round_().to(torch.uint8)
     cx, cy = cx - left, cy - top
     if flip:
         img, depth, cx = img.flip(-1), depth.flip(-1), (crop - 1) - cx
