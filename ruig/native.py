@@ -6,6 +6,11 @@ found as ``$CC``, ``cc``, ``gcc`` or ``clang`` (``-O3 -march=native`` where acce
 ``~/.cache/ruig``), keyed by the source, the compiler, the flags and the CPU, and written
 atomically, so that processes that build at once do not collide. ``RUIG_NATIVE=0`` switches
 every kernel off (the torch code runs instead).
+
+A library is code this process runs, so it is only built into and loaded from a folder that
+this user owns and nobody else can write to (created private, mode 0700), and only a regular
+file owned by this user and writable by nobody else is loaded. A folder or file that fails
+this is refused with one warning naming it (the next folder, or the torch code, is used).
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import hashlib
 import os
 import platform
 import shutil
+import stat
 import subprocess
 import tempfile
 import warnings
@@ -38,6 +44,38 @@ def cache_dir() -> Path:
         return Path(os.environ["RUIG_CACHE_DIR"])
     base = os.environ.get("XDG_CACHE_HOME") or (Path.home() / ".cache")
     return Path(base) / "ruig"
+
+
+class UnsafePathError(OSError):
+    """A cache folder or library that another user could have written."""
+
+
+def _check_private(path: Path, folder: bool) -> None:
+    """Raise :class:`UnsafePathError` unless ``path`` is a real folder (or regular file),
+    not a symbolic link, owned by this user and not writable by group or others."""
+    if not hasattr(os, "getuid"):  # no POSIX owners (Windows): the user's profile folders are private
+        return
+    st = os.lstat(path)
+    kind_ok = stat.S_ISDIR(st.st_mode) if folder else stat.S_ISREG(st.st_mode)
+    if stat.S_ISLNK(st.st_mode):
+        problem = "is a symbolic link"
+    elif not kind_ok:
+        problem = "is not a folder" if folder else "is not a regular file"
+    elif st.st_uid != os.getuid():
+        problem = f"is owned by user id {st.st_uid}, not by this user ({os.getuid()})"
+    elif st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        problem = f"can be written by other users (mode {stat.filemode(st.st_mode)}; chmod go-w it)"
+    else:
+        return
+    raise UnsafePathError(f"{path} {problem}; RUIG does not load compiled kernels from it")
+
+
+def private_folder(folder: Path) -> Path:
+    """``folder``, created private (0700) where missing; :class:`UnsafePathError` where it
+    exists but another user owns it or can write to it."""
+    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    _check_private(folder, folder=True)
+    return folder
 
 
 def find_compiler() -> str | None:
@@ -73,10 +111,10 @@ def build_library(cc: str, flags: tuple[str, ...], out_dir: Path, name: str, sou
     there); returns the library's path, or None when the compiler refused."""
     version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
     key = hashlib.sha256("\0".join([source, version, " ".join(flags), _cpu_identity()]).encode()).hexdigest()[:20]
-    lib = out_dir / f"{name}-{key}.so"
-    if lib.is_file():
+    lib = private_folder(out_dir) / f"{name}-{key}.so"
+    if os.path.lexists(lib):
+        _check_private(lib, folder=False)
         return lib
-    out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
         src = Path(tmp) / f"{name}.c"
         src.write_text(source)
@@ -84,6 +122,7 @@ def build_library(cc: str, flags: tuple[str, ...], out_dir: Path, name: str, sou
         run = subprocess.run([cc, *flags, "-o", str(built), str(src)], capture_output=True, text=True, timeout=120)
         if run.returncode != 0 or not built.is_file():
             return None
+        built.chmod(0o755)  # whatever the umask: writable by this user only
         os.replace(built, lib)  # atomic: a concurrent builder's identical file may be replaced
     return lib
 
@@ -92,7 +131,8 @@ def load_library(name: str, source: str, loader: Callable[[Path], T], cc: str | 
                  out_dir: Path | None = None, flags: list[tuple[str, ...]] | None = None,
                  extra_flags: tuple[str, ...] = ()) -> T | None:
     """Build (or find) ``source`` and open it with ``loader``; None where there is no compiler
-    or no flag set works. The cache folder is tried first, then a per-user temp folder."""
+    or no flag set works. The cache folder is tried first, then a private per-user folder in
+    the temp folder; an unsafe one (:func:`private_folder`) is skipped with a warning."""
     if cc is None:
         return None
     try:
@@ -106,6 +146,9 @@ def load_library(name: str, source: str, loader: Callable[[Path], T], cc: str | 
                 path = build_library(cc, tuple(fl) + tuple(extra_flags), d, name, source)
                 if path is not None:
                     return loader(path)
+            except UnsafePathError as err:
+                warnings.warn(f"ruig: {err}", RuntimeWarning, stacklevel=2)
+                break
             except (OSError, subprocess.SubprocessError):
                 break  # this folder cannot be written (or the library not loaded): try the next
     return None
