@@ -25,7 +25,7 @@ real:
   eval_size: 256           # metrics and restoration at this square size (bicubic); null = native
   limit: null              # at most this many photographs
   methods: {}              # other methods' outputs, added as +real.methods.NAME=FOLDER; files matched by stem
-  canny: octave            # Canny inside CCF's CONI: octave (validated) | matlab (SPEC 3.3.a)
+  canny: octave            # Canny inside CCF's CONI: octave (validated) | matlab (§3.3.a)
   no_reference_metrics: true   # UCIQE, UIQM and CCF too (false: full-reference metrics only)
   scenes: null             # CSV `name,scene`: photographs of one scene, for per-scene spread (benchmarks/lsui_scenes.csv)
   grids: ${output_dir}     # folder for real_pairs_grid.png (null: none)

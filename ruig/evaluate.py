@@ -191,7 +191,7 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
         row = {"file": f.name, "scene": _scene_of(f.stem, scenes), "size": list(x.shape[-2:]), "methods": {}}
         for m, o in outputs.items():
             if metrics:
-                levels = quantise_for_metrics(o[None])  # quantised once (SPEC 0) for the three metrics
+                levels = quantise_for_metrics(o[None])  # quantised once (§0) for the three metrics
             values = {k: float(fn(levels)[0]) for k, fn in metrics.items()}
             if reference is not None and reference.shape == o.shape:
                 # Full-reference metrics on the 8-bit images a user would save and compare.

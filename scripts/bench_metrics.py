@@ -4,7 +4,7 @@
 ``shared/data/real_underwater`` resized bicubically when that folder is beside the checkout,
 else noise), median of 5 runs, against the public Python reference UIQM's time. That time is
 measured in the same run on the same image: ``reference_style_uiqm`` below computes the
-reference's convention (SPEC 1.1, ``funiegan``) the way the reference does it (Python's
+reference's convention (§1.1, ``funiegan``) the way the reference does it (Python's
 ``sorted`` and ``sum`` for the trimmed means, ``scipy.ndimage.sobel``, a Python loop over the
 10x10 blocks), and its value is checked against ``ruig.metrics.uiqm``. On a quiet machine it
 takes the 0.84 s (1280x720) and 0.055 s (256x256) that the project's metrics issue gives for
@@ -46,7 +46,7 @@ def reference_style_uiqm(rgb: np.ndarray) -> float:
         s = sorted(v)
         k = len(s)
         t_l, t_r = math.ceil(0.1 * k), math.floor(0.1 * k)
-        return sum(s[t_l + 1:k - t_r]) / (k - t_l - t_r)  # the reference's off-by-one (SPEC 1.1)
+        return sum(s[t_l + 1:k - t_r]) / (k - t_l - t_r)  # the reference's off-by-one (§1.1)
 
     rg, yb = (r - g).flatten(), ((r + g) / 2 - b).flatten()
     mu_rg, mu_yb = trimmed_mean(rg), trimmed_mean(yb)

@@ -43,7 +43,7 @@ def references(shared_dir):
 def test_uiqm_funiegan_and_paper_match_references(references, metric_path):
     for name, x, ref in references:
         value, (c1, c2, c3) = uiqm(x, "funiegan", components=True)
-        # SPEC 1.1: without the float32 recipe UIQM moves by at most 5e-5 (absolute)
+        # §1.1: without the float32 recipe UIQM moves by at most 5e-5 (absolute)
         assert float(value) == pytest.approx(ref["funiegan_UIQM"]["value"], abs=6e-5), name
         assert float(c2) == pytest.approx(ref["funiegan_UIQM"]["uism"], rel=1e-6), name
         assert float(c3) == pytest.approx(ref["funiegan_UIQM"]["uiconm"], rel=1e-6, abs=1e-9), name
@@ -58,7 +58,7 @@ def test_uiqm_xueleichen_matches_reference_and_is_undefined_where_it_errored(ref
             with pytest.raises(ValueError, match=r"uiqm\[xueleichen\]: undefined, an 8x8 block is entirely black"):
                 uiqm(x, "xueleichen")
         else:
-            assert float(uiqm(x, "xueleichen")) == pytest.approx(r["value"], abs=2e-4), name  # SPEC 5 tolerance
+            assert float(uiqm(x, "xueleichen")) == pytest.approx(r["value"], abs=2e-4), name  # the reference tolerance, docs/metrics.md
 
 
 def test_uciqe_matlab_and_paper_match_references(references, metric_path):
@@ -138,7 +138,7 @@ def test_metric_classes_accumulate(metric_path):
 
 
 def _chain_local_mean(x):
-    """SPEC A.4 literally: 7x7 window, replicate borders, column 6..0 then row 6..0."""
+    """§A.4 literally: 7x7 window, replicate borders, column 6..0 then row 6..0."""
     import torch.nn.functional as F
     from ruig.metrics.ccf import _gauss7
 
@@ -237,7 +237,7 @@ def test_matlab_canny_finds_a_step_and_respects_the_spec_bounds():
 def test_ccf_with_matlab_canny_equals_octave_where_every_block_qualifies(references):
     from ruig.metrics.ccf import contrast_index
 
-    for name, x, ref in references[::3]:  # SPEC 3.3: every block of these images qualifies under both
+    for name, x, ref in references[::3]:  # §3.3: every block of these images qualifies under both
         q = x.double()
         coni, undefined = contrast_index(q, canny="matlab")
         assert not bool(undefined) and float(coni) == pytest.approx(ref["zhenglab_matlab_CCF"]["contrast"], rel=1e-6), name

@@ -1,4 +1,4 @@
-"""No-reference underwater image metrics (``shared/metrics/SPEC.md``) as batched torch
+"""No-reference underwater image metrics (``docs/metrics.md``) as batched torch
 functions and torchmetrics ``Metric`` classes. Report every value with its convention and
 the evaluation resolution. PSNR and SSIM come from torchmetrics. On CPU tensors the default
 conventions run their per-pixel passes in a C kernel (:mod:`ruig.metrics.native`)."""

@@ -1,10 +1,10 @@
 """CCF (Wang et al., Comput. Electr. Eng. 2018) with FADE (Choi, You & Bovik 2015), convention
-``matlab`` of ``shared/metrics/SPEC.md`` section 3 (zhenglab/CCF as run under Octave):
+``matlab`` of ``docs/metrics.md`` §3 (zhenglab/CCF as run under Octave):
 
     CCF = 0.17593 CI + 0.61759 CONI + 0.33988 (10 - FADE)
 
 The Canny detector inside CONI is Octave's by default (``canny="octave"``, validated against
-the reference values) or MATLAB's ``edge(A, 'canny')`` as SPEC 3.3.a describes it
+the reference values) or MATLAB's ``edge(A, 'canny')`` as §3.3.a describes it
 (``canny="matlab"``, what the CCF authors ran; MATLAB was not available to validate it, but
 on every block of the reference images both variants qualify alike, so CCF is the same).
 kornia's Canny differs from both (other smoothing, thresholds and hysteresis), so they are
@@ -37,14 +37,14 @@ def _round_half_away(x: torch.Tensor) -> torch.Tensor:
 
 
 def octave_gray(q: torch.Tensor) -> torch.Tensor:
-    """Octave ``rgb2gray`` of 8-bit levels (B, 3, H, W) -> rounded levels (B, H, W) (SPEC A.3)."""
+    """Octave ``rgb2gray`` of 8-bit levels (B, 3, H, W) -> rounded levels (B, H, W) (§A.3)."""
     r, g, b = q[:, 0] / 255, q[:, 1] / 255, q[:, 2] / 255
     return _round_half_away((((0 + 0.298936 * r) + 0.587043 * g) + 0.114021 * b) * 255).clamp(0, 255)
 
 
 # ------------------------------------------------------------------------------ CI
 def colourfulness_index(q: torch.Tensor) -> torch.Tensor:
-    """CI with the variance of column variances, as CCF.m computes it (SPEC 3.1); (B,)."""
+    """CI with the variance of column variances, as CCF.m computes it (§3.1); (B,)."""
     ell = torch.log(q + 1e-5)
     ell = ell - ell.mean(dim=(-2, -1), keepdim=True)
     rr, gg, bb = ell[:, 0], ell[:, 1], ell[:, 2]
@@ -80,7 +80,7 @@ def _correlate_1d(x: torch.Tensor, taps, anchor: int, dim: int) -> torch.Tensor:
 def _ordered_sum(terms) -> torch.Tensor:
     """``((0 + t0 x0) + t1 x1) + ...`` in the given order, each product rounded before it is
     added (what ``out = out + t * x`` computes), in place: half the allocations and passes.
-    The order is part of the spec where ties are compared (Canny) or signs taken (MSCN)."""
+    The order is part of the convention (docs/metrics.md §A) where ties are compared (Canny) or signs taken (MSCN)."""
     terms = iter(terms)
     t, x = next(terms)
     out = torch.mul(x, t)  # 0 + t0 x0 is t0 x0 exactly
@@ -101,7 +101,7 @@ def _fused_sum(terms) -> torch.Tensor:
 
 
 def octave_canny_edges(block: torch.Tensor) -> torch.Tensor:
-    """Octave image-package ``edge(A, "canny")`` on (N, h, w) planes -> boolean edges (SPEC 3.3.b)."""
+    """Octave image-package ``edge(A, "canny")`` on (N, h, w) planes -> boolean edges (§3.3.b)."""
     g = _octave_gauss16()
     j = _correlate_1d(_correlate_1d(block, g, 7, -1), g, 7, -2)
     jp = F.pad(j.unsqueeze(1), (1, 1, 1, 1), mode="replicate").squeeze(1)
@@ -172,7 +172,7 @@ def _hysteresis(candidate: torch.Tensor, strong: torch.Tensor, direction: torch.
 
 @lru_cache(maxsize=None)
 def matlab_canny_taps() -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """MATLAB's Gaussian ``g`` and derivative ``d`` taps at x = -6..6 (SPEC 3.3.a step 1)."""
+    """MATLAB's Gaussian ``g`` and derivative ``d`` taps at x = -6..6 (§3.3.a step 1)."""
     sigma = math.sqrt(2.0)
     g = [math.exp(-(x * x) / (2 * sigma * sigma)) for x in range(-6, 7)]
     total = sum(g)
@@ -195,7 +195,7 @@ def _convolve_1d(x: torch.Tensor, taps, dim: int) -> torch.Tensor:
 
 
 def matlab_canny_edges(block: torch.Tensor) -> torch.Tensor:
-    """MATLAB ``edge(A, 'canny')`` defaults on (N, h, w) planes -> boolean edges (SPEC 3.3.a)."""
+    """MATLAB ``edge(A, 'canny')`` defaults on (N, h, w) planes -> boolean edges (§3.3.a)."""
     from scipy import ndimage
 
     g, d = matlab_canny_taps()
@@ -243,7 +243,7 @@ def matlab_canny_edges(block: torch.Tensor) -> torch.Tensor:
 
 
 def contrast_index(q: torch.Tensor, canny: str = "octave") -> tuple[torch.Tensor, torch.Tensor]:
-    """CONI (SPEC 3.2) and a (B,) mask of undefined images (under 64 px or no qualifying block)."""
+    """CONI (§3.2) and a (B,) mask of undefined images (under 64 px or no qualifying block)."""
     gray = octave_gray(q)
     blocks = blocks_crop(gray, 64)  # (B, kr, kc, 4096)
     b, kr, kc, _ = blocks.shape
@@ -274,7 +274,7 @@ def fade_models() -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
 
 @lru_cache(maxsize=None)
 def _gauss7() -> tuple[tuple[float, ...], ...]:
-    """FADE's 7x7 window with the reference's summation order (SPEC A.4), as python floats."""
+    """FADE's 7x7 window with the reference's summation order (§A.4), as python floats."""
     f = [[math.exp(-((0 + r * r) + c * c) / (2 * (7 / 6) ** 2)) for c in range(-3, 4)] for r in range(-3, 4)]
     total = 0.0
     for c in range(7):
@@ -300,12 +300,12 @@ _TIE_LEVELS = 1e-9
 
 def _local_mean_and_square(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """FADE's 7x7 local means of ``x`` and ``x * x`` (B, H, W) each, replicate borders, with
-    the values of the reference's explicit multiply-add chain (SPEC A.4: column 6 to 0,
+    the values of the reference's explicit multiply-add chain (§A.4: column 6 to 0,
     row 6 to 0 within each, every product rounded before it is added).
 
     Everywhere the separable form (7 + 7 fused multiply-adds) gives the mean to ~1e-14;
     only where the pixel equals its local mean up to rounding (flat or evenly sloped
-    neighbourhoods, whose MSCN sign and variance residue the spec fixes by the summation
+    neighbourhoods, whose MSCN sign and variance residue the convention fixes by the summation
     order) are both sums redone as the exact 49-term chain, on those pixels alone.
     """
     w = _gauss7()
@@ -334,7 +334,7 @@ def _local_mean_and_square(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]
 
 @lru_cache(maxsize=None)
 def ce_taps() -> tuple[float, ...]:
-    """Weights for offsets -9..10 of CE.m's 20-tap second-derivative kernel (SPEC 3.4 step 2)."""
+    """Weights for offsets -9..10 of CE.m's 20-tap second-derivative kernel (§3.4 step 2)."""
     sigma = 3.25
     xs = [-9.75 + k for k in range(20)]
     gs = [math.exp(-(x * x) / (2 * sigma * sigma)) for x in xs]
@@ -385,7 +385,7 @@ def _plogp_of_counts(device) -> torch.Tensor:
 
 
 def fade(q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """FADE fog density ``D = Df / (Dff + 1)`` (SPEC 3.4) and a (B,) undefined mask."""
+    """FADE fog density ``D = Df / (Dff + 1)`` (§3.4) and a (B,) undefined mask."""
     b = q.shape[0]
     h, w = 8 * (q.shape[-2] // 8), 8 * (q.shape[-1] // 8)
     if h < 10 or w < 10:

@@ -1,4 +1,4 @@
-"""Shared steps of the no-reference underwater metrics (``shared/metrics/SPEC.md`` section 0)."""
+"""Shared steps of the no-reference underwater metrics (``docs/metrics.md`` §0)."""
 
 from __future__ import annotations
 

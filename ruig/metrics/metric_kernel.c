@@ -1,8 +1,8 @@
-/* The per-pixel passes of the no-reference metrics (shared/metrics/SPEC.md) in the default
+/* The per-pixel passes of the no-reference metrics (docs/metrics.md) in the default
  * conventions, one image at a time: UIQM "paper", UCIQE "matlab" and CCF "matlab" with
  * Octave's Canny. Each function reduces the image to what the torch code of ruig.metrics
  * needs to finish the metric (histograms, block extrema, block and patch features). The
- * arithmetic is float64 on 8-bit levels. Where the spec fixes an order of operations (the
+ * arithmetic is float64 on 8-bit levels. Where a convention fixes an order of operations (the
  * Canny smoothing, FADE's tie pixels) that order is kept, unfused (the file is built with
  * -ffp-contract=off); elsewhere sums may be reordered or fused (FADE's filters) and
  * divisions by constants become products with their reciprocals (UCIQE), within ~1e-14 of
@@ -16,7 +16,7 @@
 
 int ruig_metrics_version(void) { return 1; }
 
-/* float sRGB in [0, 1] -> 8-bit levels, clip(round_half_even(255 x)) (SPEC 0); returns the
+/* float sRGB in [0, 1] -> 8-bit levels, clip(round_half_even(255 x)) (§0); returns the
  * number of values that are not finite (their level is 0; the caller rejects them). */
 int64_t ruig_levels_f32(int64_t n, const float *restrict x, uint8_t *restrict out) {
     int64_t bad = 0;
@@ -139,7 +139,7 @@ int64_t ruig_uiqm_paper(int64_t h, int64_t w, const uint8_t *restrict r, const u
 }
 
 /* -------------------------------------------------------------------------- UCIQE matlab */
-/* Lab's f(t) (SPEC 2.1): the cube root above 216/24389, without a division and branch-free
+/* Lab's f(t) (§2.1): the cube root above 216/24389, without a division and branch-free
  * so that it vectorises: t reduced into [1/8, 1.25) by at most two factors of 8, a degree-6
  * seed of t^(-1/3) (within 0.8 %), three Newton steps r <- r (4 - t r^3) / 3 (within 3e-15),
  * then t r^2 with the scale restored; the linear part below. Within 3e-15 of the pow() of
@@ -160,7 +160,7 @@ static inline double round_level(double v) {  /* clip to 0..255, round half up (
     return __builtin_floor(v + 0.5);
 }
 
-/* 8-bit lab8 of every pixel (MATLAB's sRGB -> Lab, SPEC 2.1): histogram of L8 (256), joint
+/* 8-bit lab8 of every pixel (MATLAB's sRGB -> Lab, §2.1): histogram of L8 (256), joint
  * histogram of (a8, b8) (65536, a8 major) and the sum of the saturation
  * chroma / sqrt(chroma^2 + (L8 / 255 + eps)^2). ``lin``: the 256-level sRGB decode;
  * ``m``: the 3x3 adapted sRGB -> XYZ matrix, row-major; ``white``: XYZ of the white. */
@@ -205,20 +205,20 @@ void ruig_uciqe_matlab(int64_t n, const uint8_t *restrict r, const uint8_t *rest
 /* ---------------------------------------------------------------------------------- CCF */
 static inline double octave_gray_level(const double *restrict tr, const double *restrict tg,
                                        const double *restrict tb, uint8_t r, uint8_t g, uint8_t b) {
-    /* rgb2gray of 8-bit levels (SPEC A.3): ((0.298936 R/255 + 0.587043 G/255) + 0.114021 B/255) 255,
+    /* rgb2gray of 8-bit levels (§A.3): ((0.298936 R/255 + 0.587043 G/255) + 0.114021 B/255) 255,
      * rounded half away (the value is >= 0) and clipped; tr/tg/tb hold the three products. */
     double v = __builtin_floor(((tr[r] + tg[g]) + tb[b]) * 255.0 + 0.5);
     return v > 255.0 ? 255.0 : v;
 }
 
-/* Octave's rgb2gray levels of n pixels (SPEC A.3), for CONI and FADE. */
+/* Octave's rgb2gray levels of n pixels (§A.3), for CONI and FADE. */
 void ruig_octave_gray(int64_t n, const uint8_t *restrict r, const uint8_t *restrict g, const uint8_t *restrict b,
                       const double *restrict gray_tables, uint8_t *restrict out) {
     const double *tr = gray_tables, *tg = gray_tables + 256, *tb = gray_tables + 512;
     for (int64_t i = 0; i < n; i++) out[i] = (uint8_t)octave_gray_level(tr, tg, tb, r[i], g[i], b[i]);
 }
 
-/* CI (SPEC 3.1): out = (mean alpha, mean beta, var1 over columns of the per-column var1 of
+/* CI (§3.1): out = (mean alpha, mean beta, var1 over columns of the per-column var1 of
  * alpha, the same of beta), with l = ln(level + 1e-5) (``logt``) centred per channel.
  * Returns 0, or -1 when out of memory. */
 int64_t ruig_ccf_ci(int64_t h, int64_t w, const uint8_t *restrict r, const uint8_t *restrict g,
@@ -360,7 +360,7 @@ static double max_nonnegative(int64_t n, const double *restrict x) {
 
 #define CB 64  /* CONI block side */
 
-/* Octave's edge(A, "canny") on one 64x64 block of grey levels (SPEC 3.3.b): the number of
+/* Octave's edge(A, "canny") on one 64x64 block of grey levels (§3.3.b): the number of
  * edge pixels, exact below ``enough``; from there on, some number >= enough (once the strong
  * pixels alone reach it, the hysteresis is not run). ``gauss``: the 16 smoothing taps
  * (anchor 7), summed in order, unfused. Branch-free where the image decides (directions,
@@ -439,7 +439,7 @@ static int64_t octave_canny_count(const double *restrict x, const double *restri
     return count;
 }
 
-/* CONI's blocks (SPEC 3.2): per crop-tiled 64x64 block of the Octave grey image ``gray``
+/* CONI's blocks (§3.2): per crop-tiled 64x64 block of the Octave grey image ``gray``
  * (ruig_octave_gray), the number of Canny edge pixels (exact below ``enough``, as
  * octave_canny_count) and the population standard deviation of its grey levels. */
 void ruig_coni_octave(int64_t h, int64_t w, const uint8_t *restrict gray, const double *restrict gauss,
@@ -470,7 +470,7 @@ int64_t ruig_fade_scratch(int64_t h, int64_t w) {
     return 9 * h * w + (w + 20) + 3 * FADE_TILE;
 }
 
-/* FADE's 12 features of every 8x8 patch (SPEC 3.4), patches row-major, into ``feats``
+/* FADE's 12 features of every 8x8 patch (§3.4), patches row-major, into ``feats``
  * (P x 12), on the top-left h x w (multiples of 8, at least 16) of planes with row length
  * ``ld`` (R, G, B and their Octave grey levels). ``u7``: the separable local-mean weights;
  * ``w49``: the 7x7 window, row-major, for the exact chain at tie pixels; ``taps``: CE's 20
@@ -516,7 +516,7 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
             filter_rows_fused(jn, 7, rows2, u7, ms);
             const double *x = ig + i * w + jt;
             for (int64_t j = 0; j < jn; j++) {
-                if (fabs(x[j] - mu[j]) < tie) {  /* the spec's chain: column 6 to 0, row 6 to 0 within */
+                if (fabs(x[j] - mu[j]) < tie) {  /* the convention's chain (docs/metrics.md §A.4): column 6 to 0, row 6 to 0 within */
                     double e = 0.0, e2 = 0.0;
                     for (int c = 6; c >= 0; c--) {
                         int64_t jj = jt + j + c - 3;

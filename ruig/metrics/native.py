@@ -28,7 +28,7 @@ from ruig.native import find_compiler, load_library, load_or_warn
 
 #: ``ruig_metrics_version()`` of the source this module speaks to.
 KERNEL_VERSION = 1
-#: The spec's Canny and FADE sums are ordered: no fused multiply-adds.
+#: The conventions' Canny and FADE sums are ordered (docs/metrics.md §A): no fused multiply-adds.
 EXTRA_FLAGS = ("-ffp-contract=off",)
 #: Working memory kept per thread between images (FADE needs 9 float64 planes: 66 MB at 1280x720).
 SCRATCH_KEPT_BYTES = 256 << 20

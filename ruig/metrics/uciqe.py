@@ -1,11 +1,11 @@
-"""UCIQE (Yang & Sowmya, IEEE TIP 2015) in the named conventions of ``shared/metrics/SPEC.md``
+"""UCIQE (Yang & Sowmya, IEEE TIP 2015) in the named conventions of ``docs/metrics.md``
 section 2: ``matlab`` (default; the scale of published tables, about 0.5) and ``paper``
 (raw CIELab units, 10-38).
 
 UCIQE = 0.4680 sigma_c + 0.2745 con_l + 0.2576 mu_s. The Lab conversion is written here
 rather than taken from kornia because each convention fixes its own matrix and white:
 ``matlab`` emulates MATLAB's sRGB -> Lab (Bradford-adapted to the ICC D50 white, 8-bit lab8
-encoding); ``paper`` uses the spec's matrix with a D65 white and no rounding.
+encoding); ``paper`` uses the sRGB matrix with a D65 white and no rounding.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ EPS = 2.0**-52
 
 
 def _linear(q: torch.Tensor) -> torch.Tensor:
-    """sRGB decode (kornia's, the spec's formula) of 8-bit levels, through a table of the 256
+    """sRGB decode (kornia's, the sRGB standard's formula) of 8-bit levels, through a table of the 256
     values instead of a pow per pixel."""
     levels = (torch.arange(256, dtype=torch.float64, device=q.device) / 255.0).reshape(1, 1, 1, -1).expand(1, 3, 1, -1)
     table = kornia.color.rgb_to_linear_rgb(levels)[0, 0, 0].to(q.dtype)
@@ -36,7 +36,7 @@ def _linear(q: torch.Tensor) -> torch.Tensor:
 
 
 def srgb_to_xyz_d50_matrix(dtype=torch.float64) -> torch.Tensor:
-    """A M: sRGB-linear -> XYZ, Bradford-adapted from the sRGB white to ICC D50 (SPEC 2.1 step 4)."""
+    """A M: sRGB-linear -> XYZ, Bradford-adapted from the sRGB white to ICC D50 (§2.1 step 4)."""
     m, b = torch.tensor(SRGB_TO_XYZ, dtype=dtype), torch.tensor(BRADFORD, dtype=dtype)
     ws, wd = torch.tensor(WHITE_SRGB, dtype=dtype), torch.tensor(WHITE_D50, dtype=dtype)
     adapt = torch.linalg.inv(b) @ torch.diag((b @ wd) / (b @ ws)) @ b

@@ -1,5 +1,5 @@
 """UIQM (Panetta, Gao & Agaian, IEEE J. Oceanic Eng. 2016) in the named conventions of
-``shared/metrics/SPEC.md`` section 1: ``paper`` (default), ``funiegan`` and ``xueleichen``
+``docs/metrics.md`` §1: ``paper`` (default), ``funiegan`` and ``xueleichen``
 (the uint8 wrap-around port whose scale, about 0.6-0.9, is that of the RUIG paper's Table 1).
 
 UIQM = 0.0282 UICM + 0.2953 UISM + 3.5753 UIConM. Sobel derivatives come from kornia
@@ -128,7 +128,7 @@ def uism(q: torch.Tensor, convention: str) -> tuple[torch.Tensor, torch.Tensor]:
         peak = mag.amax(dim=(-2, -1), keepdim=True)
         undefined = (peak == 0).flatten(1).any(-1)
         mag = mag * 255.0 / peak.clamp_min(1e-300)
-        weights, block = (0.299, 0.587, 0.144), 10  # 0.144 is what ships (SPEC 1.1)
+        weights, block = (0.299, 0.587, 0.144), 10  # 0.144 is what ships (§1.1)
     else:
         weights, block = (0.299, 0.587, 0.114), 8
     eme = _eme(mag * q, block)
@@ -182,7 +182,7 @@ def _trimmed_stats_xueleichen(values: torch.Tensor, step: float) -> tuple[torch.
 
 
 def _uiqm_xueleichen(q: torch.Tensor):
-    """SPEC 1.3: uint8 wrap-around UICM, uint8-rounded Sobel UISM, negative PLIP UIConM."""
+    """§1.3: uint8 wrap-around UICM, uint8-rounded Sobel UISM, negative PLIP UIConM."""
     qi = q.long()
     r, g, b = qi[:, 0].flatten(1), qi[:, 1].flatten(1), qi[:, 2].flatten(1)
     rg = ((r - g) % 256).double()
@@ -193,7 +193,7 @@ def _uiqm_xueleichen(q: torch.Tensor):
 
     grad = kornia.filters.spatial_gradient(q / 255.0, mode="sobel", order=1, normalized=False) / 4  # skimage sobel_h/v
     s = torch.sqrt((grad[:, :, 0] ** 2 + grad[:, :, 1] ** 2) / 2)
-    edge = torch.round(q * s)  # half to even, as numpy; ties depend on float order (SPEC A.2)
+    edge = torch.round(q * s)  # half to even, as numpy; ties depend on float order (§A.2)
     mx, mn = _blocks_ceil(edge, 8)
     mx, mn = torch.where(mx == 0, torch.ones_like(mx), mx), torch.where(mn == 0, torch.ones_like(mn), mn)
     eme = 2.0 / (mx.shape[-2] * mx.shape[-1]) * torch.log(mx / mn).sum(dim=(-2, -1))
@@ -227,7 +227,7 @@ def _uiqm_paper_native(kern, q8: torch.Tensor) -> tuple[torch.Tensor, torch.Tens
 def uiqm(x: torch.Tensor, convention: str = "paper", nan_policy: str = "raise", components: bool = False):
     """UIQM of (B, 3, H, W) sRGB in [0, 1] (or uint8) -> (B,) float64.
 
-    Images are quantised to 8 bits first (SPEC 0). ``funiegan`` is undefined when a channel
+    Images are quantised to 8 bits first (§0). ``funiegan`` is undefined when a channel
     is constant, ``xueleichen`` when an 8x8 block is entirely black, ``paper`` and
     ``funiegan`` when a side is under their block size (8, 10) (``nan_policy``: ``"raise"`` a
     ValueError, or ``"nan"``); ``paper`` is otherwise always finite. ``components=True`` also
