@@ -283,3 +283,28 @@ def test_grey_balance_neutralises_the_clean_scene_and_is_replayable():
     assert torch.equal(replay[0], full["degraded"])
     with pytest.raises(ValueError, match="grey_balance"):
         Augment(grey_balance=(0.8, 0.2))
+
+
+@pytest.mark.slow
+def test_persistent_workers_see_each_epoch():
+    # The epoch travels with the indices (EpochSampler), so persistent workers render the same
+    # samples as the dataset itself at that epoch; with the epoch set on the dataset in the main
+    # process, persistent workers kept rendering epoch 0.
+    from ruig.data.dataset import EpochSampler
+
+    ds = small_dataset()
+    sampler = EpochSampler(len(ds), seed=3)
+    loader = DataLoader(ds, batch_size=2, sampler=sampler, num_workers=2, persistent_workers=True,
+                        collate_fn=collate, worker_init_fn=worker_init_fn)
+    seen = []
+    for epoch in (0, 1):
+        sampler.set_epoch(epoch)
+        params = [p for batch in loader for p in batch["params"]]
+        order = [i for _, i in sampler]
+        ds.set_epoch(epoch)
+        assert params == [ds[i]["params"] for i in order]
+        seen.append(params)
+    assert sorted(p["index"] for p in seen[0]) == list(range(len(ds)))  # every sample once per epoch
+    assert seen[0] != seen[1]
+    assert [i for _, i in EpochSampler(len(ds), seed=3)] == [i for _, i in EpochSampler(len(ds), seed=3)]
+    assert [i for _, i in EpochSampler(6, shuffle=False)] == list(range(6))

@@ -252,3 +252,23 @@ def test_transforms_applied_in_bands_equal_one_whole_upsampling():
         got = net.apply(x, c)
     torch.testing.assert_close(got, want, rtol=0, atol=1e-5)
     assert float((got - x).abs().max()) > 1e-2  # the transforms are not the identity
+
+
+def test_regression_losses_are_the_named_terms():
+    from ruig.lit.module import RestorationGAN
+
+    gen = torch.Generator().manual_seed(4)
+    y = torch.rand(2, 3, 32, 32, generator=gen)
+    fake = (y + 0.1 * torch.randn(2, 3, 32, 32, generator=gen)).clamp(0, 1)
+    model = RestorationGAN(generator="affine", width=8, work_size=32, lambda_gan=0.0, lambda_l1=1.0,
+                           lambda_ssim=0.5, lambda_lab=2.0)
+    loss, parts = model._regression_loss(fake, y)
+    import kornia
+
+    lab = (kornia.color.rgb_to_lab(fake) - kornia.color.rgb_to_lab(y)).abs().mean() / 100
+    torch.testing.assert_close(parts["loss_lab"], lab)
+    torch.testing.assert_close(loss, parts["loss_l1"] + 0.5 * parts["loss_ssim"] + 2.0 * lab)
+    assert float(parts["loss_lab"]) > 0.01  # the noise is a visible colour error
+    _, same = model._regression_loss(y, y)
+    assert float(same["loss_lab"]) == 0.0
+    assert "loss_lab" not in RestorationGAN(generator="affine", width=8, work_size=32, lambda_gan=0.0)._regression_loss(fake, y)[1]

@@ -8,7 +8,7 @@ from pathlib import Path
 import lightning as L
 from torch.utils.data import ConcatDataset, DataLoader, Subset
 
-from ruig.data.dataset import Augment, UnderwaterDataset, collate, render_batch, worker_init_fn
+from ruig.data.dataset import Augment, EpochSampler, UnderwaterDataset, collate, render_batch, worker_init_fn
 from ruig.data.embedded import EmbeddedScenes
 from ruig.data.sampling import ParameterSampler, SamplerConfig
 from ruig.data.sources import NYUDepthV2, RGBDFolder
@@ -104,6 +104,7 @@ class UnderwaterDataModule(L.LightningDataModule):
             raise UnknownNameError("render_on", render_on, ("cpu", "device"))
         self.render_on, self.compile_render = render_on, bool(compile_render)
         self.train_set = self.val_set = self.test_set = None
+        self.train_sampler = None
 
     def setup(self, stage: str | None = None) -> None:
         if self.train_set is not None:
@@ -117,10 +118,12 @@ class UnderwaterDataModule(L.LightningDataModule):
         self.val_set = UnderwaterDataset(val, self.sampler, seed=self.seed + 1, augment=centre, fixed_params=True, **kw)
         self.test_set = UnderwaterDataset(test, self.sampler, seed=self.seed + 2, augment=centre, fixed_params=True, **kw)
 
-    def _loader(self, dataset, shuffle: bool) -> DataLoader:
-        return DataLoader(dataset, batch_size=self.batch_size, shuffle=shuffle, num_workers=self.num_workers,
+    def _loader(self, dataset, sampler=None) -> DataLoader:
+        # Workers persist across epochs: the training epoch travels with each index
+        # (EpochSampler), not in the workers' copies of the dataset.
+        return DataLoader(dataset, batch_size=self.batch_size, sampler=sampler, num_workers=self.num_workers,
                           collate_fn=collate, worker_init_fn=worker_init_fn if self.num_workers else None,
-                          persistent_workers=False, drop_last=shuffle)
+                          persistent_workers=self.num_workers > 0, drop_last=sampler is not None)
 
     def on_after_batch_transfer(self, batch: dict, dataloader_idx: int) -> dict:
         """With ``render_on="device"`` the workers only crop and sample; the same render
@@ -130,12 +133,13 @@ class UnderwaterDataModule(L.LightningDataModule):
         return batch
 
     def train_dataloader(self) -> DataLoader:
-        # The epoch reaches the dataset through ruig.lit.callbacks.DatasetEpoch at the start
-        # of every epoch (workers are not persistent, so each epoch's workers see it).
-        return self._loader(self.train_set, shuffle=True)
+        # Lightning sets the sampler's epoch before each epoch; under DDP it wraps the sampler,
+        # and ruig.lit.callbacks.DatasetEpoch sets it through self.train_sampler.
+        self.train_sampler = EpochSampler(len(self.train_set), seed=self.seed, shuffle=True)
+        return self._loader(self.train_set, self.train_sampler)
 
     def val_dataloader(self) -> DataLoader:
-        return self._loader(self.val_set, shuffle=False)
+        return self._loader(self.val_set)
 
     def test_dataloader(self) -> DataLoader:
-        return self._loader(self.test_set, shuffle=False)
+        return self._loader(self.test_set)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import Dataset, Sampler
 
 from ruig.baselines import gray_world
 from ruig.data.sampling import ParameterSampler, generator_for
@@ -127,8 +127,11 @@ class UnderwaterDataset(Dataset):
     def __len__(self) -> int:
         return self.length
 
-    def __getitem__(self, index: int) -> dict:
-        epoch = 0 if self.fixed_params else self.epoch
+    def __getitem__(self, index: int | tuple[int, int]) -> dict:
+        """``index``, or ``(epoch, index)`` as :class:`EpochSampler` yields it (the epoch then
+        travels with the index, so DataLoader workers can persist across epochs)."""
+        epoch, index = (int(index[0]), int(index[1])) if isinstance(index, tuple) else (self.epoch, index)
+        epoch = 0 if self.fixed_params else epoch
         frame = self.source[index % len(self.source)]
         gen = None if self.fixed_params else generator_for(self.seed + 1, epoch, index)
         levels, range_m = prepare_clean(frame, self.augment, gen)
@@ -141,6 +144,33 @@ class UnderwaterDataset(Dataset):
                              compiled=self.compiled)
             item["degraded"] = out[0]
         return item
+
+
+class EpochSampler(Sampler):
+    """Indices ``(epoch, index)`` over ``range(length)``, shuffled by (seed, epoch) when
+    ``shuffle``; :meth:`set_epoch` before each epoch (Lightning calls it, as for
+    ``DistributedSampler``).
+
+    The sampler runs in the main process, so the epoch reaches every worker with each index
+    and the workers can be persistent: with the epoch set on the dataset instead, each worker
+    keeps the copy of the epoch it was started with.
+    """
+
+    def __init__(self, length: int, seed: int = 0, shuffle: bool = True):
+        self.length, self.seed, self.shuffle, self.epoch = int(length), int(seed), bool(shuffle), 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __iter__(self):
+        epoch = self.epoch
+        # index = length: a stream no sample of this dataset uses
+        order = torch.randperm(self.length, generator=generator_for(self.seed, epoch, self.length)) if self.shuffle \
+            else torch.arange(self.length)
+        return iter([(epoch, i) for i in order.tolist()])
 
 
 def collate(items: list[dict]) -> dict:

@@ -36,14 +36,17 @@ class SampleLedger(L.Callback):
 
 
 class DatasetEpoch(L.Callback):
-    """Tells the training dataset the epoch before each epoch's loader starts its workers,
-    so every epoch draws new parameters and crops (sampling is keyed by seed, epoch, index).
-    ``ruig.lit.train.build`` always adds it."""
+    """Sets the epoch of the training sampler (:class:`ruig.data.dataset.EpochSampler`) and
+    dataset before each epoch's indices are drawn, so every epoch draws new parameters and
+    crops (sampling is keyed by seed, epoch, index). Lightning sets a sampler's epoch itself
+    only where it does not wrap it (under DDP it wraps it). ``ruig.lit.train.build`` always
+    adds it."""
 
     def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        dataset = getattr(trainer.datamodule, "train_set", None)
-        if dataset is not None and hasattr(dataset, "set_epoch"):
-            dataset.set_epoch(trainer.current_epoch)
+        for part in ("train_sampler", "train_set"):
+            obj = getattr(trainer.datamodule, part, None)
+            if obj is not None and hasattr(obj, "set_epoch"):
+                obj.set_epoch(trainer.current_epoch)
 
 
 class CheckpointWithLast(ModelCheckpoint):

@@ -87,7 +87,8 @@ class RestorationGAN(L.LightningModule):
                  dropout: float = 0.5, gan_mode: str = "vanilla", lambda_l1: float = 100.0, lr: float = 1e-4,
                  beta1: float = 0.5, beta2: float = 0.999, epochs_constant: int = 100, epochs_decay: int = 100,
                  grad_clip: float | None = None, sample_grid: int = 4, generator: str = "unet",
-                 width: int = 32, work_size: int = 128, lambda_gan: float = 1.0, lambda_ssim: float = 0.0):
+                 width: int = 32, work_size: int = 128, lambda_gan: float = 1.0, lambda_ssim: float = 0.0,
+                 lambda_lab: float = 0.0):
         super().__init__()
         if gan_mode not in GAN_MODES:
             raise UnknownNameError("gan_mode", gan_mode, GAN_MODES)
@@ -148,6 +149,12 @@ class RestorationGAN(L.LightningModule):
         if hp.get("lambda_ssim", 0.0) > 0:
             parts["loss_ssim"] = kornia.losses.ssim_loss(fake, y, window_size=11)
             loss = loss + hp.lambda_ssim * parts["loss_ssim"]
+        if hp.get("lambda_lab", 0.0) > 0:
+            # Mean absolute CIELab difference (kornia, D65) over 100: colour errors weighted as
+            # the eye (and CIEDE2000) weighs them, where sRGB L1 underweights casts in dark areas.
+            lab_fake, lab_y = (kornia.color.rgb_to_lab(v.clamp(0, 1)) for v in (fake, y))
+            parts["loss_lab"] = F.l1_loss(lab_fake, lab_y) / 100.0
+            loss = loss + hp.lambda_lab * parts["loss_lab"]
         return loss, parts
 
     def training_step(self, batch: dict, batch_idx: int) -> None:
