@@ -308,3 +308,23 @@ def test_persistent_workers_see_each_epoch():
     assert seen[0] != seen[1]
     assert [i for _, i in EpochSampler(len(ds), seed=3)] == [i for _, i in EpochSampler(len(ds), seed=3)]
     assert [i for _, i in EpochSampler(6, shuffle=False)] == list(range(6))
+
+
+def test_folder_intrinsics_by_prefix_and_sidecar(tmp_path):
+    for name in ("nyu_a", "cam_b_1", "cam_b_2", "icl_c"):
+        _pair(tmp_path, name)
+    folder = RGBDFolder(tmp_path, by_prefix={"cam_b": (500, 501, 10, 11), "icl": [481.2, -480.0, 15, 9]})
+    got = {folder[i].name.replace("_rgb", ""): folder[i].intrinsics for i in range(len(folder))}
+    assert got["cam_b_1"] == got["cam_b_2"] == (500.0, 501.0, 10.0, 11.0)
+    assert got["icl_c"] == (481.2, 480.0, 15.0, 9.0)  # a y-up camera's fy taken as its magnitude
+    assert got["nyu_a"] != got["cam_b_1"]  # the default, scaled to this frame's size
+    (tmp_path / "intrinsics.csv").write_text("# prefix,fx,fy,cx,cy\ncam_b_2, 300, 300, 1, 2\n")
+    folder = RGBDFolder(tmp_path, by_prefix={"cam_b": (500, 501, 10, 11)})
+    got = {folder[i].name.replace("_rgb", ""): folder[i].intrinsics for i in range(len(folder))}
+    assert got["cam_b_2"] == (300.0, 300.0, 1.0, 2.0) and got["cam_b_1"] == (500.0, 501.0, 10.0, 11.0)  # longest prefix
+    (tmp_path / "intrinsics.csv").write_text("cam_b, 300, 0, 1, 2\n")
+    with pytest.raises(InputFileError, match="intrinsics.csv: line 1: .*non-zero focal lengths"):
+        RGBDFolder(tmp_path)
+    (tmp_path / "intrinsics.csv").write_text("cam_b, 300, 300\n")
+    with pytest.raises(InputFileError, match="intrinsics.csv: line 1: expected prefix,fx,fy,cx,cy"):
+        RGBDFolder(tmp_path)

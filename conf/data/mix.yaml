@@ -12,6 +12,9 @@ source_kwargs:
   rgbd_dirs:
     - ${oc.env:RUIG_SHARED,../shared}/data/rgbd
     - ${oc.env:RUIG_SHARED,../shared}/data/rgbd_slambook
+  rgbd_intrinsics:      # fx, fy, cx, cy by file-name prefix; other frames: NYU's
+    slambook_ch5: [518.0, 519.0, 325.5, 253.5]    # slambook2 ch5/rgbd/joinMap.cpp
+    slambook_ch12: [481.2, -480.0, 319.5, 239.5]  # ICL-NUIM living room (slambook2 ch12; y-up camera)
   embedded: 0          # procedural scenes added to the mix
   variants: 4          # depth-prior draws per photograph
   max_side: 512        # photographs are downscaled to this long side

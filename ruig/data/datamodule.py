@@ -21,10 +21,12 @@ EMBEDDED_VAL_OFFSET, EMBEDDED_TEST_OFFSET = 100_000, 200_000
 
 
 def mix_sources(photo_dirs=(), rgbd_dirs=(), embedded: int = 0, variants: int = 4, max_side: int = 512,
-                val_every: int = 10, scene_height: int = 480, scene_width: int = 640):
+                val_every: int = 10, scene_height: int = 480, scene_width: int = 640, rgbd_intrinsics=None):
     """(train, val, test) of a mix: photographs with depth priors (:mod:`ruig.data.photos`),
     RGB-D folders and ``embedded`` procedural scenes. Every ``val_every``-th photograph and
-    RGB-D frame (in sorted order, starting at the last) is held out for validation and test."""
+    RGB-D frame (in sorted order, starting at the last) is held out for validation and test.
+    ``rgbd_intrinsics``: ``{file-name prefix: (fx, fy, cx, cy)}`` for RGB-D frames of other
+    cameras than NYU's (:class:`RGBDFolder`)."""
     from ruig.data.photos import PhotoScenes, list_photos
 
     if not photo_dirs and not rgbd_dirs and not embedded:
@@ -37,7 +39,7 @@ def mix_sources(photo_dirs=(), rgbd_dirs=(), embedded: int = 0, variants: int = 
                                  max_side=max_side))
         val.append(PhotoScenes(files=[files[i] for i in sorted(held)], variants=1, max_side=max_side, seed=1))
     for d in rgbd_dirs:
-        src = RGBDFolder(Path(d))
+        src = RGBDFolder(Path(d), by_prefix=rgbd_intrinsics)
         held = set(range(len(src) - 1, -1, -val_every)) if len(src) > 1 else set()
         train.append(Subset(src, [i for i in range(len(src)) if i not in held]))
         val.append(Subset(src, sorted(held)))

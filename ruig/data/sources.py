@@ -14,7 +14,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from ruig.data.depth import clean_depth
-from ruig.errors import InputFileError
+from ruig.errors import InputFileError, InvalidParameterError
 from ruig.io import read_photo
 from ruig.render.functional import NYU_INTRINSICS
 
@@ -82,16 +82,28 @@ class RGBDFolder(Sequence):
     ``X.jpg`` / ``X_rgb.png`` pairs with ``X_depth.png`` / ``X_depth_mm.png`` (16-bit mm) or
     ``X_depth.npy`` / ``X.npy`` (metres). An unpaired file is an error naming it; so is a
     size mismatch (naming both files).
+
+    Frames from other cameras get their own intrinsics by file-name prefix (the longest
+    prefix of the RGB file's stem wins): from ``by_prefix`` (``{prefix: (fx, fy, cx, cy)}``)
+    and from an ``intrinsics.csv`` in the folder, lines ``prefix,fx,fy,cx,cy`` (``#``
+    comments), which takes precedence. Other frames use ``intrinsics``. A negative focal
+    length (a y-up camera such as ICL-NUIM's) is taken as its magnitude: the range along a
+    ray does not depend on its sign.
     """
 
     RGB_TAGS = ("_rgb", "_color", "_image")
     DEPTH_TAGS = ("_depth_mm", "_depth")
+    SIDECAR = "intrinsics.csv"
 
-    def __init__(self, root: str | Path, intrinsics: Sequence[float] = NYU_INTRINSICS, recursive: bool = False):
+    def __init__(self, root: str | Path, intrinsics: Sequence[float] = NYU_INTRINSICS, recursive: bool = False,
+                 by_prefix: dict | None = None):
         self.root = Path(root)
         if not self.root.is_dir():
             raise InputFileError(self.root, "not a folder")
         self.intrinsics = tuple(float(v) for v in intrinsics)
+        self.by_prefix = {str(k): _intrinsics(v, f"intrinsics of prefix {k!r}") for k, v in (by_prefix or {}).items()}
+        if (self.root / self.SIDECAR).is_file():
+            self.by_prefix |= read_intrinsics(self.root / self.SIDECAR)
         files = sorted(p for p in (self.root.rglob("*") if recursive else self.root.iterdir()) if p.is_file())
         rgb, depth = {}, {}
         for p in files:
@@ -118,9 +130,37 @@ class RGBDFolder(Sequence):
         rgb_path, depth_path = self.pairs[i]
         rgb, depth = read_rgb(rgb_path), read_depth(depth_path)
         _check_sizes(rgb, depth, rgb_path, depth_path)
-        intr = scale_intrinsics(self.intrinsics, (480, 640), rgb.shape[:2]) if rgb.shape[:2] != (480, 640) \
-            and self.intrinsics == NYU_INTRINSICS else self.intrinsics
+        own = max((k for k in self.by_prefix if rgb_path.stem.startswith(k)), key=len, default=None)
+        if own is not None:
+            intr = self.by_prefix[own]
+        else:
+            intr = scale_intrinsics(self.intrinsics, (480, 640), rgb.shape[:2]) if rgb.shape[:2] != (480, 640) \
+                and self.intrinsics == NYU_INTRINSICS else self.intrinsics
         return RGBD(rgb, depth, intr, rgb_path.stem)
+
+
+def _intrinsics(values, what: str) -> tuple[float, float, float, float]:
+    vals = tuple(float(v) for v in values)
+    if len(vals) != 4 or not all(np.isfinite(vals)) or vals[0] == 0 or vals[1] == 0:
+        raise InvalidParameterError(f"{what}: expected fx, fy, cx, cy with non-zero focal lengths, got {values!r}")
+    return abs(vals[0]), abs(vals[1]), vals[2], vals[3]
+
+
+def read_intrinsics(path: Path) -> dict[str, tuple[float, float, float, float]]:
+    """``prefix,fx,fy,cx,cy`` lines (``#`` comments) -> {prefix: (fx, fy, cx, cy)}."""
+    out = {}
+    for n, line in enumerate(Path(path).read_text().splitlines(), 1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = [v.strip() for v in line.split(",")]
+        try:
+            if len(parts) != 5 or not parts[0]:
+                raise ValueError("expected prefix,fx,fy,cx,cy")
+            out[parts[0]] = _intrinsics(parts[1:], "values")
+        except ValueError as err:
+            raise InputFileError(path, f"line {n}: {err}") from None
+    return out
 
 
 class NYUDepthV2(Sequence):
