@@ -145,13 +145,28 @@ def load_library(name: str, source: str, loader: Callable[[Path], T], cc: str | 
             try:
                 path = build_library(cc, tuple(fl) + tuple(extra_flags), d, name, source)
                 if path is not None:
-                    return loader(path)
+                    loaded = loader(path)
+                    try:  # what the library was built with, for reports
+                        loaded.build_flags = tuple(fl) + tuple(extra_flags)
+                    except AttributeError:  # a loader result without attributes
+                        pass
+                    return loaded
             except UnsafePathError as err:
                 warnings.warn(f"ruig: {err}", RuntimeWarning, stacklevel=2)
                 break
             except (OSError, subprocess.SubprocessError):
                 break  # this folder cannot be written (or the library not loaded): try the next
     return None
+
+
+def vector_extensions(cc: str, flags: tuple[str, ...]) -> list[str]:
+    """The x86/ARM vector extensions that ``cc flags`` compiles for (its predefined macros),
+    e.g. ``["AVX2", "FMA"]``: which loops a kernel built with these flags contains."""
+    run = subprocess.run([cc, *flags, "-dM", "-E", "-x", "c", os.devnull], capture_output=True, text=True, timeout=30)
+    names = {"__AVX512F__": "AVX-512F", "__AVX2__": "AVX2", "__FMA__": "FMA", "__AVX__": "AVX", "__SSE4_2__": "SSE4.2",
+             "__ARM_NEON": "NEON", "__ARM_FEATURE_SVE": "SVE"}
+    defined = {line.split()[1] for line in run.stdout.splitlines() if line.startswith("#define ")}
+    return [v for k, v in names.items() if k in defined]
 
 
 def load_or_warn(load: Callable[[], T | None], what: str, fallback: str) -> T | None:

@@ -11,13 +11,17 @@ takes the 0.84 s (1280x720) and 0.055 s (256x256) that the project's metrics iss
 the reference; the ratio to that stated constant is printed too.
 The torch code (what runs without a C compiler) is timed too.
 (b) batched throughput at 256x256, images/s per metric. The process keeps freed memory for
-reuse, as the command-line programs do (``ruig.memory``). Usage: python scripts/bench_metrics.py
+reuse, as the command-line programs do (``ruig.memory``).
+(c) the same ratio as (a) over a varied set of 1280x720 images (photographs, a smooth
+upscaled one, flat regions, noise), and its worst case; and which vector extensions the
+metric kernel was compiled for. Usage: python scripts/bench_metrics.py
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import statistics
 import time
 from pathlib import Path
@@ -31,7 +35,8 @@ from ruig.memory import retain_freed_memory
 from ruig.metrics import ccf, native, uciqe, uiqm
 
 REFERENCE_UIQM_1280x720_S = 0.84
-PHOTO = Path(__file__).resolve().parents[2] / "shared" / "data" / "real_underwater" / "berman_shipwreck_input.jpg"
+SHARED = Path(os.environ.get("RUIG_SHARED", Path(__file__).resolve().parents[2] / "shared"))
+PHOTO = SHARED / "data" / "real_underwater" / "berman_shipwreck_input.jpg"
 
 
 def reference_style_uiqm(rgb: np.ndarray) -> float:
@@ -96,6 +101,53 @@ def test_image(gen: torch.Generator) -> tuple[torch.Tensor, str]:
     return torch.rand(1, 3, 720, 1280, generator=gen), "uniform noise"
 
 
+def varied_images(gen: torch.Generator) -> dict[str, torch.Tensor]:
+    """1280x720 images that stress different parts of the metrics: photographs (when
+    ``shared/data/real_underwater`` is beside the checkout), a smooth one (a photograph or
+    noise upscaled 16x: FADE's flat-window path), flat regions (piecewise-constant shapes)
+    and uniform noise (every Canny block busy)."""
+    out = {}
+    folder = PHOTO.parent
+    photos = sorted(p for p in folder.glob("*_input.*")) if folder.is_dir() else []
+    from ruig.io import read_photo
+
+    for p in photos[:: max(1, len(photos) // 3)][:3]:
+        rgb = torch.from_numpy(np.ascontiguousarray(read_photo(p)[0])).permute(2, 0, 1)[None]
+        out[p.stem] = F.interpolate(rgb, (720, 1280), mode="bicubic", align_corners=False).clamp(0, 1)
+    small = next(iter(out.values()), torch.rand(1, 3, 720, 1280, generator=gen))
+    small = F.interpolate(small, (45, 80), mode="area")
+    out["smooth (45x80 upscaled)"] = F.interpolate(small, (720, 1280), mode="bicubic", align_corners=False).clamp(0, 1)
+    flat = torch.full((1, 3, 720, 1280), 0.45)
+    for k in range(12):
+        t, l = (int(v) for v in torch.randint(0, 600, (2,), generator=gen))
+        flat[..., t : t + 120, l : l + 200] = torch.rand(3, 1, 1, generator=gen)
+    out["flat regions"] = flat
+    out["uniform noise"] = torch.rand(1, 3, 720, 1280, generator=gen)
+    return out
+
+
+def kernel_build() -> dict:
+    k = native.kernel()
+    if k is None:
+        return {"built": False}
+    from ruig.native import find_compiler, vector_extensions
+
+    flags = getattr(k, "build_flags", ())
+    return {"built": True, "flags": " ".join(flags), "vector_extensions": vector_extensions(find_compiler(), flags)}
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+
+    return platform.processor() or platform.machine()
+
+
 def main() -> None:
     retain_freed_memory()  # as ruig-evaluate does: large buffers are reused, not page-faulted in again
     gen = torch.Generator().manual_seed(0)
@@ -109,7 +161,16 @@ def main() -> None:
     batch = torch.rand(16, 3, 256, 256, generator=gen)
     rates = {f.__name__: round(16 / seconds(f, batch, repeat=1), 2) for f in (uiqm, uciqe, ccf)}
     total = t_uiqm + t_uciqe + t_ccf
+    varied = []
+    for name, img in varied_images(gen).items():
+        times = {f.__name__: seconds(f, img, repeat=3) for f in (uiqm, uciqe, ccf)}
+        ref = seconds(reference_style_uiqm, img[0].mul(255).round().clamp(0, 255).to(torch.uint8).permute(1, 2, 0).numpy(),
+                      repeat=3)
+        varied.append({"image": name, "s": {k: round(v, 4) for k, v in times.items()}, "reference_uiqm_s": round(ref, 4),
+                       "all_three_over_reference_uiqm": round(sum(times.values()) / ref, 3)})
+    worst = max(varied, key=lambda v: v["all_three_over_reference_uiqm"])
     print(json.dumps({
+        "cpu": cpu_name(), "kernel_build": kernel_build(),
         "threads": torch.get_num_threads(), "image": source,
         "s_1280x720": {"uiqm[paper]": round(t_uiqm, 4), "uciqe[matlab]": round(t_uciqe, 4), "ccf[matlab]": round(t_ccf, 4),
                        "all_three": round(total, 4)},
@@ -121,6 +182,8 @@ def main() -> None:
         "stated_reference_uiqm_s": REFERENCE_UIQM_1280x720_S,
         "all_three_over_stated_reference": round(total / REFERENCE_UIQM_1280x720_S, 3),
         "images_per_s_256x256_batch16": rates,
+        "varied_1280x720": varied,
+        "worst_all_three_over_reference_uiqm": {"image": worst["image"], "ratio": worst["all_three_over_reference_uiqm"]},
     }, indent=1))
 
 

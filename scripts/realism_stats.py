@@ -59,8 +59,9 @@ PRESETS = {
     "old": dict(depth_m=(0.5, 20.0), optical_depth=(0.2, 3.0), exposure_target=(0.10, 0.25)),
     # SamplerConfig() as it is now.
     "default": {},
-    # conf/physics/realistic.yaml (the shipped restorer's): the defaults without 7C and 9C.
-    "realistic": dict(water_types=("I", "IA", "IB", "II", "III", "1C", "3C", "5C")),
+    # conf/physics/realistic.yaml (the shipped restorer's): the defaults without 7C and 9C,
+    # with real cameras' white-balance spread.
+    "realistic": dict(water_types=("I", "IA", "IB", "II", "III", "1C", "3C", "5C"), wb_log_sigma=0.35),
 }
 
 

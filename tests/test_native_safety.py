@@ -77,3 +77,15 @@ def test_load_library_warns_and_uses_the_private_temp_folder(tmp_path, monkeypat
     with pytest.warns(RuntimeWarning, match=f"ruig: {unsafe} can be written by other users"):
         path = native.load_library("answer", SOURCE, lambda p: p, cc, out_dir=unsafe)
     assert path.parent == tmp_path / "tmp" / f"ruig-{os.getuid()}" and _mode(path.parent) == 0o700
+
+
+def test_vector_extensions_name_what_the_flags_compile_for():
+    import platform
+
+    cc = _cc()
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        pytest.skip("x86 flags")
+    assert "AVX2" in native.vector_extensions(cc, ("-mavx2",))
+    assert "AVX-512F" in native.vector_extensions(cc, ("-mavx512f",))
+    plain = native.vector_extensions(cc, ("-march=x86-64",))
+    assert "AVX2" not in plain and "AVX-512F" not in plain

@@ -147,6 +147,7 @@ def test_affine_training_export_and_reload(tmp_path):
     assert model.discriminator is None and model.whole_image and model.optimizers_per_batch == 1
     state = torch.load(ckpt, weights_only=True)
     assert state["global_step"] == 4  # one optimizer step per batch (a GAN counts two)
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["batches_trained"] == 4
     out = tmp_path / "w.safetensors"
     res = subprocess.run([str(BIN / "ruig-export"), f"ckpt_path={ckpt}", f"output={out}"], capture_output=True,
                          text=True, timeout=120)

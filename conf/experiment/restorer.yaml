@@ -2,6 +2,9 @@
 # The shipped compact restorer (ruig/weights/MODEL_CARD.md): 700 batches of 16, about 10
 # minutes on 2 CPU cores.
 #   ruig-train experiment=restorer
+# The clean crops are gray-world balanced (data.grey_balance) and the renders carry camera
+# white-balance errors as wide as real ones (physics=realistic): on the LSUI pairs that took
+# CIEDE2000 from 16.8 (neither) to 13.0 and PSNR from 18.2 to 19.5 dB.
 # Longer is not better on real photographs: 3500 batches (48 min) raised the synthetic
 # validation PSNR from 18.3 to 19.1 dB but lowered the real-pair PSNR (LSUI, 256 px) from
 # 18.4 to 17.5 dB; the network learns to invert the renders more fully than real
@@ -12,6 +15,7 @@ defaults:
   - override /physics: realistic
   - override /trainer: cpu
 data:
+  grey_balance: [1.0, 1.0]   # clean crops gray-world balanced before rendering (ruig.data.dataset.Augment)
   load_size: 144
   crop_size: 128
   batch_size: 16

@@ -89,7 +89,7 @@ def train(cfg: DictConfig) -> float | None:
     trainer.fit(model, datamodule=dm, ckpt_path=cfg.ckpt_path)
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if torch.as_tensor(v).numel() == 1}
     metrics["global_step"] = trainer.global_step
-    metrics["batches_trained"] = trainer.global_step // 2
+    metrics["batches_trained"] = trainer.global_step // model.optimizers_per_batch  # a GAN steps twice per batch
     if trainer.is_global_zero:
         write_text_atomic(Path(cfg.paths.output_dir) / "metrics.json", json.dumps(metrics, indent=1, sort_keys=True))
     return metrics.get(cfg.monitor)
