@@ -79,7 +79,10 @@ def synthetic_benchmark(model, cfg: dict, baselines, out_dir: Path) -> dict:
                     per_method[m]["psnr"].append(float(peak_signal_noise_ratio(o[None], y[None], data_range=1.0)))
                     per_method[m]["ssim"].append(float(structural_similarity_index_measure(o[None], y[None], data_range=1.0)))
                 if i == 0 and depth == cfg["depths_m"][len(cfg["depths_m"]) // 2]:
-                    grid_rows.append((water, [outputs[m] for m in outputs] + [y], [*outputs, "clean"]))
+                    # each tile captioned: water type and depth, method and its PSNR against the clean image
+                    tiles = [label_tile(o, f"{water} {depth:g} m  {m}  {per_method[m]['psnr'][-1]:.1f} dB")
+                             for m, o in outputs.items()]
+                    grid_rows.append((water, tiles + [label_tile(y, f"{water} {depth:g} m  clean")], [*outputs, "clean"]))
         scores[water] = {m: {k: float(np.mean(v)) for k, v in d.items()} for m, d in per_method.items()}
     _plot_per_type(scores, out_dir / "synthetic_psnr_per_type.png")
     _save_grid(grid_rows, out_dir / "synthetic_grid.png")
@@ -100,6 +103,7 @@ def _plot_per_type(scores: dict, path: Path) -> None:
             ax.plot(waters, [scores[w][m][key] for w in waters], marker="o", label=m)
         ax.set_title(f"{key.upper()} per water type (synthetic)")
         ax.set_xlabel("Jerlov water type")
+        ax.set_ylabel("PSNR (dB)" if key == "psnr" else "SSIM")
         ax.grid(alpha=0.3)
     axes[0].legend()
     fig.tight_layout()

@@ -133,10 +133,10 @@ def main() -> None:
         rendered[name], grids[name] = rendered_stats(args.source, kwargs, PRESETS[name], args.n, args.size, args.seed)
     plot(real, rendered, args.out)
     if args.samples_out:
-        from ruig.io import write_image
+        from ruig.io import label_tile, write_image
 
-        rows = [torch.cat(list(g), 2) for g in (grids[k].view(3, 8, 3, args.size, args.size)[i]
-                                               for k in grids for i in range(3))]
+        rows = [torch.cat([label_tile(t, f"{k}") for t in grids[k].view(3, 8, 3, args.size, args.size)[i]], 2)
+                for k in grids for i in range(3)]  # each tile captioned with its sampler preset
         write_image(args.samples_out, (torch.cat(rows, 1).permute(1, 2, 0).numpy() * 255).round().astype(np.uint8))
     print(json.dumps({"source": args.source, "size": args.size, "real": summary(real) | {"n": real["n"], "folder": str(args.real)},
                       "rendered": {k: summary(v) | {"n": v["n"]} for k, v in rendered.items()},

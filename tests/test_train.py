@@ -32,15 +32,21 @@ def options(group):
     return sorted(p.stem for p in (CONF / group).glob("*.yaml"))
 
 
+#: Options that read the third-party data beside the repository (RUIG_SHARED).
+NEEDS_SHARED = {("data", "nyu"), ("data", "folder"), ("data", "mix"), ("experiment", "paper"),
+                ("experiment", "restorer")}
+
+
 @pytest.mark.parametrize("group,option", [(g, o) for g in ("data", "physics", "model", "trainer", "callbacks",
                                                           "logger", "experiment", "debug") for o in options(g)])
-def test_every_option_composes_and_instantiates(tmp_path, shared_dir, group, option):
-    rgbd = shared_dir / "data" / "rgbd"
+def test_every_option_composes_and_instantiates(tmp_path, request, group, option):
     extra = []
-    if (group, option) in (("data", "nyu"), ("experiment", "paper")):
-        extra = [f"data.source_kwargs.path={rgbd / 'nyu_depth_v2_labeled_TINY_CONSTRUCTED.mat'}"]
-    if (group, option) == ("data", "folder"):
-        extra = [f"data.source_kwargs.path={rgbd}"]
+    if (group, option) in NEEDS_SHARED:  # the others build from the repository alone
+        rgbd = request.getfixturevalue("shared_dir") / "data" / "rgbd"
+        if (group, option) in (("data", "nyu"), ("experiment", "paper")):
+            extra = [f"data.source_kwargs.path={rgbd / 'nyu_depth_v2_labeled_TINY_CONSTRUCTED.mat'}"]
+        if (group, option) == ("data", "folder"):
+            extra = [f"data.source_kwargs.path={rgbd}"]
     if option == "tensorboard":  # optional dependency, not installed by make test: compose only
         cfg = cfg_for(tmp_path, f"{group}={option}")
         assert cfg.logger.tensorboard._target_.endswith("TensorBoardLogger")

@@ -219,7 +219,10 @@ class RestorationGAN(L.LightningModule):
         self.val_type_ssim.update(ssim, waters)
         if batch_idx == 0:
             n = self.hparams.sample_grid
-            self._grid_batch = {"degraded": x[:n].cpu(), "restored": restored[:n].cpu(), "clean": y[:n].cpu()}
+            self._grid_batch = {"degraded": x[:n].cpu(), "restored": restored[:n].cpu(), "clean": y[:n].cpu(),
+                                "psnr": psnr[:n].tolist(), "input_psnr": peak_signal_noise_ratio(
+                                    x[:n], y[:n], data_range=1.0, reduction="none", dim=(1, 2, 3)).tolist(),
+                                "what": [f"{p['water']} {p['depth_m']:.1f} m" for p in batch["params"][:n]]}
 
     def on_validation_epoch_end(self) -> None:
         # torchmetrics reduces across ranks in compute(); every rank computes every metric.
@@ -238,11 +241,14 @@ class RestorationGAN(L.LightningModule):
                 self._save_grid(root)
 
     def _save_grid(self, root: Path) -> None:
-        """degraded | restored | clean, one row per sample, as a PNG (logger-agnostic)."""
-        from ruig.io import write_image
+        """degraded | restored | clean, one row per sample, each tile captioned (water type,
+        vertical depth, PSNR against the clean image), as a PNG (logger-agnostic)."""
+        from ruig.io import label_tile, write_image
 
         g = self._grid_batch
-        rows = [torch.cat([g["degraded"][i], g["restored"][i], g["clean"][i]], 2) for i in range(len(g["clean"]))]
+        rows = [torch.cat([label_tile(g["degraded"][i], f"{g['what'][i]} input {g['input_psnr'][i]:.1f} dB"),
+                           label_tile(g["restored"][i], f"restored {g['psnr'][i]:.1f} dB"),
+                           label_tile(g["clean"][i], "clean")], 2) for i in range(len(g["clean"]))]
         grid = (torch.cat(rows, 1).permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
         path = root / "val_samples" / f"epoch{self.current_epoch:04d}_step{self.global_step:08d}.png"
         write_image(path, grid)  # makes the folder
