@@ -265,18 +265,13 @@ int64_t ruig_ccf_ci(int64_t h, int64_t w, const uint8_t *restrict r, const uint8
     return 0;
 }
 
-/* Eight doubles as one vector (GCC/clang vector extension; without AVX-512 the compiler
- * splits it): the filters below keep 32 accumulators in registers. */
-typedef double v8d __attribute__((vector_size(64)));
-static inline v8d load8(const double *p) { v8d v; memcpy(&v, p, sizeof v); return v; }
-static inline void store8(double *p, v8d v) { memcpy(p, &v, sizeof v); }
-typedef int64_t v8l __attribute__((vector_size(64)));
-typedef uint8_t v8u8 __attribute__((vector_size(8)));
-static inline v8d u8_to_v8d(const uint8_t *p) { v8u8 v; memcpy(&v, p, sizeof v); return __builtin_convertvector(v, v8d); }
-static inline v8d vmax(v8d a, v8d b) { v8l m = a > b; return (v8d)((m & (v8l)a) | (~m & (v8l)b)); }
-static inline v8d vmin(v8d a, v8d b) { v8l m = a < b; return (v8d)((m & (v8l)a) | (~m & (v8l)b)); }
-/* The sum of the 8 lanes, pairwise in a fixed order. */
-static inline double hsum(v8d v) { return ((v[0] + v[1]) + (v[2] + v[3])) + ((v[4] + v[5]) + (v[6] + v[7])); }
+/* The loops below are plain C over contiguous doubles, which the compiler vectorises at the
+ * width of the machine it builds for (-march=native: 4 doubles with AVX2, 8 with AVX-512).
+ * Explicit 8-double vector types were lowered through the stack on AVX2-only machines
+ * (measured 3x slower there). */
+
+/* The sum of 8 lanes, pairwise in a fixed order. */
+static inline double hsum(const double *v) { return ((v[0] + v[1]) + (v[2] + v[3])) + ((v[4] + v[5]) + (v[6] + v[7])); }
 
 /* Where the order carries no meaning (FADE's local means and CE), products may be fused
  * into the additions: this file is built without contraction, such functions with it. */
@@ -292,28 +287,18 @@ static inline double hsum(v8d v) { return ((v[0] + v[1]) + (v[2] + v[3])) + ((v[
 #endif
 
 /* NAME(n, ntaps, rows, taps, out): out[j] = ((taps[0] rows[0][j] + taps[1] rows[1][j]) + ...)
- * for j < n, taps in order, 32 accumulators in registers; ATTR/BEGIN choose whether each
- * product is rounded before it is added (filter_rows) or fused (filter_rows_fused). */
+ * for j < n, taps in order: one pass over the row per tap (the rows of a call fit in L1/L2);
+ * ATTR/BEGIN choose whether each product is rounded before it is added (filter_rows) or
+ * fused (filter_rows_fused). */
 #define DEFINE_FILTER_ROWS(NAME, ATTR, BEGIN)                                                          \
     ATTR static void NAME(int64_t n, int ntaps, const double *const *rows, const double *taps,        \
                           double *restrict out) {                                                    \
         BEGIN                                                                                        \
-        for (int64_t j = 0; j + 32 <= n; j += 32) {                                                  \
-            v8d t = (v8d){0, 0, 0, 0, 0, 0, 0, 0} + taps[0];                                         \
-            const double *x = rows[0] + j;                                                           \
-            v8d a0 = t * load8(x), a1 = t * load8(x + 8), a2 = t * load8(x + 16), a3 = t * load8(x + 24); \
-            for (int k = 1; k < ntaps; k++) {                                                        \
-                t = (v8d){0, 0, 0, 0, 0, 0, 0, 0} + taps[k];                                         \
-                x = rows[k] + j;                                                                     \
-                a0 = a0 + t * load8(x), a1 = a1 + t * load8(x + 8);                                  \
-                a2 = a2 + t * load8(x + 16), a3 = a3 + t * load8(x + 24);                            \
-            }                                                                                        \
-            store8(out + j, a0), store8(out + j + 8, a1), store8(out + j + 16, a2), store8(out + j + 24, a3); \
-        }                                                                                            \
-        for (int64_t jj = n - n % 32; jj < n; jj++) {                                                \
-            double a = taps[0] * rows[0][jj];                                                        \
-            for (int k = 1; k < ntaps; k++) a = a + taps[k] * rows[k][jj];                           \
-            out[jj] = a;                                                                             \
+        const double t0 = taps[0], *restrict x0 = rows[0];                                           \
+        for (int64_t j = 0; j < n; j++) out[j] = t0 * x0[j];                                         \
+        for (int k = 1; k < ntaps; k++) {                                                            \
+            const double t = taps[k], *restrict x = rows[k];                                         \
+            for (int64_t j = 0; j < n; j++) out[j] = out[j] + t * x[j];                              \
         }                                                                                            \
     }
 
@@ -581,43 +566,56 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
      * rows lane-wise, then the 8 lanes pairwise), then the squared deviations from the means */
     int32_t hist[256];
     memset(hist, 0, sizeof hist);
-    const v8d zero = {0, 0, 0, 0, 0, 0, 0, 0}, one = zero + 1.0;
     for (int64_t u = 0; u < kr; u++)
         for (int64_t v = 0; v < kc; v++) {
-            v8d s_m = zero, s_sig = zero, s_cv = zero, s_ce[3] = {zero, zero, zero}, s_mn = zero, s_sat = zero,
-                s_rg = zero, s_by = zero, s_pp = zero, n_pp = zero, s_pn = zero, n_pn = zero;
+            double s_m[8] = {0}, s_sig[8] = {0}, s_cv[8] = {0}, s_ce[3][8] = {{0}}, s_mn[8] = {0}, s_sat[8] = {0},
+                   s_rg[8] = {0}, s_by[8] = {0}, s_pp[8] = {0}, n_pp[8] = {0}, s_pn[8] = {0}, n_pn[8] = {0};
             for (int i = 0; i < 8; i++) {
                 int64_t row = 8 * u + i, k = row * w + 8 * v, kk = row * ld + 8 * v;
                 int64_t above = (row > 0 ? row - 1 : h - 1) * w + 8 * v;  /* circular over the image */
-                v8d m = load8(mscn + k), pair = m * load8(mscn + above);
-                s_m += m, s_sig += load8(sig + k), s_cv += load8(cv + k);
+                const double *m = mscn + k, *ma = mscn + above, *sg = sig + k, *cq = cv + k;
+                const uint8_t *rp = r + kk, *gp = g + kk, *bp = b + kk;
+                double rv[8], gv[8], bv[8];  /* branch-free below (selects as 0/1 factors), so it vectorises */
+                for (int l = 0; l < 8; l++) rv[l] = rp[l], gv[l] = gp[l], bv[l] = bp[l];
+                for (int l = 0; l < 8; l++) {
+                    double pair = m[l] * ma[l], pos = pair >= 0, neg = pair <= 0;
+                    double mx = rv[l] > gv[l] ? rv[l] : gv[l], mn = rv[l] < gv[l] ? rv[l] : gv[l];
+                    mx = mx > bv[l] ? mx : bv[l], mn = mn < bv[l] ? mn : bv[l];
+                    s_m[l] += m[l], s_sig[l] += sg[l], s_cv[l] += cq[l];
+                    s_mn[l] += mn;
+                    s_sat[l] += (mx - mn) / (mx + (mx == 0));  /* 0 where the pixel is black */
+                    s_rg[l] += rv[l] - gv[l], s_by[l] += 0.5 * (rv[l] + gv[l]) - bv[l];
+                    s_pp[l] += pair * pos, n_pp[l] += pos;  /* +-0 where excluded: the sums are unchanged */
+                    s_pn[l] += pair * neg, n_pn[l] += neg;
+                }
                 for (int c = 0; c < 3; c++) {
                     if (zmax[c] > 0) {  /* CE.m: z zmax / (z + 0.1 zmax) - tau, kept above 1e-7 */
-                        v8d z = load8(ce + c * n + k), rn = z * zmax[c] / (z + 0.1 * zmax[c]) - tau[c];
-                        s_ce[c] += (v8d)((v8l)rn & (rn > 1e-7));
+                        const double *z = ce + c * n + k, zm = zmax[c], zm10 = 0.1 * zmax[c], t = tau[c];
+                        double *acc = s_ce[c];
+                        for (int l = 0; l < 8; l++) {
+                            double rn = z[l] * zm / (z[l] + zm10) - t;
+                            acc[l] += rn * (rn > 1e-7);
+                        }
                     }
                 }
-                v8d rv = u8_to_v8d(r + kk), gv = u8_to_v8d(g + kk), bv = u8_to_v8d(b + kk);
-                v8d mx = vmax(vmax(rv, gv), bv), mn = vmin(vmin(rv, gv), bv);
-                s_mn += mn;
-                s_sat += (mx - mn) / (mx + (v8d)((v8l)one & (mx == 0)));  /* 0 where the pixel is black */
-                s_rg += rv - gv, s_by += 0.5 * (rv + gv) - bv;
-                v8l pos = pair >= 0, neg = pair <= 0;
-                s_pp += (v8d)((v8l)pair & pos), n_pp += (v8d)((v8l)one & pos);
-                s_pn += (v8d)((v8l)pair & neg), n_pn += (v8d)((v8l)one & neg);
             }
             double mean_m = hsum(s_m) / 64, mrg = hsum(s_rg) / 64, mby = hsum(s_by) / 64;
             double np = hsum(n_pp), nq = hsum(n_pn), mp = hsum(s_pp) / (np > 1 ? np : 1.0), mq = hsum(s_pn) / (nq > 1 ? nq : 1.0);
-            v8d q_m = zero, q_rg = zero, q_by = zero, q_pp = zero, q_pn = zero;
+            double q_m[8] = {0}, q_rg[8] = {0}, q_by[8] = {0}, q_pp[8] = {0}, q_pn[8] = {0};
             for (int i = 0; i < 8; i++) {
                 int64_t row = 8 * u + i, k = row * w + 8 * v, kk = row * ld + 8 * v;
                 int64_t above = (row > 0 ? row - 1 : h - 1) * w + 8 * v;
-                v8d m = load8(mscn + k), pair = m * load8(mscn + above);
-                v8d rv = u8_to_v8d(r + kk), gv = u8_to_v8d(g + kk), bv = u8_to_v8d(b + kk);
-                v8d dm = m - mean_m, drg = (rv - gv) - mrg, dby = (0.5 * (rv + gv) - bv) - mby;
-                v8d dp = pair - mp, dq = pair - mq;
-                q_m += dm * dm, q_rg += drg * drg, q_by += dby * dby;
-                q_pp += (v8d)((v8l)(dp * dp) & (pair >= 0)), q_pn += (v8d)((v8l)(dq * dq) & (pair <= 0));
+                const double *m = mscn + k, *ma = mscn + above;
+                const uint8_t *rp = r + kk, *gp = g + kk, *bp = b + kk;
+                double rv[8], gv[8], bv[8];
+                for (int l = 0; l < 8; l++) rv[l] = rp[l], gv[l] = gp[l], bv[l] = bp[l];
+                for (int l = 0; l < 8; l++) {
+                    double pair = m[l] * ma[l];
+                    double dm = m[l] - mean_m, drg = (rv[l] - gv[l]) - mrg, dby = (0.5 * (rv[l] + gv[l]) - bv[l]) - mby;
+                    double dp = pair - mp, dq = pair - mq;
+                    q_m[l] += dm * dm, q_rg[l] += drg * drg, q_by[l] += dby * dby;
+                    q_pp[l] += (dp * dp) * (pair >= 0), q_pn[l] += (dq * dq) * (pair <= 0);
+                }
             }
             double *ft = feats + (u * kc + v) * 12;
             ft[0] = hsum(q_m) / 63.0;
