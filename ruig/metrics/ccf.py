@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F
 
 from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, to_8bit_levels
-from ruig.metrics.native import in_parallel, levels_for_kernel, per_image, torch_serial
+from ruig.metrics.native import levels_for_kernel, per_image, torch_serial
 
 CCF_CONVENTIONS = ("matlab",)
 CANNY_VARIANTS = ("octave", "matlab")
@@ -485,6 +485,9 @@ def _ccf_parts_native(kern, q8: torch.Tensor):
         with_fade = 8 * (h // 8) >= 10 and 8 * (w // 8) >= 10
 
         def one(img, parts):
+            # One image's passes run one after another: FADE's (most of the time) and CONI's
+            # run side by side on two threads took 1.4x longer than in sequence on a 2-core AMD
+            # EPYC (AVX2), FADE being bound by memory traffic; threads go to a batch's images.
             gray = kern.octave_gray(img, tabs["gray"], parts)
 
             def ci_coni():
@@ -495,8 +498,6 @@ def _ccf_parts_native(kern, q8: torch.Tensor):
             def feats():
                 return kern.fade_features(img, gray, tabs, _TIE_LEVELS) if with_fade else None
 
-            if parts > 1:
-                return in_parallel([ci_coni, feats])
             return [ci_coni(), feats()]
 
         results = per_image(one, q8)
