@@ -1,4 +1,5 @@
-"""Safe loading of restoration checkpoints: tensors and plain values only."""
+"""Safe loading of restoration checkpoints: tensors and plain values only. The one loader is
+:func:`load_restorer` (Lightning checkpoints and exported safetensors weights)."""
 
 from __future__ import annotations
 
@@ -10,8 +11,7 @@ from pathlib import Path
 import torch
 
 from ruig.errors import InputFileError
-
-CHECKPOINT_KIND = "ruig.RestorationGAN"
+from ruig.lit.module import CHECKPOINT_KIND, RestorationGAN
 
 
 def read_checkpoint(path: str | Path, map_location="cpu") -> dict:
@@ -69,8 +69,6 @@ def _load_weights(path: Path, map_location):
     from safetensors import SafetensorError
     from safetensors.torch import load_file, safe_open
 
-    from ruig.lit.module import RestorationGAN
-
     try:
         with safe_open(str(path), "pt") as f:
             meta = f.metadata() or {}
@@ -98,8 +96,6 @@ def _build(path, hp: dict, cls):
 def load_restorer(path: str | Path | None = None, map_location="cpu"):
     """Rebuild a :class:`~ruig.lit.module.RestorationGAN` from a Lightning checkpoint or from
     exported ``.safetensors`` weights; ``None`` loads the shipped restorer."""
-    from ruig.lit.module import RestorationGAN
-
     path = shipped_weights() if path is None else Path(path)
     if path.suffix == ".safetensors":
         if not path.is_file():

@@ -24,6 +24,9 @@ from ruig.errors import UnknownNameError
 from ruig.nn import AffineRestorer, PatchDiscriminator, UNetGenerator, init_weights
 from ruig.optics.spectra import WATER_TYPES
 
+#: The ``ruig_kind`` a RestorationGAN's Lightning checkpoint carries.
+CHECKPOINT_KIND = "ruig.RestorationGAN"
+
 GAN_MODES = ("vanilla", "lsgan")
 #: ``unet``: pix2pix's U-Net (pixels out); ``affine``: :class:`~ruig.nn.AffineRestorer`
 #: (smooth per-pixel colour transforms out).
@@ -80,7 +83,7 @@ class RestorationGAN(L.LightningModule):
     """pix2pix-style restorer: degraded underwater sRGB -> clean sRGB (both in [0, 1]).
 
     Every constructor argument is a plain value stored in the checkpoint's hyperparameters;
-    the networks are rebuilt from them (:meth:`from_checkpoint`).
+    the networks are rebuilt from them (:func:`ruig.lit.checkpoint.load_restorer`).
     """
 
     def __init__(self, num_downs: int = 8, ngf: int = 64, ndf: int = 64, n_layers_d: int = 3, norm: str = "batch",
@@ -255,13 +258,4 @@ class RestorationGAN(L.LightningModule):
 
     # ----------------------------------------------------------------- checkpoints
     def on_save_checkpoint(self, checkpoint: dict) -> None:
-        from ruig.lit.checkpoint import CHECKPOINT_KIND
-
-        checkpoint["ruig_kind"] = CHECKPOINT_KIND
-
-    @classmethod
-    def from_checkpoint(cls, path: str | Path, map_location: str | torch.device = "cpu") -> "RestorationGAN":
-        """Rebuild from a checkpoint loaded with ``torch.load(weights_only=True)``."""
-        from ruig.lit.checkpoint import load_restorer
-
-        return load_restorer(path, map_location)
+        checkpoint["ruig_kind"] = CHECKPOINT_KIND  # what ruig.lit.checkpoint.load_restorer checks
