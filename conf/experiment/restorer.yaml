@@ -5,10 +5,10 @@
 # The clean crops are gray-world balanced (data.grey_balance) and the renders carry camera
 # white-balance errors as wide as real ones (physics=realistic): on the LSUI pairs that took
 # CIEDE2000 from 16.8 (neither) to 13.0 and PSNR from 18.2 to 19.5 dB.
-# Longer is not better on real photographs: 3500 batches (48 min) raised the synthetic
-# validation PSNR from 18.3 to 19.1 dB but lowered the real-pair PSNR (LSUI, 256 px) from
-# 18.4 to 17.5 dB; the network learns to invert the renders more fully than real
-# photographs need (open water turned dark blue, green seabeds warmed to cream).
+# With the first recipe (not re-measured since), longer was not better on real photographs:
+# 3500 batches (48 min) raised the synthetic validation PSNR from 18.3 to 19.1 dB but lowered
+# the real-pair PSNR (LSUI, 256 px) from 18.4 to 17.5 dB; the network learned to invert the
+# renders more fully than real photographs need (open water turned dark blue).
 defaults:
   - override /data: mix
   - override /model: affine
