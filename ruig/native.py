@@ -85,13 +85,21 @@ def find_compiler() -> str | None:
     return None
 
 
-def flag_sets() -> list[tuple[str, ...]]:
-    """Flag sets to try, fastest first."""
+def flag_sets(cc: str | None = None) -> list[tuple[str, ...]]:
+    """Flag sets to try, fastest first (GCC's x86 tuning flags only where ``cc`` is GCC)."""
     native = ("-march=native",)
     sets = [BASE_FLAGS + native, BASE_FLAGS]
-    if platform.machine().lower() in ("x86_64", "amd64"):
+    if platform.machine().lower() in ("x86_64", "amd64") and (cc is None or _is_gcc(cc)):
         sets.insert(0, BASE_FLAGS + native + X86_GATHER)
     return sets
+
+
+def _is_gcc(cc: str) -> bool:
+    try:
+        out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return "clang" not in out.lower() and ("gcc" in out.lower() or "free software foundation" in out.lower())
 
 
 def _cpu_identity() -> str:
@@ -108,23 +116,41 @@ def _cpu_identity() -> str:
 
 def build_library(cc: str, flags: tuple[str, ...], out_dir: Path, name: str, source: str) -> Path | None:
     """Compile ``source`` with ``cc flags`` into ``out_dir/name-KEY.so`` (reused when already
-    there); returns the library's path, or None when the compiler refused."""
-    version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
-    key = hashlib.sha256("\0".join([source, version, " ".join(flags), _cpu_identity()]).encode()).hexdigest()[:20]
-    lib = private_folder(out_dir) / f"{name}-{key}.so"
+    there); returns the library's path, or None when the compiler refused. A refusal is kept
+    as ``name-KEY.failed`` (the compiler's first error line), so it is not retried for the
+    same source, compiler, flags and CPU; :func:`build_failure` reads it."""
+    lib = private_folder(out_dir) / f"{name}-{_build_key(cc, flags, source)}.so"
     if os.path.lexists(lib):
         _check_private(lib, folder=False)
         return lib
+    failed = lib.with_suffix(".failed")
+    if failed.is_file():
+        return None
     with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
         src = Path(tmp) / f"{name}.c"
         src.write_text(source)
         built = Path(tmp) / "kernel.so"
         run = subprocess.run([cc, *flags, "-o", str(built), str(src)], capture_output=True, text=True, timeout=120)
         if run.returncode != 0 or not built.is_file():
+            lines = [ln for ln in (run.stderr or "").splitlines() if "error" in ln.lower()] or (run.stderr or "").splitlines()
+            note = Path(tmp) / "failed"
+            note.write_text((lines[0].strip() if lines else f"exit status {run.returncode}")[:300] + "\n")
+            os.replace(note, failed)
             return None
         built.chmod(0o755)  # whatever the umask: writable by this user only
         os.replace(built, lib)  # atomic: a concurrent builder's identical file may be replaced
     return lib
+
+
+def _build_key(cc: str, flags: tuple[str, ...], source: str) -> str:
+    version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
+    return hashlib.sha256("\0".join([source, version, " ".join(flags), _cpu_identity()]).encode()).hexdigest()[:20]
+
+
+def build_failure(cc: str, flags: tuple[str, ...], out_dir: Path, name: str, source: str) -> str | None:
+    """The compiler's first error line where ``build_library`` was refused with these flags."""
+    failed = Path(out_dir) / f"{name}-{_build_key(cc, flags, source)}.failed"
+    return failed.read_text().strip() if failed.is_file() else None
 
 
 def load_library(name: str, source: str, loader: Callable[[Path], T], cc: str | None,
@@ -141,16 +167,23 @@ def load_library(name: str, source: str, loader: Callable[[Path], T], cc: str | 
         first = None
     dirs = [first, Path(tempfile.gettempdir()) / f"ruig-{getattr(os, 'getuid', lambda: 'user')()}"]
     for d in filter(None, dirs):
-        for fl in flag_sets() if flags is None else flags:
+        refused = []
+        for fl in flag_sets(cc) if flags is None else flags:
             try:
                 path = build_library(cc, tuple(fl) + tuple(extra_flags), d, name, source)
-                if path is not None:
-                    loaded = loader(path)
-                    try:  # what the library was built with, for reports
-                        loaded.build_flags = tuple(fl) + tuple(extra_flags)
-                    except AttributeError:  # a loader result without attributes
-                        pass
-                    return loaded
+                if path is None:
+                    refused.append((fl, build_failure(cc, tuple(fl) + tuple(extra_flags), d, name, source)))
+                    continue
+                if refused:  # a faster build failed: say so, every time, rather than run slower silently
+                    bad, why = refused[0]
+                    warnings.warn(f"ruig: {name} did not compile with `{' '.join(bad)}` ({why}); using the build "
+                                  f"with `{' '.join(fl)}`, which may be slower", RuntimeWarning, stacklevel=2)
+                loaded = loader(path)
+                try:  # what the library was built with, for reports
+                    loaded.build_flags = tuple(fl) + tuple(extra_flags)
+                except AttributeError:  # a loader result without attributes
+                    pass
+                return loaded
             except UnsafePathError as err:
                 warnings.warn(f"ruig: {err}", RuntimeWarning, stacklevel=2)
                 break

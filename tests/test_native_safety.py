@@ -89,3 +89,17 @@ def test_vector_extensions_name_what_the_flags_compile_for():
     assert "AVX-512F" in native.vector_extensions(cc, ("-mavx512f",))
     plain = native.vector_extensions(cc, ("-march=x86-64",))
     assert "AVX2" not in plain and "AVX-512F" not in plain
+
+
+def test_a_failed_faster_build_is_reported_not_silent(tmp_path):
+    cc = _cc()
+    source = "#ifdef RUIG_TEST_BROKEN\n#error this build is broken\n#endif\nint ruig_answer(void) { return 42; }\n"
+    base = native.flag_sets(cc)[-1]
+    sets = [base + ("-DRUIG_TEST_BROKEN",), base]
+    for _ in range(2):  # the refusal is kept: the second load does not compile it again, but says so again
+        with pytest.warns(RuntimeWarning, match=r"answer did not compile with `.*-DRUIG_TEST_BROKEN` \(.*this build is broken.*\); "
+                                                r"using the build with"):
+            path = native.load_library("answer", source, lambda p: p, cc, out_dir=tmp_path, flags=sets)
+        assert path.suffix == ".so" and len(list(tmp_path.glob("answer-*.failed"))) == 1
+    assert native.build_failure(cc, sets[0], tmp_path, "answer", source).endswith("this build is broken")
+    assert native.build_failure(cc, sets[1], tmp_path, "answer", source) is None
