@@ -5,7 +5,9 @@ found as ``$CC``, ``cc``, ``gcc`` or ``clang`` (``-O3 -march=native`` where acce
 ``-O3`` otherwise) into ``$RUIG_CACHE_DIR`` (default ``$XDG_CACHE_HOME/ruig`` or
 ``~/.cache/ruig``), keyed by the source, the compiler, the flags and the CPU, and written
 atomically, so that processes that build at once do not collide. ``RUIG_NATIVE=0`` switches
-every kernel off (the torch code runs instead).
+every kernel off (the torch code runs instead). Where a faster flag set does not compile and
+a slower one does, every load warns with the compiler's error (the refusal is kept in the
+cache folder, so it is not compiled again).
 
 A library is code this process runs, so it is only built into and loaded from a folder that
 this user owns and nobody else can write to (created private, mode 0700), and only a regular
