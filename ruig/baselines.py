@@ -28,9 +28,7 @@ def gray_world(x: torch.Tensor, strength: float | torch.Tensor = 1.0) -> torch.T
     lin = srgb_to_linear(x)
     means = lin.mean(dim=(-2, -1), keepdim=True).clamp_min(1e-6)
     gains = means.mean(dim=1, keepdim=True) / means
-    if not isinstance(strength, torch.Tensor) or strength.dim() == 0:
-        strength = torch.as_tensor(strength, dtype=gains.dtype).expand(gains.shape[0])
-    return linear_to_srgb(lin * gains.pow(strength.to(gains).view(-1, 1, 1, 1)))
+    return linear_to_srgb(lin * gains.pow(torch.as_tensor(strength, dtype=gains.dtype).reshape(-1, 1, 1, 1)))
 
 
 def clahe(x: torch.Tensor, clip_limit: float = 2.0, grid: tuple[int, int] = (8, 8)) -> torch.Tensor:

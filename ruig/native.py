@@ -25,6 +25,7 @@ import stat
 import subprocess
 import tempfile
 import warnings
+from functools import lru_cache
 from pathlib import Path
 from typing import Callable, TypeVar
 
@@ -96,12 +97,29 @@ def flag_sets(cc: str | None = None) -> list[tuple[str, ...]]:
     return sets
 
 
-def _is_gcc(cc: str) -> bool:
+@lru_cache(maxsize=None)
+def _compiler_version(cc: str) -> str:
+    """``cc --version`` (asked once per process): part of every build key."""
     try:
-        out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
+        return subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
     except (OSError, subprocess.SubprocessError):
-        return False
-    return "clang" not in out.lower() and ("gcc" in out.lower() or "free software foundation" in out.lower())
+        return ""
+
+
+def _is_gcc(cc: str) -> bool:
+    out = _compiler_version(cc).lower()
+    return "clang" not in out and ("gcc" in out or "free software foundation" in out)
+
+
+def cpu_name() -> str:
+    """The CPU's model name (``/proc/cpuinfo``, else ``platform``): for benchmark reports."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def _cpu_identity() -> str:
@@ -145,8 +163,8 @@ def build_library(cc: str, flags: tuple[str, ...], out_dir: Path, name: str, sou
 
 
 def _build_key(cc: str, flags: tuple[str, ...], source: str) -> str:
-    version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
-    return hashlib.sha256("\0".join([source, version, " ".join(flags), _cpu_identity()]).encode()).hexdigest()[:20]
+    ident = [source, _compiler_version(cc), " ".join(flags), _cpu_identity()]
+    return hashlib.sha256("\0".join(ident).encode()).hexdigest()[:20]
 
 
 def build_failure(cc: str, flags: tuple[str, ...], out_dir: Path, name: str, source: str) -> str | None:

@@ -281,7 +281,7 @@ def test_grey_balance_neutralises_the_clean_scene_and_is_replayable():
     levels = (full["clean"] * 255).round().to(torch.uint8)
     replay = render(levels[None], full["range_m"][None], RenderParams.collate([full["params"]]), Stages())
     assert torch.equal(replay[0], full["degraded"])
-    with pytest.raises(ValueError, match="grey_balance"):
+    with pytest.raises(InvalidParameterError, match="grey_balance"):
         Augment(grey_balance=(0.8, 0.2))
 
 

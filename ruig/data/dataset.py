@@ -18,6 +18,7 @@ from torch.utils.data import Dataset, Sampler
 from ruig.baselines import gray_world
 from ruig.data.sampling import ParameterSampler, generator_for
 from ruig.data.sources import RGBD, scale_intrinsics
+from ruig.errors import InvalidParameterError
 from ruig.memory import retain_freed_memory
 from ruig.render.functional import RenderParams, Stages, depth_to_range, render
 
@@ -42,9 +43,13 @@ class Augment:
     grey_balance: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self):
-        low, high = (float(v) for v in self.grey_balance)
+        try:
+            low, high = (float(v) for v in self.grey_balance)
+        except (TypeError, ValueError):
+            low, high = 1.0, 0.0  # not two numbers: refused below
         if not 0.0 <= low <= high <= 1.0:
-            raise ValueError(f"grey_balance must be (low, high) with 0 <= low <= high <= 1, got {self.grey_balance}")
+            raise InvalidParameterError(
+                f"data.grey_balance must be [low, high] with 0 <= low <= high <= 1, got {self.grey_balance!r}")
         object.__setattr__(self, "grey_balance", (low, high))
 
 
@@ -86,7 +91,7 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
     low, high = augment.grey_balance
     if high > 0.0:
         strength = (low + high) / 2 if gen is None else low + (high - low) * float(torch.rand((), generator=gen))
-        img = (gray_world(img.float() / 255.0, strength) * 255.0).round_().to(torch.uint8)
+        img = (gray_world(img, strength) * 255.0).round_().to(torch.uint8)  # uint8: decoded by table
     cx, cy = cx - left, cy - top
     if flip:
         img, depth, cx = img.flip(-1), depth.flip(-1), (crop - 1) - cx

@@ -59,7 +59,7 @@ def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trai
         raise InvalidParameterError(f"data.compile_render must be true or false, got {compile_render!r}")
     dm = UnderwaterDataModule(
         source=d.source, source_kwargs=OmegaConf.to_container(d.source_kwargs, resolve=True), sampler=sampler,
-        augment=Augment(d.load_size, d.crop_size, d.flip, _pair(d.get("grey_balance", 0.0))), stages=stages, batch_size=d.batch_size,
+        augment=Augment(d.load_size, d.crop_size, d.flip, d.get("grey_balance", (0.0, 0.0))), stages=stages, batch_size=d.batch_size,
         num_workers=d.num_workers, seed=cfg.seed, train_length=d.train_length, render_on=d.render_on,
         compile_render=compile_render)
     model = RestorationGAN(**OmegaConf.to_container(cfg.model, resolve=True))
