@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -26,18 +25,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ruig.data.datamodule import make_sources  # noqa: E402
 from ruig.data.dataset import Augment, EpochSampler, UnderwaterDataset, collate, worker_init_fn  # noqa: E402
+from ruig.native import cpu_name  # noqa: E402
 
 SHARED = Path(os.environ.get("RUIG_SHARED", Path(__file__).resolve().parents[2] / "shared"))
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def sources(kind: str):
@@ -49,26 +39,17 @@ def sources(kind: str):
 
 
 def run(ds, epochs: int, workers: int, batch: int, persistent: bool) -> tuple[float, list]:
-    if persistent:
-        sampler = EpochSampler(len(ds), seed=0)
-        loader = DataLoader(ds, batch_size=batch, sampler=sampler, num_workers=workers, persistent_workers=True,
-                            collate_fn=collate, worker_init_fn=worker_init_fn, drop_last=True)
-    else:
-        sampler = EpochSampler(len(ds), seed=0)  # the same order, as plain indices
-
-        class Plain(torch.utils.data.Sampler):
-            def __len__(self):
-                return len(ds)
-
-            def __iter__(self):
-                return iter([i for _, i in sampler])
-
-        loader = DataLoader(ds, batch_size=batch, sampler=Plain(), num_workers=workers, persistent_workers=False,
-                            collate_fn=collate, worker_init_fn=worker_init_fn, drop_last=True)
+    """Seconds for ``epochs`` epochs and the (epoch, index) of every sample drawn. Fresh
+    workers: a loader per epoch over plain indices (the epoch set on the dataset first, as
+    before); persistent: one loader over EpochSampler's (epoch, index)."""
+    sampler = EpochSampler(len(ds), seed=0)
+    kw = dict(batch_size=batch, num_workers=workers, collate_fn=collate, worker_init_fn=worker_init_fn, drop_last=True)
+    kept = DataLoader(ds, sampler=sampler, persistent_workers=True, **kw)
     seen, start = [], time.perf_counter()
     for epoch in range(epochs):
         sampler.set_epoch(epoch)
-        ds.set_epoch(epoch)  # what the non-persistent workers read when they start
+        ds.set_epoch(epoch)
+        loader = kept if persistent else DataLoader(ds, sampler=[i for _, i in sampler], **kw)
         for b in loader:
             seen.append([(p["epoch"], p["index"]) for p in b["params"]])
     return time.perf_counter() - start, seen

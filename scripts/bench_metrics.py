@@ -33,6 +33,7 @@ import torch.nn.functional as F
 
 from ruig.memory import retain_freed_memory
 from ruig.metrics import ccf, native, uciqe, uiqm
+from ruig.native import cpu_name
 
 REFERENCE_UIQM_1280x720_S = 0.84
 SHARED = Path(os.environ.get("RUIG_SHARED", Path(__file__).resolve().parents[2] / "shared"))
@@ -134,18 +135,6 @@ def kernel_build() -> dict:
 
     flags = getattr(k, "build_flags", ())
     return {"built": True, "flags": " ".join(flags), "vector_extensions": vector_extensions(find_compiler(), flags)}
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    import platform
-
-    return platform.processor() or platform.machine()
 
 
 def main() -> None:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import statistics
 import sys
 import time
@@ -24,16 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from ruig.baselines import gray_world  # noqa: E402
 from ruig.lit import load_restorer  # noqa: E402
 from ruig.lit.inference import restore_tensor  # noqa: E402
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+from ruig.native import cpu_name  # noqa: E402
 
 
 def median_time(fn, repeat: int) -> float:
