@@ -17,7 +17,9 @@ camera: nikon_d90
 k_veil: 1.0
 optical_depth: null       # e.g. 1.0 scales each scene's range to this median c(550) r; null = unscaled
 camera_stages: false      # auto-exposure, white balance, noise and 8-bit output stages
-compile_render: false     # torch.compile the per-pixel render instead of the C kernel (slower on the CPU; kept for comparison)
+noise_shot: 0.001         # with camera_stages: shot-noise factor (linear units)
+noise_read: 0.002         # with camera_stages: read-noise std (linear units)
+render_backend: auto      # auto | kernel | torch (ruig.render.render)
 format: png               # png | jpg
 seed: 0
 num_workers: 2

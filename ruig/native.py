@@ -17,9 +17,11 @@ this is refused with one warning naming it (the next folder, or the torch code, 
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
 import platform
+import re
 import shutil
 import stat
 import subprocess
@@ -209,7 +211,51 @@ def load_library(name: str, source: str, loader: Callable[[Path], T], cc: str | 
                 break
             except (OSError, subprocess.SubprocessError):
                 break  # this folder cannot be written (or the library not loaded): try the next
+        else:
+            if refused:  # every flag set refused: the source (or the compiler) is broken; say how
+                bad, why = refused[-1]
+                warnings.warn(f"ruig: {name} did not compile with `{cc} {' '.join(bad)}`: {why}", RuntimeWarning,
+                              stacklevel=2)
+                return None
     return None
+
+
+#: ctypes of the C types that the kernels' entry points use (any pointer is ``c_void_p``).
+C_TYPES = {"void": None, "int": ctypes.c_int, "int32_t": ctypes.c_int32, "int64_t": ctypes.c_int64,
+           "float": ctypes.c_float, "double": ctypes.c_double}
+_ENTRY = re.compile(r"^([A-Za-z_][\w \t]*?[\s*]+)(ruig_\w+)\s*\(([^)]*)\)\s*\{", re.MULTILINE)
+
+
+def _ctype(decl: str, what: str):
+    words = [w for w in decl.replace("*", " * ").split() if w not in ("const", "restrict", "static", "inline")]
+    if "*" in words:
+        return ctypes.c_void_p
+    name = " ".join(words[:-1]) if len(words) > 1 else words[0]
+    if name not in C_TYPES:
+        raise TypeError(f"{what}: C type {name!r} has no ctypes binding here")
+    return C_TYPES[name]
+
+
+def entry_points(source: str) -> dict[str, tuple[list, object]]:
+    """The ``ruig_*`` functions that a kernel source defines (not ``static``), each as its
+    ctypes (argument types, result type), read from the C prototypes themselves, so that a
+    binding can never disagree with the code it calls."""
+    out = {}
+    for m in _ENTRY.finditer(source):
+        ret, name, params = m.group(1), m.group(2), m.group(3).strip()
+        if "static" in ret.split():
+            continue
+        args = [] if params in ("", "void") else [_ctype(p, f"{name} argument {p.strip()!r}") for p in params.split(",")]
+        out[name] = (args, _ctype(ret + " x", f"{name} result"))
+    return out
+
+
+def bind(lib: ctypes.CDLL, source: str) -> ctypes.CDLL:
+    """``lib`` with the argument and result types of every entry point of ``source`` set."""
+    for name, (args, res) in entry_points(source).items():
+        fn = getattr(lib, name)
+        fn.argtypes, fn.restype = args, res
+    return lib
 
 
 def vector_extensions(cc: str, flags: tuple[str, ...]) -> list[str]:
@@ -229,6 +275,7 @@ def load_or_warn(load: Callable[[], T | None], what: str, fallback: str) -> T | 
         return None
     k = load()
     if k is None:
-        warnings.warn(f"ruig: no C compiler could build {what}; {fallback} (set {ENV_SWITCH}=0 to silence this)",
+        why = "no C compiler was found" if find_compiler() is None else "it did not build"
+        warnings.warn(f"ruig: {what} is not available ({why}); {fallback} (set {ENV_SWITCH}=0 to silence this)",
                       RuntimeWarning, stacklevel=4)
     return k

@@ -2,25 +2,24 @@
 
 (a) the training path: resize-286 / random crop 256 / flip, z-depth -> range, sampling and
     rendering with every camera stage on, per sample (as a DataLoader worker does);
-(b) full 640x480 frames with the same stages;
+(b) full 640x480 frames (8-bit input, as read) with the same stages;
+(e) ``render_one`` on float32 [0, 1] frames (physics only, float sRGB in and out);
+(f) full frames from float32 input with every stage on;
 (c) baseline: the constant-coefficient model most public generators use, plain numpy,
     I = J t + A (1 - t), t = N^r with one N per channel, on the same inputs;
 (d) baseline: uint8 -> float32 plus one fused multiply-add (the memory-traffic floor).
 Ratios are of images/s measured in this run, interleaved (median of 10 rounds of short
-bursts per method). ``--compiled`` adds (a) and (b) with the per-pixel render through
-torch.compile (``compiled=True``) and reports the seconds its first calls spent compiling.
-The default path uses the fused C kernel of ``ruig.render.native`` where it builds
-(``"native_kernel"`` in the output says whether it did, ``"kernel_loops"`` which loops);
-``RUIG_NATIVE=0`` measures the torch code. ``--builds`` adds (b) with the kernel's other
-builds, as machines without AVX-512 get them: the portable loops, and the AVX2 loops on x86.
-Usage: python scripts/bench_render.py [--seconds 3] [--compiled] [--builds]
+bursts per method). ``render(backend="auto")`` uses the C kernel of ``ruig.render.kernel``
+where it builds (``"kernel_flags"`` in the output: its build); ``--torch`` adds (a), (b) and
+(e) with ``backend="torch"``; ``--builds`` adds (b) with the build without ``-march`` (what a
+machine of another kind, or a wheel, gets). The CPU is named in the output.
+Usage: python scripts/bench_render.py [--seconds 3] [--torch] [--builds]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import platform
 import tempfile
 import time
 from pathlib import Path
@@ -30,7 +29,8 @@ import torch
 
 from ruig.data import Augment, EmbeddedScenes, RGBDFolder, UnderwaterDataset
 from ruig.data.dataset import median_range, worker_init_fn
-from ruig.render import NYU_INTRINSICS, RenderParams, Stages, depth_to_range, native, render
+from ruig import native
+from ruig.render import NYU_INTRINSICS, RenderParams, Stages, depth_to_range, kernel, render, render_one
 
 SHARED_RGBD = Path(__file__).resolve().parents[2] / "shared" / "data" / "rgbd"
 
@@ -58,27 +58,41 @@ def interleaved_rates(fns: dict, seconds: float, rounds: int = 10) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=3.0)
-    ap.add_argument("--compiled", action="store_true", help="also measure compiled=True")
-    ap.add_argument("--builds", action="store_true", help="also measure the kernel's portable and AVX2 builds")
+    ap.add_argument("--torch", action="store_true", help="also measure backend='torch'")
+    ap.add_argument("--builds", action="store_true", help="also measure the kernel built without -march")
     args = ap.parse_args()
     worker_init_fn(0)  # as in a DataLoader worker: one thread, freed memory kept for reuse
     frames = list(RGBDFolder(SHARED_RGBD)) if SHARED_RGBD.is_dir() else [EmbeddedScenes(5)[i] for i in range(1, 5)]
     frames = [f for f in frames if f.rgb.shape[:2] == (480, 640)]
-    ds = UnderwaterDataset(frames, augment=Augment(286, 256, True), stages=Stages())
     counter = iter(range(10**9))
 
-    def train_path():
-        ds[next(counter) % 10**6]
+    def train_path(backend="auto"):
+        ds = UnderwaterDataset(frames, augment=Augment(286, 256, True), stages=Stages(), backend=backend)
+        return lambda: ds[next(counter) % 10**6]
 
     clean = [torch.from_numpy(f.rgb).permute(2, 0, 1)[None] for f in frames]  # 8-bit frames, as read
+    as_float = [c[0].float() / 255 for c in clean]
     intr = torch.tensor([NYU_INTRINSICS])
     ranges = [depth_to_range(torch.from_numpy(f.depth_m)[None], intr) for f in frames]
-    params = [ds.sampler.sample(0, 0, i, median_range(r)) for i, r in enumerate(ranges)]
+    sampler = UnderwaterDataset(frames).sampler
+    params = [sampler.sample(0, 0, i, median_range(r)) for i, r in enumerate(ranges)]
 
-    def full():
-        i = next(counter) % len(frames)
-        p = params[i]
-        render(clean[i], ranges[i] * p["range_scale"], RenderParams.collate([p]), Stages())
+    def full(backend="auto", floats=False):
+        def run():
+            i = next(counter) % len(frames)
+            p = params[i]
+            image = as_float[i][None] if floats else clean[i]
+            render(image, ranges[i] * p["range_scale"], RenderParams.collate([p]), Stages(), backend=backend)
+        return run
+
+    def one(backend="auto"):
+        def run():
+            i = next(counter) % len(frames)
+            if backend == "auto":
+                return render_one(as_float[i], ranges[i], water="III", depth_m=5.0)
+            return render(as_float[i][None], ranges[i], RenderParams.plain(["III"], [5.0]), Stages.physics_only(),
+                          backend="torch")
+        return run
 
     rgb_u8 = [f.rgb for f in frames]
     r_np = [r[0].numpy() for r in ranges]
@@ -95,69 +109,46 @@ def main() -> None:
         i = next(counter) % len(frames)
         return rgb_u8[i].astype(np.float32) * np.float32(1 / 255) + np.float32(0.1)
 
-    fns = {"train": train_path, "full": full, "crude": crude, "floor": floor}
-    compile_s = {}
-    if args.compiled:
-        ds_c = UnderwaterDataset(frames, augment=Augment(286, 256, True), stages=Stages(), compiled=True)
-
-        def train_compiled():
-            ds_c[next(counter) % 10**6]
-
-        def full_compiled():
-            i = next(counter) % len(frames)
-            p = params[i]
-            render(clean[i], ranges[i] * p["range_scale"], RenderParams.collate([p]), Stages(), compiled=True)
-
-        for name, fn in (("train", train_compiled), ("full", full_compiled)):
-            start = time.perf_counter()
-            fn()
-            compile_s[name] = round(time.perf_counter() - start, 1)
-        fns.update(train_compiled=train_compiled, full_compiled=full_compiled)
-    other_builds = {}
+    fns = {"train": train_path(), "full": full(), "render_one": one(), "full_float": full(floats=True),
+           "crude": crude, "floor": floor}
+    if args.torch:
+        fns.update(train_torch=train_path("torch"), full_torch=full("torch"), render_one_torch=one("torch"))
+    portable = None
     if args.builds:
-        base = native.flag_sets()[-1]
-        flag_sets = {"portable": base}
-        if platform.machine().lower() in ("x86_64", "amd64"):
-            flag_sets["avx2"] = base + ("-mavx2", "-mfma")
-        build_dir = Path(tempfile.mkdtemp(prefix="ruig-bench-"))
-        for name, flags in flag_sets.items():
-            kern = native.load_kernel(build_dir, flags=[flags])
-            if kern is None:
-                continue
-            other_builds[name] = kern.loops
+        portable = kernel.load_kernel(Path(tempfile.mkdtemp(prefix="ruig-bench-")), flags=[native.flag_sets()[-1]])
+        if portable is not None:
+            run_full = full()
 
-            def full_with(kern=kern):
-                saved = native.kernel
-                native.kernel = lambda: kern
+            def full_portable():
+                saved = kernel.kernel
+                kernel.kernel = lambda: portable
                 try:
-                    full()
+                    run_full()
                 finally:
-                    native.kernel = saved
+                    kernel.kernel = saved
 
-            fns[f"full_{name}"] = full_with
+            fns["full_portable"] = full_portable
     rates = interleaved_rates(fns, 4 * args.seconds)
-    train, full_rate, crude_rate, floor_rate = rates["train"], rates["full"], rates["crude"], rates["floor"]
-
+    crude_rate, floor_rate, full_rate = rates["crude"], rates["floor"], rates["full"]
+    built = kernel.kernel()
     out = {
-        "threads": torch.get_num_threads(), "frames": len(frames), "resolution": "640x480",
-        "native_kernel": native.kernel() is not None,
-        "kernel_loops": native.kernel().loops if native.kernel() is not None else None,
-        "a_train_path_img_s": round(train, 2), "b_full_frame_img_s": round(full_rate, 2),
+        "cpu": native.cpu_name(), "threads": torch.get_num_threads(), "frames": len(frames), "resolution": "640x480",
+        "kernel_flags": " ".join(built.build_flags) if built is not None else None,
+        "a_train_path_img_s": round(rates["train"], 2), "b_full_frame_img_s": round(full_rate, 2),
+        "e_render_one_float_img_s": round(rates["render_one"], 2), "f_full_frame_float_img_s": round(rates["full_float"], 2),
         "c_constant_coeff_numpy_img_s": round(crude_rate, 2), "d_memory_floor_img_s": round(floor_rate, 2),
-        "a_over_c": round(train / crude_rate, 3), "b_over_c": round(full_rate / crude_rate, 3),
-        "b_over_d": round(full_rate / floor_rate, 3),
-        "targets": {"a_over_c": 1.0, "b_over_c": 1.0, "b_over_d": 0.2},
+        "a_over_c": round(rates["train"] / crude_rate, 3), "b_over_c": round(full_rate / crude_rate, 3),
+        "b_over_d": round(full_rate / floor_rate, 3), "e_over_c": round(rates["render_one"] / crude_rate, 3),
+        "e_over_b": round(rates["render_one"] / full_rate, 3), "f_over_b": round(rates["full_float"] / full_rate, 3),
+        "targets": {"a_over_c": 1.0, "b_over_c": 2.0, "e_over_c": 1.0, "e_over_b": 1 / 1.5, "f_over_b": 1 / 1.5},
     }
-    if args.compiled:
-        tc, fc = rates["train_compiled"], rates["full_compiled"]
-        out["compiled"] = {"a_train_path_img_s": round(tc, 2), "b_full_frame_img_s": round(fc, 2),
-                           "a_over_c": round(tc / crude_rate, 3), "b_over_c": round(fc / crude_rate, 3),
-                           "b_over_d": round(fc / floor_rate, 3), "first_call_s": compile_s}
-    if other_builds:
-        out["other_builds"] = {name: {"loops": loops, "b_full_frame_img_s": round(rates[f"full_{name}"], 2),
-                                      "b_over_c": round(rates[f"full_{name}"] / crude_rate, 3),
-                                      "b_over_d": round(rates[f"full_{name}"] / floor_rate, 3)}
-                               for name, loops in other_builds.items()}
+    if args.torch:
+        out["torch"] = {k: round(rates[f"{k}_torch"], 2) for k in ("train", "full", "render_one")}
+        out["torch"]["kernel_over_torch"] = {k: round(rates[k] / rates[f"{k}_torch"], 2)
+                                             for k in ("train", "full", "render_one")}
+    if "full_portable" in rates:
+        out["portable_build"] = {"flags": " ".join(portable.build_flags), "b_full_frame_img_s": round(rates["full_portable"], 2),
+                                 "b_over_c": round(rates["full_portable"] / crude_rate, 3)}
     print(json.dumps(out, indent=1))
 
 

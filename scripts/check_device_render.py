@@ -1,23 +1,21 @@
 """Same parameters, same image on the CPU and on an accelerator; prints JSON, exits 1 on a miss.
 
 Renders a batch of embedded scenes with sampled parameters (every camera stage on, every
-water type) on the CPU and on ``--device`` (default cuda), eager and, with ``--compiled``,
-through torch.compile too, and reports:
+water type) on the CPU and on ``--device`` (default cuda), and reports:
 - ``linear_max_abs``: the largest difference with quantisation off (must be <= 1e-5);
 - ``levels_off_fraction``: with 8-bit output, the fraction of values one level apart (floating
   point rounding near a level boundary; must stay below 1e-3) and the largest difference;
 - ``render_on_device``: the DataModule's render-after-transfer path against rendering in
   the workers, as training uses it.
-On the CPU the default render runs the fused C kernel, on an accelerator the torch code;
-``--torch-on-device`` runs the device side with the torch code even where it is the CPU, so
-that ``--device cpu`` checks everything but the accelerator's arithmetic.
-Usage: python scripts/check_device_render.py [--device cuda] [--batch 8] [--compiled] [--torch-on-device]
+On the CPU the default render (``backend="auto"``) runs the C kernel, on an accelerator the
+torch stages; ``--torch-on-device`` runs the device side with ``backend="torch"`` even where
+it is the CPU, so that ``--device cpu`` checks everything but the accelerator's arithmetic.
+Usage: python scripts/check_device_render.py [--device cuda] [--batch 8] [--torch-on-device]
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import sys
 
@@ -25,7 +23,7 @@ import torch
 
 from ruig.data import EmbeddedScenes, ParameterSampler, UnderwaterDataset, collate
 from ruig.data.dataset import render_batch
-from ruig.render import RenderParams, Stages, native, render
+from ruig.render import RenderParams, Stages, render
 
 
 def compare(cpu: torch.Tensor, dev: torch.Tensor) -> dict:
@@ -37,20 +35,9 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--device", default="cuda")
     ap.add_argument("--batch", type=int, default=8)
-    ap.add_argument("--compiled", action="store_true")
     ap.add_argument("--torch-on-device", action="store_true", help="the device side without the C kernel")
     args = ap.parse_args()
-
-    @contextlib.contextmanager
-    def on_device():
-        """The device side: the torch code where asked (the kernel switched off meanwhile)."""
-        saved = native.kernel
-        if args.torch_on_device:
-            native.kernel = lambda: None
-        try:
-            yield
-        finally:
-            native.kernel = saved
+    device_backend = "torch" if args.torch_on_device else "auto"
 
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         print(json.dumps({"error": "no CUDA device"}))
@@ -61,22 +48,18 @@ def main() -> int:
     params = RenderParams.collate(batch["params"])
     report, ok = {"device": str(torch.device(args.device)), "batch": args.batch,
                   "water": params.water}, True
-    for compiled in (False, True) if args.compiled else (False,):
-        key = "compiled" if compiled else "eager"
-        with torch.no_grad():
-            lin_cpu = render(levels, batch["range_m"], params, Stages(quantize=False), compiled=compiled)
-            q_cpu = render(levels, batch["range_m"], params, compiled=compiled)
-            with on_device():
-                lin_dev = render(levels.to(args.device), batch["range_m"].to(args.device), params,
-                                 Stages(quantize=False), compiled=compiled)
-                q_dev = render(levels.to(args.device), batch["range_m"].to(args.device), params, compiled=compiled)
-        lin, q = compare(lin_cpu, lin_dev), compare(q_cpu, q_dev)
-        report[key] = {"linear_max_abs": lin["max_abs"], "levels_off_fraction": q["off_fraction"],
+    with torch.no_grad():
+        lin_cpu = render(levels, batch["range_m"], params, Stages(quantize=False))
+        q_cpu = render(levels, batch["range_m"], params)
+        on_dev = levels.to(args.device), batch["range_m"].to(args.device), params
+        lin_dev = render(*on_dev, Stages(quantize=False), backend=device_backend)
+        q_dev = render(*on_dev, backend=device_backend)
+    lin, q = compare(lin_cpu, lin_dev), compare(q_cpu, q_dev)
+    report["eager"] = {"linear_max_abs": lin["max_abs"], "levels_off_fraction": q["off_fraction"],
                        "levels_max_abs": q["max_abs"]}
-        ok &= lin["max_abs"] <= 1e-5 and q["off_fraction"] < 1e-3 and q["max_abs"] <= 1 / 255 + 1e-6
+    ok &= lin["max_abs"] <= 1e-5 and q["off_fraction"] < 1e-3 and q["max_abs"] <= 1 / 255 + 1e-6
     moved = {k: (v.to(args.device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items() if k != "degraded"}
-    with on_device():
-        report["render_on_device"] = compare(batch["degraded"], render_batch(moved, Stages()))
+    report["render_on_device"] = compare(batch["degraded"], render_batch(moved, Stages(), device_backend))
     ok &= report["render_on_device"]["off_fraction"] < 1e-3
     report["ok"] = bool(ok)
     print(json.dumps(report, indent=1))

@@ -66,16 +66,12 @@ def test_metric_kernel_equals_torch_path_for_any_layout(monkeypatch, metric, dty
 
 @pytest.mark.parametrize("dtype", list(DTYPES))
 def test_render_equals_torch_path_for_any_layout(monkeypatch, dtype):
-    from ruig.render import native
-
     params = RenderParams.plain(["III"], [4.0])
     stages = Stages(noise=False, white_balance=False)
     for seed in range(2):
         base = _as(_image(seed, 48, 64), dtype)
         r = torch.linspace(0.5, 6.0, 48 * 64).reshape(1, 48, 64)
-        with monkeypatch.context() as m:
-            m.setattr(native, "kernel", lambda: None)
-            ref = render(base[None].contiguous(), r, params, stages)
+        ref = render(base[None].contiguous(), r, params, stages, backend="torch")
         for name, x in _layouts(base, seed):
             got = render(x, r, params, stages)
             diff = (got.double() - ref.double()).abs()

@@ -193,11 +193,14 @@ def test_fade_scratch_is_reused_between_images():
 
 
 def test_no_compiler_falls_back_with_a_warning(tmp_path, monkeypatch):
+    import ruig.native
+
     monkeypatch.setattr(native, "find_compiler", lambda: None)
+    monkeypatch.setattr(ruig.native, "find_compiler", lambda: None)
     monkeypatch.setenv("RUIG_CACHE_DIR", str(tmp_path))
     native.kernel.cache_clear()
     try:
-        with pytest.warns(RuntimeWarning, match="no C compiler could build the metric kernel"):
+        with pytest.warns(RuntimeWarning, match="the metric kernel is not available \\(no C compiler was found\\)"):
             assert native.kernel() is None
         x = torch.rand(1, 3, 64, 64, generator=torch.Generator().manual_seed(6))
         assert math.isfinite(float(uiqm(x))) and math.isfinite(float(uciqe(x)))

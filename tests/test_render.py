@@ -289,25 +289,6 @@ def test_retain_freed_memory_applies_on_glibc():
     assert retain_freed_memory() is (platform.libc_ver()[0] == "glibc")
 
 
-@pytest.mark.slow
-def test_compiled_render_equals_eager():
-    """torch.compile of the per-pixel path (one compile per shape: tens of seconds on CPU)."""
-    from ruig.data import ParameterSampler
-
-    gen = torch.Generator().manual_seed(12)
-    sampler = ParameterSampler()
-    for b in (1, 2):
-        clean = torch.randint(0, 256, (b, 3, 40, 56), dtype=torch.uint8, generator=gen)
-        range_m = torch.rand(b, 40, 56, generator=gen) * 5
-        params = RenderParams.collate([sampler.sample(0, 0, 7 + i, 2.0) for i in range(b)])
-        eager, fused = render(clean, range_m, params), render(clean, range_m, params, compiled=True)
-        off = (fused - eager).abs()
-        assert float(off.max()) <= 1 / 255 + 1e-6 and float((off > 0).float().mean()) < 0.005
-    unq = Stages(quantize=False)
-    torch.testing.assert_close(render(clean, range_m, params, unq, compiled=True), render(clean, range_m, params, unq),
-                               rtol=1e-5, atol=1e-6)
-
-
 def test_device_check_script_runs_and_agrees_on_the_cpu():
     import json
     import subprocess
@@ -327,17 +308,3 @@ def test_device_check_script_runs_and_agrees_on_the_cpu():
     report = json.loads(res.stdout)
     assert report["ok"] and 0.0 < report["eager"]["linear_max_abs"] <= 1e-5
     assert report["render_on_device"]["off_fraction"] < 1e-3
-
-
-def test_compile_failure_is_one_clear_error(monkeypatch):
-    from torch._dynamo.exc import BackendCompilerFailed
-
-    import ruig.render.functional as fn
-
-    def broken(*args):
-        raise BackendCompilerFailed(lambda *a: None, RuntimeError("no C++ compiler found"), None)
-
-    monkeypatch.setattr(fn, "_compiled_grey_pixels", lambda: broken)
-    clean = torch.zeros(1, 3, 4, 4, dtype=torch.uint8)
-    with pytest.raises(InvalidParameterError, match="compiled rendering failed .*C\\+\\+ compiler"):
-        render(clean, torch.ones(1, 4, 4), RenderParams.plain(["I"], [1.0]), compiled=True)

@@ -162,7 +162,7 @@ def test_multirun_two_jobs_two_folders(tmp_path):
                                          ("data.batch_size=0", "data.batch_size must be an integer >= 1"),
                                          ("data.grey_balance=[0.9,0.1]", "data.grey_balance must be [low, high]"),
                                          ("data.grey_balance=abc", "data.grey_balance must be [low, high]"),
-                                         ("data.compile_render=maybe", "data.compile_render must be true or false"),
+                                         ("data.render_backend=fast", "unknown render backend 'fast'"),
                                          ("data.crop_size=72", "not a multiple of the generator's downsample_factor")])
 def test_bad_config_value_one_line_error(tmp_path, arg, message):
     res = subprocess.run([EXE, "experiment=smoke", arg, f"hydra.run.dir={tmp_path}"], capture_output=True, text=True,

@@ -12,4 +12,4 @@ batch_size: 1    # per device; the global batch is batch_size x devices x num_no
 num_workers: 2
 train_length: null   # samples per epoch (null: one per source frame)
 render_on: cpu       # cpu (in the workers) | device (after the batch transfer)
-compile_render: false  # torch.compile the per-pixel render, for render_on=device on an accelerator (on the CPU the default C kernel is faster)
+render_backend: auto  # auto (the CPU kernel where it serves, else the torch stages) | kernel | torch (ruig.render.render)

@@ -38,7 +38,9 @@ class GenerateConfig:
     k_veil: float = 1.0
     optical_depth: Optional[float] = None
     camera_stages: bool = False
-    compile_render: bool = False
+    noise_shot: float = 0.001
+    noise_read: float = 0.002
+    render_backend: str = "auto"
     format: str = "png"
     seed: int = 0
     num_workers: int = 2
@@ -108,9 +110,10 @@ def _process(index: int) -> dict:
                 continue
             params = RenderParams.plain([water], [float(depth)], cfg["camera"])
             params.k_veil[:] = cfg["k_veil"]
-            params.noise_shot[:], params.noise_read[:] = (1e-3, 2e-3) if cfg["camera_stages"] else (0.0, 0.0)
+            if cfg["camera_stages"]:
+                params.noise_shot[:], params.noise_read[:] = cfg["noise_shot"], cfg["noise_read"]
             params.noise_seed[:] = int(np.random.SeedSequence([cfg["seed"], index]).generate_state(1)[0])
-            img = render(clean[None], (range_m * scale)[None], params, stages, compiled=cfg["compile_render"])[0]
+            img = render(clean[None], (range_m * scale)[None], params, stages, backend=cfg["render_backend"])[0]
             write_image(path, (img.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8))
             rows.append(row)
             done += 1
@@ -125,6 +128,7 @@ def run(cfg: GenerateConfig) -> int:
     from ruig.optics.report import parse_water_types
     from ruig.optics.spectra import check_camera
     from ruig.optics.wideband import check_nonnegative
+    from ruig.render.functional import check_backend
 
     if cfg.source in ("nyu", "folder") and not cfg.source_path:
         raise InvalidParameterError(f"source={cfg.source} needs source_path (the .mat file or the folder of pairs)")
@@ -135,7 +139,8 @@ def run(cfg: GenerateConfig) -> int:
         "limit": cfg.limit, "water_types": list(parse_water_types(cfg.water_types)),
         "depths_m": [float(check_nonnegative("depths_m", d)) for d in cfg.depths_m], "camera": check_camera(cfg.camera),
         "k_veil": float(cfg.k_veil), "optical_depth": None if cfg.optical_depth is None else float(cfg.optical_depth),
-        "camera_stages": bool(cfg.camera_stages), "compile_render": bool(cfg.compile_render), "format": cfg.format,
+        "camera_stages": bool(cfg.camera_stages), "noise_shot": float(cfg.noise_shot),
+        "noise_read": float(cfg.noise_read), "render_backend": check_backend(cfg.render_backend), "format": cfg.format,
         "seed": int(cfg.seed),
         "output_dir": str(Path(cfg.output_dir).resolve()),
     }

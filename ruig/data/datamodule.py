@@ -13,7 +13,7 @@ from ruig.data.embedded import EmbeddedScenes
 from ruig.data.sampling import ParameterSampler, SamplerConfig
 from ruig.data.sources import NYUDepthV2, RGBDFolder
 from ruig.errors import InvalidParameterError, UnknownNameError
-from ruig.render.functional import Stages
+from ruig.render.functional import Stages, check_backend
 
 SOURCES = ("embedded", "nyu", "folder", "mix")
 #: Embedded scenes of the validation and test splits start at these procedural indices.
@@ -96,7 +96,7 @@ class UnderwaterDataModule(L.LightningDataModule):
     def __init__(self, source: str = "embedded", source_kwargs: dict | None = None,
                  sampler: SamplerConfig = SamplerConfig(), augment: Augment = Augment(),
                  stages: Stages = Stages(), batch_size: int = 4, num_workers: int = 0, seed: int = 0,
-                 train_length: int | None = None, render_on: str = "cpu", compile_render: bool = False):
+                 train_length: int | None = None, render_on: str = "cpu", render_backend: str = "auto"):
         super().__init__()
         self.kind, self.source_kwargs = source, dict(source_kwargs or {})
         self.sampler, self.augment, self.stages = ParameterSampler(sampler), augment, stages
@@ -104,7 +104,7 @@ class UnderwaterDataModule(L.LightningDataModule):
         self.train_length = train_length
         if render_on not in ("cpu", "device"):
             raise UnknownNameError("render_on", render_on, ("cpu", "device"))
-        self.render_on, self.compile_render = render_on, bool(compile_render)
+        self.render_on, self.render_backend = render_on, check_backend(render_backend)
         self.train_set = self.val_set = self.test_set = None
         self.train_sampler = None
 
@@ -114,7 +114,7 @@ class UnderwaterDataModule(L.LightningDataModule):
         train, val, test = make_sources(self.kind, **self.source_kwargs)
         centre = Augment(self.augment.load_size, self.augment.crop_size, flip=False,
                          grey_balance=self.augment.grey_balance)
-        kw = dict(stages=self.stages, render_now=self.render_on == "cpu", compiled=self.compile_render)
+        kw = dict(stages=self.stages, render_now=self.render_on == "cpu", backend=self.render_backend)
         self.train_set = UnderwaterDataset(train, self.sampler, seed=self.seed, augment=self.augment,
                                            length=self.train_length, **kw)
         self.val_set = UnderwaterDataset(val, self.sampler, seed=self.seed + 1, augment=centre, fixed_params=True, **kw)
@@ -131,7 +131,7 @@ class UnderwaterDataModule(L.LightningDataModule):
         """With ``render_on="device"`` the workers only crop and sample; the same render
         functions run here, on the accelerator, after the batch transfer."""
         if self.render_on == "device" and "degraded" not in batch:
-            batch["degraded"] = render_batch(batch, self.stages, self.compile_render)
+            batch["degraded"] = render_batch(batch, self.stages, self.render_backend)
         return batch
 
     def train_dataloader(self) -> DataLoader:

@@ -112,16 +112,16 @@ class UnderwaterDataset(Dataset):
     ``degraded``/``clean``: (3, h, w) sRGB in [0, 1]; ``range_m``: (h, w) metres after the
     sampled range scale; ``params``: the sampled parameters (enough to re-render exactly).
     ``render_now=False`` leaves ``degraded`` out, for rendering on the accelerator after the
-    batch transfer (:func:`render_batch`); ``compiled`` renders through ``torch.compile``
-    (see :func:`ruig.render.render`).
+    batch transfer (:func:`render_batch`); ``backend`` is the render's
+    (:func:`ruig.render.render`).
     """
 
     def __init__(self, source: Sequence[RGBD], sampler: ParameterSampler | None = None, *, seed: int = 0,
                  augment: Augment = Augment(), stages: Stages = Stages(), fixed_params: bool = False,
-                 render_now: bool = True, length: int | None = None, compiled: bool = False):
+                 render_now: bool = True, length: int | None = None, backend: str = "auto"):
         self.source, self.sampler = source, sampler or ParameterSampler()
         self.seed, self.augment, self.stages = int(seed), augment, stages
-        self.fixed_params, self.render_now, self.compiled = fixed_params, render_now, compiled
+        self.fixed_params, self.render_now, self.backend = fixed_params, render_now, backend
         self.length = len(source) if length is None else int(length)
         self.epoch = 0
 
@@ -146,7 +146,7 @@ class UnderwaterDataset(Dataset):
         if self.render_now:
             with torch.no_grad():
                 out = render(levels[None], range_m[None], RenderParams.collate([params]), self.stages,
-                             compiled=self.compiled)
+                             backend=self.backend)
             item["degraded"] = out[0]
         return item
 
@@ -186,12 +186,12 @@ def collate(items: list[dict]) -> dict:
     return out
 
 
-def render_batch(batch: dict, stages: Stages = Stages(), compiled: bool = False) -> torch.Tensor:
+def render_batch(batch: dict, stages: Stages = Stages(), backend: str = "auto") -> torch.Tensor:
     """Render a collated batch where it lies (e.g. on the GPU after transfer); the same
     result as rendering in the workers (the clean images hold 8-bit levels)."""
     levels = (batch["clean"] * 255.0).round().to(torch.uint8)
     with torch.no_grad():
-        return render(levels, batch["range_m"], RenderParams.collate(batch["params"]), stages, compiled=compiled)
+        return render(levels, batch["range_m"], RenderParams.collate(batch["params"]), stages, backend=backend)
 
 
 def worker_init_fn(worker_id: int) -> None:

@@ -11,7 +11,7 @@ Set both to ``None`` to reproduce the paper's plain grid on unscaled depth.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import lru_cache
 
 import numpy as np
@@ -46,6 +46,31 @@ class SamplerConfig:
     noise_read: tuple[float, float] = (0.0, 0.004)
     medium_sigma: tuple[float, float] = (0.0, 0.0)  # log-std of the nonuniform-medium field
     forward_scatter_px_per_m: tuple[float, float] = (0.0, 0.0)  # blur width per metre of range
+
+    @classmethod
+    def from_mapping(cls, values: dict, ignore: tuple[str, ...] = ("stages",)) -> "SamplerConfig":
+        """A config from plain values (a Hydra ``physics`` group): every field from the key of
+        its name (defaults for the others), lists as tuples, one number as a fixed range
+        ``(v, v)`` where the field is a range; a key that is no field (nor in ``ignore``) is
+        an error naming it. A new sampled parameter is then one field here and one key in
+        ``conf/physics/all.yaml``, with no list of keys to keep in step."""
+        names = {f.name: f for f in fields(cls)}
+        unknown = sorted(set(values) - set(names) - set(ignore))
+        if unknown:
+            raise InvalidParameterError(f"physics has no sampled parameter {unknown[0]!r}; "
+                                        f"known: {', '.join(names)}")
+        kw = {}
+        for name, value in values.items():
+            if name not in names:
+                continue
+            default = names[name].default
+            if isinstance(value, (list, tuple)):
+                value = tuple(value)
+            elif isinstance(default, tuple) and len(default) == 2 and isinstance(value, (int, float)) \
+                    and not isinstance(value, bool):
+                value = (value, value)
+            kw[name] = value
+        return cls(**kw)
 
     def __post_init__(self):
         for w in self.water_types:

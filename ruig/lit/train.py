@@ -26,24 +26,9 @@ from ruig.lit.module import RestorationGAN
 from ruig.render.functional import Stages
 
 
-def _pair(value) -> tuple[float, float]:
-    lo, hi = (value, value) if isinstance(value, (int, float)) else tuple(value)
-    return float(lo), float(hi)
-
-
 def sampler_config(physics: DictConfig) -> SamplerConfig:
     """The physics group as a :class:`SamplerConfig` (validates names and ranges)."""
-    p = OmegaConf.to_container(physics, resolve=True)
-    return SamplerConfig(
-        water_types=tuple(str(w) for w in p["water_types"]), depth_m=_pair(p["depth_m"]),
-        discrete_depths_m=None if p["discrete_depths_m"] is None else tuple(float(d) for d in p["discrete_depths_m"]),
-        cameras=tuple(p["cameras"]), k_veil=_pair(p["k_veil"]),
-        optical_depth=None if p["optical_depth"] is None else _pair(p["optical_depth"]),
-        min_t_vertical=p["min_t_vertical"], exposure_target=_pair(p["exposure_target"]),
-        wb_log_sigma=float(p["wb_log_sigma"]), noise_shot=_pair(p["noise_shot"]), noise_read=_pair(p["noise_read"]),
-        medium_sigma=_pair(p.get("medium_sigma", 0.0)),
-        forward_scatter_px_per_m=_pair(p.get("forward_scatter_px_per_m", 0.0)),
-    )
+    return SamplerConfig.from_mapping(OmegaConf.to_container(physics, resolve=True))
 
 
 def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trainer]:
@@ -54,14 +39,11 @@ def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trai
     for key, low in (("batch_size", 1), ("num_workers", 0), ("crop_size", 1)):
         if not isinstance(d[key], int) or d[key] < low:
             raise InvalidParameterError(f"data.{key} must be an integer >= {low}, got {d[key]!r}")
-    compile_render = d.get("compile_render", False)
-    if not isinstance(compile_render, bool):
-        raise InvalidParameterError(f"data.compile_render must be true or false, got {compile_render!r}")
     dm = UnderwaterDataModule(
         source=d.source, source_kwargs=OmegaConf.to_container(d.source_kwargs, resolve=True), sampler=sampler,
         augment=Augment(d.load_size, d.crop_size, d.flip, d.get("grey_balance", (0.0, 0.0))), stages=stages, batch_size=d.batch_size,
         num_workers=d.num_workers, seed=cfg.seed, train_length=d.train_length, render_on=d.render_on,
-        compile_render=compile_render)
+        render_backend=d.get("render_backend", "auto"))
     model = RestorationGAN(**OmegaConf.to_container(cfg.model, resolve=True))
     if cfg.data.crop_size % model.downsample_factor:
         raise InvalidParameterError(

@@ -14,8 +14,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-int ruig_metrics_version(void) { return 1; }
-
 /* float sRGB in [0, 1] -> 8-bit levels, clip(round_half_even(255 x)) (§0); returns the
  * number of values that are not finite (their level is 0; the caller rejects them). */
 int64_t ruig_levels_f32(int64_t n, const float *restrict x, uint8_t *restrict out) {

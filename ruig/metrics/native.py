@@ -24,10 +24,8 @@ from pathlib import Path
 import torch
 
 from ruig.metrics.common import to_8bit_levels
-from ruig.native import find_compiler, load_library, load_or_warn
+from ruig.native import bind, find_compiler, load_library, load_or_warn
 
-#: ``ruig_metrics_version()`` of the source this module speaks to.
-KERNEL_VERSION = 1
 #: The conventions' Canny and FADE sums are ordered (docs/metrics.md §A): no fused multiply-adds.
 EXTRA_FLAGS = ("-ffp-contract=off",)
 #: Working memory kept per thread between images (FADE needs 9 float64 planes: 66 MB at 1280x720).
@@ -128,24 +126,7 @@ class MetricKernel:
     """The loaded library; every method takes one image's 8-bit planes (3, H, W) uint8, contiguous."""
 
     def __init__(self, path: Path):
-        lib = ctypes.CDLL(str(path))
-        lib.ruig_metrics_version.restype = ctypes.c_int
-        if lib.ruig_metrics_version() != KERNEL_VERSION:
-            raise OSError(f"{path}: metric kernel version {lib.ruig_metrics_version()}, expected {KERNEL_VERSION}")
-        i64, f64, ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
-        sig = {
-            "ruig_levels_f32": ([i64, ptr, ptr], i64),
-            "ruig_uiqm_paper": ([i64, i64, ptr, ptr, ptr, i64, i64, i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr], i64),
-            "ruig_uciqe_matlab": ([i64, ptr, ptr, ptr, ptr, ptr, ptr, f64, ptr, ptr, ptr], None),
-            "ruig_ccf_ci": ([i64, i64, ptr, ptr, ptr, ptr, ptr], i64),
-            "ruig_octave_gray": ([i64, ptr, ptr, ptr, ptr, ptr], None),
-            "ruig_coni_octave": ([i64, i64, ptr, ptr, i64, ptr, ptr], None),
-            "ruig_fade_scratch": ([i64, i64], i64),
-            "ruig_fade_features": ([i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, f64, ptr, ptr], None),
-        }
-        for name, (args, res) in sig.items():
-            fn = getattr(lib, name)
-            fn.argtypes, fn.restype = args, res
+        lib = bind(ctypes.CDLL(str(path)), kernel_source())  # argument types from the C prototypes
         self.path = path
         self._lib = lib
         self._local = threading.local()

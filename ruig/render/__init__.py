@@ -1,10 +1,13 @@
-"""Tensor renderer of underwater images from in-air RGB-D (functions and module twins)."""
+"""Tensor renderer of underwater images from in-air RGB-D: the stage functions, their
+composition :func:`render` (with its CPU fast path, ``backend=``) and its module twin."""
 
 from ruig.render.functional import (
+    BACKENDS,
     NYU_INTRINSICS,
     RenderParams,
     Stages,
     auto_exposure,
+    camera_gains,
     depth_to_range,
     linear_to_srgb,
     quantize_8bit,
@@ -18,7 +21,7 @@ from ruig.render.functional import (
 from ruig.render.module import Renderer
 
 __all__ = [
-    "NYU_INTRINSICS", "RenderParams", "Renderer", "Stages", "auto_exposure", "depth_to_range",
-    "linear_to_srgb", "quantize_8bit", "render", "render_one", "sensor_noise", "srgb_to_linear",
+    "BACKENDS", "NYU_INTRINSICS", "RenderParams", "Renderer", "Stages", "auto_exposure", "camera_gains",
+    "depth_to_range", "linear_to_srgb", "quantize_8bit", "render", "render_one", "sensor_noise", "srgb_to_linear",
     "underwater_linear", "white_balance_error",
 ]

@@ -15,15 +15,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import MISSING, dataclass, field, fields
 from functools import lru_cache
+import warnings
 
 import kornia
 import torch
 
-from ruig.errors import InvalidParameterError
-from ruig.optics.lut import (RANGE_NODES_CAP, Optics, backscatter_at, batch_optics, interp_range, optics_at,
-                             range_slopes, transmission_at)
+from ruig.errors import InvalidParameterError, UnknownNameError
+from ruig.optics.lut import Optics, backscatter_at, batch_optics, interp_range, optics_at, transmission_at
 
 #: NYU Depth v2 colour camera at 640x480: fx, fy, cx, cy (pixels).
 NYU_INTRINSICS = (518.8579, 519.46961, 325.58245, 253.73617)
@@ -31,9 +31,9 @@ NYU_INTRINSICS = (518.8579, 519.46961, 325.58245, 253.73617)
 
 @lru_cache(maxsize=None)
 def _decode_table(device: torch.device, dtype: torch.dtype) -> torch.Tensor:
-    """kornia's sRGB decode of the 256 8-bit levels."""
+    """:func:`srgb_to_linear` of the 256 8-bit levels."""
     levels = torch.arange(256, dtype=torch.float64).div(255).reshape(1, 1, 1, -1).expand(1, 3, 1, -1)
-    return kornia.color.rgb_to_linear_rgb(levels)[0, 0, 0].to(device, dtype)
+    return srgb_to_linear(levels)[0, 0, 0].to(device, dtype)
 
 
 def srgb_to_linear(image: torch.Tensor) -> torch.Tensor:
@@ -149,19 +149,36 @@ def constant_coefficient_model(linear: torch.Tensor, range_m: torch.Tensor, opti
 MAX_EXPOSURE_GAIN = 64.0
 
 
+def camera_gains(channel_means: torch.Tensor, target: torch.Tensor | None, wb: torch.Tensor | None,
+                 max_gain: float = MAX_EXPOSURE_GAIN) -> torch.Tensor:
+    """Per-sample, per-channel camera gains (B, 3): auto-exposure (the mean linear luminance of
+    ``channel_means`` (B, 3), kornia's grey weights, brought to ``target`` (B,), the gain
+    capped at ``max_gain``) times the white-balance gains ``wb`` (B, 3). ``None`` switches a
+    factor off. The one formula of both render paths: the torch stages
+    (:func:`auto_exposure`, :func:`white_balance_error`) and the CPU kernel, which gets its
+    gains from here."""
+    gain = torch.ones_like(channel_means)
+    if target is not None:
+        lum = kornia.color.rgb_to_grayscale(channel_means[:, :, None, None])[:, 0, 0, 0]
+        gain = gain * (target.to(channel_means) / lum.clamp_min(1e-8)).clamp(max=max_gain)[:, None]
+    if wb is not None:
+        gain = gain * wb.to(channel_means)
+    return gain
+
+
 def auto_exposure(linear: torch.Tensor, target_mean: torch.Tensor, max_gain: float = MAX_EXPOSURE_GAIN) -> torch.Tensor:
     """Scale each image so its mean linear luminance equals ``target_mean`` (B,).
 
     A real camera does not record a black frame at 20 m; the gain is capped at ``max_gain``.
     """
-    lum = kornia.color.rgb_to_grayscale(linear).mean(dim=(1, 2, 3))
-    gain = (target_mean.to(linear.dtype) / lum.clamp_min(1e-8)).clamp(max=max_gain)
-    return linear * gain.reshape(-1, 1, 1, 1)
+    return linear * camera_gains(linear.mean(dim=(2, 3)), target_mean, None, max_gain)[:, :, None, None]
 
 
 def white_balance_error(linear: torch.Tensor, gains: torch.Tensor) -> torch.Tensor:
-    """Multiply channels by per-sample gains (B, 3) (mis-set white balance)."""
-    return linear * gains.to(linear.dtype).reshape(-1, 3, 1, 1)
+    """Multiply channels by per-sample gains (B, 3) (mis-set white balance), as
+    :func:`camera_gains` gives them."""
+    ones = torch.ones(linear.shape[:2], dtype=linear.dtype, device=linear.device)
+    return linear * camera_gains(ones, None, gains)[:, :, None, None]
 
 
 #: Length of the bank of standard normals that sensor noise is read from (16 MiB in float32).
@@ -260,12 +277,12 @@ ENCODE_TABLE_SIZE = 1 << 17
 
 @lru_cache(maxsize=None)
 def _encode_table(device: torch.device, dtype: torch.dtype) -> torch.Tensor:
-    """``round(255 srgb(x)) / 255`` (kornia's encode) at the centres of the cells
+    """:func:`quantize_8bit` of :func:`linear_to_srgb` at the centres of the cells
     ``[i, i + 1) / ENCODE_TABLE_SIZE`` of linear values, i = 0..ENCODE_TABLE_SIZE."""
     n = ENCODE_TABLE_SIZE
     x = ((torch.arange(n + 1, dtype=torch.float64) + 0.5) / n).clamp(max=1.0)
-    enc = kornia.color.linear_rgb_to_rgb(x.reshape(1, 1, 1, -1).expand(1, 3, 1, -1))[0, 0, 0]
-    return (torch.round(enc * 255.0) / 255.0).to(device, dtype)
+    enc = quantize_8bit(linear_to_srgb(x.reshape(1, 1, 1, -1).expand(1, 3, 1, -1)))[0, 0, 0]
+    return enc.to(device, dtype)
 
 
 def encode_quantize(linear: torch.Tensor) -> torch.Tensor:
@@ -284,173 +301,15 @@ def _encode_scaled(scaled: torch.Tensor, table: torch.Tensor | None = None) -> t
     return table.index_select(0, scaled.clamp_(0, ENCODE_TABLE_SIZE).to(torch.int32).reshape(-1)).reshape(scaled.shape)
 
 
-def _render_grey(clean: torch.Tensor, r: torch.Tensor, params: RenderParams, stages: Stages,
-                 optics: Optics, compiled: bool = False, kern=None) -> torch.Tensor:
-    """:func:`render` for grey reflectors in uniform water, on (B, C, H*W) views; ``r`` is the
-    range (B, H, W) in metres, checked unless ``kern`` (the fused C kernel) is given, which
-    checks it itself.
-
-    The same model in fewer passes over memory than the composition of the stage
-    functions: one gather fetches T, k B/r and their slopes to the next range node for the
-    three channels; exposure, white balance and the noise scale fold into per-sample
-    factors; with quantisation on (and no gradient wanted), encoding and quantising is one
-    gather (:func:`encode_quantize`). ``kern`` does all of it in one call per sample
-    (:mod:`ruig.render.native`); ``compiled`` runs the per-pixel part through
-    ``torch.compile`` instead (fused loops).
-    """
-    b, _, h, w = clean.shape
-    no_grad = not (torch.is_grad_enabled() and clean.requires_grad)
-    table_encode = stages.decode_srgb and stages.quantize and no_grad
-    # With the table encode, outputs are in table cells (linear * ENCODE_TABLE_SIZE): the
-    # factor rides on the gains and the noise levels instead of costing a pass.
-    encode_scale = float(ENCODE_TABLE_SIZE) if table_encode else 1.0
-    if kern is not None:
-        x = _render_grey_native(kern, clean, r, params, stages, optics, encode_scale, table_encode)
-    else:
-        x = _render_grey_torch(clean, r, params, stages, optics, compiled, encode_scale, table_encode)
-    x = x.reshape(b, 3, h, w)
-    if table_encode:
-        return x
-    x = linear_to_srgb(x) if stages.decode_srgb else x.clamp(0, 1)
-    return quantize_8bit(x) if stages.quantize else x
-
-
-def _decode_for(clean: torch.Tensor, stages: Stages, dtype: torch.dtype) -> torch.Tensor | None:
-    """The 256-entry table that uint8 ``clean`` levels go through (sRGB decode or /255), or
-    None for float input."""
-    if clean.dtype != torch.uint8:
-        return None
-    if stages.decode_srgb:
-        return _decode_table(clean.device, dtype)
-    return torch.arange(256, device=clean.device, dtype=dtype) / 255
-
-
-def _render_grey_native(kern, clean, r, params: RenderParams, stages: Stages, optics: Optics, encode_scale: float,
-                        table_encode: bool) -> torch.Tensor:
-    """The per-pixel part of :func:`_render_grey` through the fused C kernel, (B, 3, P);
-    per-sample values go in as plain floats (each a float32 value, as the torch code uses)."""
-    b, _, h, w = clean.shape
-    p = h * w
-    decode = _decode_for(clean, stages, torch.float32)
-    if decode is not None:
-        if h > 1 and clean.stride(2) != w * clean.stride(3):
-            clean = clean.contiguous()  # H and W must collapse to one pixel stride
-    else:
-        clean = (srgb_to_linear(clean) if stages.decode_srgb else clean).reshape(b, 3, p).contiguous()
-    f32 = torch.float32
-    steps = optics.range_step_m.tolist()
-    k_veil = params.k_veil.to(f32).tolist()
-    b_inf = optics.b_inf.to(f32).tolist()
-    target = params.exposure_target.to(f32).tolist() if stages.exposure else [None] * b
-    wb = params.wb_gains.to(f32).tolist() if stages.white_balance else [[1.0, 1.0, 1.0]] * b
-    noise = None
-    shot, read_var = [0.0] * b, [0.0] * b
-    if stages.noise:
-        shot = [v * encode_scale for v in params.noise_shot.to(f32).tolist()]  # exact: the scale is 1 or 2^17
-        read_var = [(v * encode_scale) ** 2 for v in params.noise_read.to(f32).tolist()]  # float32's square once rounded
-        noise = [standard_normal(3 * p, s) for s in params.noise_seed.tolist()]
-    scalars = [{"nodes_per_m": 1.0 / steps[i], "k_veil": k_veil[i], "b_inf": b_inf[i], "scale": encode_scale,
-                "exposure_target": target[i], "wb_gains": wb[i], "noise_shot": shot[i], "noise_read_var": read_var[i]}
-               for i in range(b)]
-    x = kern.render(clean, decode, r.reshape(b, p).to(f32).contiguous(), optics.transmission.to(f32).contiguous(),
-                    optics.backscatter_per_m.to(f32).contiguous(), scalars, noise,
-                    _encode_table(clean.device, f32) if table_encode else None)
-    if x is None:
-        _check_range(r)  # raises, naming the problem
-    return x
-
-
-def _render_grey_torch(clean, r, params: RenderParams, stages: Stages, optics: Optics, compiled: bool,
-                       encode_scale: float, table_encode: bool) -> torch.Tensor:
-    """The per-pixel part of :func:`_render_grey` in torch (eager or compiled), (B, 3, P)."""
-    b, _, h, w = clean.shape
-    p = h * w
-    dev = clean.device
-    dtype = torch.float64 if clean.dtype == torch.float64 else torch.float32
-    decode = _decode_for(clean, stages, dtype)
-    if decode is None:
-        clean = (srgb_to_linear(clean) if stages.decode_srgb else clean).reshape(b, 3, p)
-    r = r.to(dev, dtype).reshape(b, 1, p)
-    k = params.k_veil.to(dev, dtype).reshape(-1, 1, 1)
-    t, kb = optics.transmission.to(dtype), optics.backscatter_per_m.to(dtype) * k  # (B, 3, n) each
-    veil_limit = optics.b_inf.to(dev, dtype)[..., None] * k  # k_veil b_inf (B, 3, 1), linear units
-    target = params.exposure_target.to(dev, dtype) if stages.exposure else None
-    wb = params.wb_gains.to(dev, dtype).reshape(-1, 3, 1) if stages.white_balance else None
-    shot = read_var = noise = None
-    if stages.noise:
-        shot = params.noise_shot.to(dev, dtype).reshape(-1, 1, 1) * encode_scale
-        read_var = (params.noise_read.to(dev, dtype) * encode_scale).square().reshape(-1, 1, 1)
-        noise = [standard_normal(3 * p, s, dev, dtype) for s in params.noise_seed.tolist()]
-        noise = (noise[0][None] if b == 1 else torch.stack(noise)).reshape(b, 3, p)
-    encode = _encode_table(dev, dtype) if table_encode else None
-    if clean.dtype == torch.uint8:
-        clean = clean.contiguous()  # (e.g. a permuted H, W, 3 array): one small copy, then plain loops
-    tb = torch.cat([t, kb], 1)  # (B, 6, n)
-    table = torch.cat([tb, range_slopes(tb)], 1)  # (B, 12, n)
-    if compiled:  # one table length for every water type: one compiled kernel per image shape
-        table = torch.nn.functional.pad(table, (0, RANGE_NODES_CAP - table.shape[-1]), mode="replicate")
-    nodes_per_m = 1.0 / optics.range_step_m.to(dev, dtype).reshape(-1, 1, 1)
-    args = (clean, r, decode, table, nodes_per_m, veil_limit, target, wb, shot, read_var, noise, encode,
-            encode_scale)
-    if not compiled:
-        return _grey_pixels(*args)
-    from torch._dynamo.exc import BackendCompilerFailed
-
-    try:
-        return _compiled_grey_pixels()(*args)
-    except BackendCompilerFailed as err:  # inductor needs a C++ toolchain; say so in one line
-        first = (str(err).strip().splitlines() or [err.__class__.__name__])[0]
-        raise InvalidParameterError(f"compiled rendering failed (torch.compile needs a working C++ compiler): {first}") from err
-
-
-def _camera_gains(mean: torch.Tensor | None, target, wb, encode_scale: float, like: torch.Tensor) -> torch.Tensor:
-    """Per-sample, per-channel gains (B, 3, 1): ``encode_scale`` x auto-exposure (mean linear
-    luminance of ``mean`` (B, 3) brought to ``target``, capped at MAX_EXPOSURE_GAIN) x the
-    white-balance gains ``wb`` (B, 3, 1); ``None`` switches a factor off. ``like`` (B, 3, 1)
-    gives dtype and device. ``ruig_grey_render`` in ``grey_kernel.c`` computes the same gains
-    in C for the fused kernel (the kernel-against-torch tests hold the two equal)."""
-    gain = torch.full_like(like, encode_scale)
-    if target is not None:
-        lum = 0.299 * mean[:, 0] + 0.587 * mean[:, 1] + 0.114 * mean[:, 2]  # kornia.color.rgb_to_grayscale's weights
-        gain = gain * (target / lum.clamp_min(1e-8)).clamp(max=MAX_EXPOSURE_GAIN).reshape(-1, 1, 1)
-    if wb is not None:
-        gain = gain * wb
-    return gain
-
-
-def _grey_pixels(clean, r, decode, table, nodes_per_m, veil_limit, target, wb, shot, read_var, noise, encode,
-                 encode_scale: float) -> torch.Tensor:
-    """Per-pixel part of :func:`_render_grey`, (B, 3, P) out; ``None`` switches a stage off.
-
-    ``clean`` is uint8 levels (B, 3, H, W) with ``decode`` their table, or linear (B, 3, P)
-    with ``decode`` None; ``r`` (B, 1, P) metres; ``table`` (B, 12, n) of T, k B/r and their
-    slopes per node; ``shot`` and ``read_var`` are the noise parameters in output units
-    (times ``encode_scale`` and its square).
-    """
-    b = r.shape[0]
-    lin = clean if decode is None else decode.index_select(0, clean.reshape(-1).to(torch.int32)).reshape(b, 3, -1)
-    pos = (r * nodes_per_m).clamp_(0, table.shape[-1] - 1)
-    i0 = pos.to(torch.int32)
-    frac = pos - i0
-    rows = (table[0].index_select(1, i0[0, 0])[None] if b == 1
-            else torch.stack([table[i].index_select(1, i0[i, 0]) for i in range(b)]))
-    vals = torch.addcmul(rows[:, :6], rows[:, 6:], frac)
-    x = torch.addcmul(torch.minimum(vals[:, 3:] * r, veil_limit), lin, vals[:, :3])
-    gain = _camera_gains(x.mean(2) if target is not None else None, target, wb, encode_scale, veil_limit)
-    if noise is not None:
-        sigma = torch.addcmul(read_var, x, gain * shot).sqrt_()
-        x = torch.addcmul(x * gain, sigma, noise)
-    elif target is not None or wb is not None or encode_scale != 1.0:
-        x = x * gain
-    return x if encode is None else _encode_scaled(x, encode)
-
-
-@lru_cache(maxsize=None)
-def _compiled_grey_pixels():
-    return torch.compile(_grey_pixels, dynamic=False)
-
-
 # ----------------------------------------------------------------------------- pipeline
+def _names():
+    return field(metadata={"names": True})
+
+
+def _values(dtype: torch.dtype = torch.float32, optional: bool = False):
+    return field(default=None, metadata={"dtype": dtype}) if optional else field(metadata={"dtype": dtype})
+
+
 @dataclass
 class RenderParams:
     """Per-sample parameters of one batch (every tensor has length B).
@@ -458,21 +317,23 @@ class RenderParams:
     ``water`` and ``camera`` are lists of names; ``exposure_target`` is the mean linear
     luminance after auto-exposure; ``wb_gains`` (B, 3); ``noise_shot``/``noise_read`` in
     linear units; ``noise_seed`` int64; ``medium_sigma``/``medium_seed`` the log-std and
-    seed of the nonuniform-medium field (None: uniform water).
+    seed of the nonuniform-medium field (None: uniform water). A parameter added to a stage
+    is one more field here (float32 unless its ``_values`` says otherwise): the sampler's
+    key of the same name fills it (:meth:`collate`).
     """
 
-    water: list[str]
-    camera: list[str]
-    depth_m: torch.Tensor
-    k_veil: torch.Tensor
-    exposure_target: torch.Tensor
-    wb_gains: torch.Tensor
-    noise_shot: torch.Tensor
-    noise_read: torch.Tensor
-    noise_seed: torch.Tensor
-    medium_sigma: torch.Tensor | None = None
-    medium_seed: torch.Tensor | None = None
-    forward_scatter_px_per_m: torch.Tensor | None = None
+    water: list[str] = _names()
+    camera: list[str] = _names()
+    depth_m: torch.Tensor = _values(torch.float64)
+    k_veil: torch.Tensor = _values()
+    exposure_target: torch.Tensor = _values()
+    wb_gains: torch.Tensor = _values()
+    noise_shot: torch.Tensor = _values()
+    noise_read: torch.Tensor = _values()
+    noise_seed: torch.Tensor = _values(torch.int64)
+    medium_sigma: torch.Tensor | None = _values(optional=True)
+    medium_seed: torch.Tensor | None = _values(torch.int64, optional=True)
+    forward_scatter_px_per_m: torch.Tensor | None = _values(optional=True)
 
     @classmethod
     def plain(cls, water: Sequence[str], depth_m, camera: Sequence[str] | str = "nikon_d90") -> "RenderParams":
@@ -485,17 +346,20 @@ class RenderParams:
 
     @classmethod
     def collate(cls, items: Sequence[dict]) -> "RenderParams":
-        """Stack per-sample parameter dicts (as the dataset returns them) into a batch."""
-        def t(key, dtype=torch.float32):
-            return torch.tensor([it[key] for it in items], dtype=dtype)
-        out = cls([it["water"] for it in items], [it["camera"] for it in items], t("depth_m", torch.float64),
-                  t("k_veil"), t("exposure_target"), t("wb_gains"), t("noise_shot"), t("noise_read"),
-                  t("noise_seed", torch.int64))
-        if all("medium_sigma" in it for it in items):
-            out.medium_sigma, out.medium_seed = t("medium_sigma"), t("medium_seed", torch.int64)
-        if all("forward_scatter_px_per_m" in it for it in items):
-            out.forward_scatter_px_per_m = t("forward_scatter_px_per_m")
-        return out
+        """Stack per-sample parameter dicts (as the dataset returns them) into a batch: every
+        field from the key of its name (an optional field only where every sample has it);
+        other keys are ignored."""
+        if not items:
+            raise InvalidParameterError("RenderParams.collate needs at least one sample")
+        values = {}
+        for f in fields(cls):
+            if not all(f.name in it for it in items):
+                if f.default is MISSING:
+                    raise InvalidParameterError(f"sample parameters lack {f.name!r}")
+                continue
+            column = [it[f.name] for it in items]
+            values[f.name] = list(column) if f.metadata.get("names") else torch.tensor(column, dtype=f.metadata["dtype"])
+        return cls(**values)
 
     def to_dicts(self) -> list[dict]:
         """Inverse of :meth:`collate`: plain per-sample values (for logs and manifests)."""
@@ -531,31 +395,76 @@ class Stages:
         return cls(exposure=False, white_balance=False, noise=False, quantize=False)
 
 
-def _grey_kernel(clean: torch.Tensor):
-    """The fused C kernel where it serves this render: float32 or uint8 images on the CPU, no
-    gradient wanted, and the kernel built (None otherwise)."""
-    if clean.device.type != "cpu" or clean.dtype not in (torch.uint8, torch.float32):
-        return None
-    if torch.is_grad_enabled() and clean.requires_grad:
-        return None
-    from ruig.render import native
+#: ``render(backend=...)``: "auto" is the CPU kernel where it serves the render
+#: (:func:`fast_path_refusal`), else the torch stages; "kernel" insists on the kernel (an
+#: error says why it cannot serve); "torch" is the composition of the stage functions.
+BACKENDS = ("auto", "kernel", "torch")
+_WARNED_UNKNOWN: set[tuple[str, ...]] = set()
 
-    return native.kernel()
+
+def check_backend(backend: str) -> str:
+    """``backend`` if it is one of :data:`BACKENDS`, else an error naming the choices."""
+    if backend not in BACKENDS:
+        raise UnknownNameError("render backend", backend, BACKENDS)
+    return backend
+
+
+def _extra_params(params: RenderParams) -> tuple[str, ...]:
+    from ruig.render.kernel import KNOWN_PARAMS
+
+    return tuple(f.name for f in fields(params) if f.name not in KNOWN_PARAMS and getattr(params, f.name) is not None)
+
+
+def fast_path_refusal(clean: torch.Tensor, params: RenderParams, stages: Stages) -> str | None:
+    """Why the CPU kernel (:mod:`ruig.render.kernel`) cannot render this call, or None: it
+    renders grey reflectors in uniform or field-scaled water, uint8 or float32 images on the
+    CPU without gradients, with the parameters it knows."""
+    if stages.reflectance or stages.forward_scatter or stages.classic:
+        return "it renders grey reflectors only (no reflectance, forward_scatter or classic stage)"
+    if clean.device.type != "cpu":
+        return f"it runs on the CPU, the images are on {clean.device}"
+    if clean.dtype not in (torch.uint8, torch.float32):
+        return f"it reads uint8 or float32 images, not {clean.dtype}"
+    if torch.is_grad_enabled() and clean.requires_grad:
+        return "it computes no gradients, and the images require them"
+    extra = _extra_params(params)
+    if extra:
+        return f"it does not know the parameter(s) {', '.join(extra)} (add them to ruig.render.kernel)"
+    return None
+
+
+def _kernel_for(clean: torch.Tensor, params: RenderParams, stages: Stages, backend: str):
+    """The loaded kernel that renders this call, or None for the torch stages."""
+    if check_backend(backend) == "torch":
+        return None
+    why = fast_path_refusal(clean, params, stages)
+    if why is None:
+        from ruig.render.kernel import kernel
+
+        kern = kernel()
+        if kern is not None:
+            return kern
+        why = "it is not available (no C compiler, or it did not build: see the warning)"
+    if backend == "kernel":
+        raise InvalidParameterError(f"render(backend='kernel') cannot run: {why}; use backend='auto' or 'torch'")
+    extra = _extra_params(params)
+    if extra and extra not in _WARNED_UNKNOWN:  # a stage grew a parameter: say once that this is slower
+        _WARNED_UNKNOWN.add(extra)
+        warnings.warn(f"ruig: the render kernel cannot render this batch: {why}; rendering with the torch stages", RuntimeWarning, stacklevel=3)
+    return None
 
 
 def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, stages: Stages = Stages(),
-           optics: Optics | None = None, compiled: bool = False) -> torch.Tensor:
+           optics: Optics | None = None, backend: str = "auto") -> torch.Tensor:
     """Render underwater versions of sRGB images ``clean`` (B, 3, H, W) at ``range_m``.
 
     ``clean`` is float in [0, 1] or uint8 levels (decoded through a table, faster).
-
     Returns sRGB (B, 3, H, W) in [0, 1] (linear when ``decode_srgb`` is off).
-    ``optics`` may be passed to reuse the per-sample tables. ``compiled=True`` runs the
-    per-pixel work of the grey-reflector path (no reflectance mode, no forward scattering)
-    through ``torch.compile``, after a first call that compiles for several seconds (per
-    process and input shape). On the CPU the default is faster still: float32 renders
-    without gradients use the fused C kernel of :mod:`ruig.render.native` (built once per
-    machine; the torch code where no C compiler is found or ``RUIG_NATIVE=0``). Every path
+    ``optics`` may be passed to reuse the per-sample tables.
+
+    ``backend`` (:data:`BACKENDS`): the torch stages, composed below, are the reference and
+    the gradient and accelerator path. On the CPU, "auto" renders grey reflectors with the
+    C kernel of :mod:`ruig.render.kernel` (about 4x faster; built once per machine), which
     gives the same images except for rare values one 8-bit level apart.
     """
     if clean.dim() != 4 or clean.shape[1] != 3:
@@ -566,15 +475,14 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
                                     f"got {tuple(range_m.shape)}")
     if len(params.water) != b:
         raise InvalidParameterError(f"params hold {len(params.water)} samples, clean {b}")
+    if stages.classic and (stages.reflectance or stages.forward_scatter):
+        raise InvalidParameterError("Stages(classic=True) is the constant-coefficient model alone; it does not "
+                                    "combine with reflectance or forward_scatter")
+    kern = _kernel_for(clean, params, stages, backend)
     if optics is None:
         optics = batch_optics(params.water, params.camera, params.depth_m, with_mallett=stages.reflectance,
                               dtype=torch.float64 if clean.dtype == torch.float64 else torch.float32,
                               device=clean.device)
-    if stages.classic and (stages.reflectance or stages.forward_scatter):
-        raise InvalidParameterError("Stages(classic=True) is the constant-coefficient model alone; it does not "
-                                    "combine with reflectance or forward_scatter")
-    grey = not (stages.reflectance or stages.forward_scatter or stages.classic)
-    kern = _grey_kernel(clean) if grey and not compiled else None
     range_m = range_m.to(clean.device)
     range_m = range_m.squeeze(1) if range_m.dim() == 4 else range_m  # (B, H, W)
     if kern is None:  # the kernel checks the range in its own pass
@@ -582,29 +490,84 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
     if stages.nonuniform_medium and params.medium_sigma is not None:  # positive, finite: keeps what the check finds
         range_m = range_m * medium_field(tuple(range_m.shape), params.medium_sigma, params.medium_seed,
                                          dtype=range_m.dtype, device=range_m.device)
-    if grey:
-        return _render_grey(clean, range_m, params, stages, optics, compiled, kern)
+    if kern is not None:
+        return _render_kernel(kern, clean, range_m, params, stages, optics)
+    return _render_stages(clean, range_m, params, stages, optics)
+
+
+def _render_stages(clean, range_m, params: RenderParams, stages: Stages, optics: Optics) -> torch.Tensor:
+    """The reference: the composition of the stage functions above."""
+    dev = clean.device
+    wants_grad = torch.is_grad_enabled() and clean.requires_grad
     if not stages.decode_srgb and clean.dtype == torch.uint8:
         clean = clean.float() / 255.0
     x = srgb_to_linear(clean) if stages.decode_srgb else clean
     if stages.classic:
-        x = constant_coefficient_model(x, range_m, optics, params.k_veil.to(clean.device))
+        x = constant_coefficient_model(x, range_m, optics, params.k_veil.to(dev))
     elif stages.forward_scatter and params.forward_scatter_px_per_m is not None:
         direct, veil = direct_and_backscatter(x, range_m, optics, stages.reflectance)
-        direct = forward_scatter(direct, range_m.to(x.dtype), params.forward_scatter_px_per_m.to(clean.device))
-        x = direct + params.k_veil.to(clean.device, x.dtype).reshape(-1, 1, 1, 1) * veil
+        direct = forward_scatter(direct, range_m.to(x.dtype), params.forward_scatter_px_per_m.to(dev))
+        x = direct + params.k_veil.to(dev, x.dtype).reshape(-1, 1, 1, 1) * veil
     else:
-        x = underwater_linear(x, range_m, optics, params.k_veil.to(clean.device), stages.reflectance)
+        x = underwater_linear(x, range_m, optics, params.k_veil.to(dev), stages.reflectance)
     if stages.exposure:
-        x = auto_exposure(x, params.exposure_target.to(clean.device))
+        x = auto_exposure(x, params.exposure_target.to(dev))
     if stages.white_balance:
-        x = white_balance_error(x, params.wb_gains.to(clean.device))
+        x = white_balance_error(x, params.wb_gains.to(dev))
     if stages.noise:
-        x = sensor_noise(x, params.noise_shot.to(clean.device), params.noise_read.to(clean.device), params.noise_seed)
+        x = sensor_noise(x, params.noise_shot.to(dev), params.noise_read.to(dev), params.noise_seed)
+    if stages.decode_srgb and stages.quantize and not wants_grad and x.dtype in (torch.float32, torch.float64):
+        return encode_quantize(x)  # the same levels from a table of linear_to_srgb, in one gather
     x = linear_to_srgb(x) if stages.decode_srgb else x.clamp(0, 1)
-    if stages.quantize:
-        x = quantize_8bit(x)
-    return x
+    return quantize_8bit(x) if stages.quantize else x
+
+
+def _render_kernel(kern, clean, range_m, params: RenderParams, stages: Stages, optics: Optics) -> torch.Tensor:
+    """The render through the CPU kernel (float32): the physics pass per sample, the camera
+    gains of all samples from :func:`camera_gains`, the camera pass per sample."""
+    b, _, h, w = clean.shape
+    p, f32 = h * w, torch.float32
+    table_encode = stages.decode_srgb and stages.quantize
+    # With the table encode, outputs are in table cells (linear * ENCODE_TABLE_SIZE): the
+    # factor rides on the gains and the noise levels instead of costing a pass.
+    scale = float(ENCODE_TABLE_SIZE) if table_encode else 1.0
+    decode = encode_curve = None
+    if clean.dtype == torch.uint8:
+        decode = _decode_table(clean.device, f32) if stages.decode_srgb else torch.arange(256, dtype=f32) / 255
+        if h > 1 and clean.stride(2) != w * clean.stride(3):
+            clean = clean.contiguous()  # H and W must collapse to one pixel stride
+    else:
+        clean = clean.reshape(b, 3, p).contiguous()
+        decode = kern.curve(srgb_to_linear) if stages.decode_srgb else None
+    if stages.decode_srgb and not table_encode:
+        encode_curve = kern.curve(linear_to_srgb)
+    r = range_m.reshape(b, p).to(f32).contiguous()
+    t, kb = optics.transmission.to(f32).contiguous(), optics.backscatter_per_m.to(f32).contiguous()
+    k_veil = params.k_veil.to(f32)
+    veil = (optics.b_inf.to(f32) * k_veil[:, None]).contiguous()
+    nodes_per_m = (1.0 / optics.range_step_m.double()).tolist()
+    out, means = torch.empty(b, 3, p, dtype=f32), torch.empty(b, 3, dtype=torch.float64)
+    for i in range(b):
+        mean = kern.physics(clean[i], decode, r[i], t[i], kb[i], nodes_per_m[i], float(k_veil[i]), veil[i], out[i])
+        if mean is None:
+            _check_range(range_m)  # raises, naming the problem
+        means[i] = mean
+    gains = torch.full((b, 3), scale)
+    if stages.exposure or stages.white_balance:
+        gains = gains * camera_gains(means.to(f32), params.exposure_target.to(f32) if stages.exposure else None,
+                                     params.wb_gains.to(f32) if stages.white_balance else None)
+    shot = (params.noise_shot.to(f32) * scale).tolist()
+    read_var = (params.noise_read.to(f32) * scale).square().tolist()
+    enc = _encode_table(clean.device, f32) if table_encode else None
+    for i, g in enumerate(gains.tolist()):
+        noise = standard_normal(3 * p, int(params.noise_seed[i])) if stages.noise else None
+        kern.camera(out[i], g, shot[i] if stages.noise else 0.0, read_var[i] if stages.noise else 0.0, noise,
+                    encode_curve, enc)
+    out = out.reshape(b, 3, h, w)
+    if not stages.decode_srgb:
+        out = out.clamp_(0, 1)
+        return quantize_8bit(out) if stages.quantize else out
+    return out
 
 
 def render_one(clean: torch.Tensor, range_m: torch.Tensor, *, water: str, depth_m: float,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from ruig.render.functional import RenderParams, Stages, render
+from ruig.render.functional import RenderParams, Stages, check_backend, render
 
 
 class Renderer(nn.Module):
@@ -18,9 +18,9 @@ class Renderer(nn.Module):
     (2, 3, 8, 8)
     """
 
-    def __init__(self, stages: Stages = Stages()):
+    def __init__(self, stages: Stages = Stages(), backend: str = "auto"):
         super().__init__()
-        self.stages = stages
+        self.stages, self.backend = stages, check_backend(backend)
 
     def forward(self, clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams) -> torch.Tensor:
-        return render(clean, range_m, params, self.stages)
+        return render(clean, range_m, params, self.stages, backend=self.backend)

@@ -1,0 +1,138 @@
+"""The render's CPU fast path (``render_kernel.c``): its build, its typed entry points, and
+which parameters it knows.
+
+It computes the grey-reflector render in uniform water (:func:`ruig.render.render` with
+neither reflectance, forward scattering nor the classic model) for uint8 or float32 images
+on the CPU when no gradient is wanted, in two passes per image: the physics pass (sRGB
+decode, the revised model from the range tables, the channel sums) and the camera pass
+(gains, noise, sRGB encode and 8-bit quantisation). The camera gains between them come from
+:func:`ruig.render.functional.camera_gains`, the same function the torch stages use. The
+reference is the torch composition of the stage functions;
+``tests/test_render_kernel.py`` fails, naming the stage, where the two disagree.
+
+On 640x480 frames it renders about 4x faster than the torch stages on one core
+(``scripts/bench_render.py``). The library is compiled once per machine by
+:mod:`ruig.native` (the C compiler found as ``$CC``, ``cc``, ``gcc`` or ``clang``) into a
+private cache folder. Without a compiler, ``render(backend="auto")`` uses the torch stages
+with one warning: the same images except for rare values one 8-bit level apart.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from functools import lru_cache
+from typing import Callable
+from importlib import resources
+from pathlib import Path
+
+import torch
+
+from ruig.native import bind, build_library, find_compiler, load_library, load_or_warn
+
+NAME = "render_kernel"
+
+#: The :class:`ruig.render.RenderParams` fields that this fast path renders with. A field
+#: outside this set that a batch carries (a parameter added to a stage) sends the render to
+#: the torch stages, with one warning naming it, until the kernel learns it.
+KNOWN_PARAMS = frozenset({"water", "camera", "depth_m", "k_veil", "exposure_target", "wb_gains", "noise_shot",
+                          "noise_read", "noise_seed", "medium_sigma", "medium_seed", "forward_scatter_px_per_m"})
+
+def curve_table(fn: Callable[[torch.Tensor], torch.Tensor], bits: int, octaves: int) -> torch.Tensor:
+    """The kernel's table (float32) of a tone curve ``fn`` (a torch function of (1, 3, 1, N)
+    float64 images, as :func:`ruig.render.srgb_to_linear`) over cells of ``2^bits`` per
+    octave, octaves ``2^-octaves .. 2^0`` (``tone_curve`` in the C source): its values at
+    the cells' starts, the slopes to the next cell's, and the slope of the line through 0
+    that it follows below the first cell."""
+    cells = (octaves + 1) << bits
+    index = torch.arange(cells + 1, dtype=torch.int64)
+    mantissa = 1 + (index % (1 << bits)).double() / (1 << bits)
+    x = torch.ldexp(mantissa, index // (1 << bits) - octaves)
+    x[-1] = 2.0  # the end of the last cell
+    y = fn(x.reshape(1, 1, 1, -1).expand(1, 3, 1, -1))[0, 0, 0]
+    slope0 = y[:1] / x[:1]
+    return torch.cat([y[:-1], y[1:] - y[:-1], slope0]).to(torch.float32)
+
+
+def kernel_source() -> str:
+    return resources.files("ruig.render").joinpath(f"{NAME}.c").read_text()
+
+
+def build_kernel(cc: str, flags: tuple[str, ...], out_dir: Path, source: str | None = None) -> Path | None:
+    """Compile the kernel with ``cc flags`` into ``out_dir`` (reused when already there);
+    returns the library's path, or None when the compiler refused."""
+    return build_library(cc, flags, out_dir, NAME, kernel_source() if source is None else source)
+
+
+def _ptr(t: torch.Tensor | None):
+    return None if t is None else t.data_ptr()
+
+
+class Kernel:
+    """The loaded library with typed entry points (their ctypes read from the C source by
+    :func:`ruig.native.bind`)."""
+
+    def __init__(self, path: Path):
+        lib = bind(ctypes.CDLL(str(path)), kernel_source())  # argument types from the C prototypes
+        bits, octaves = ctypes.c_int32(), ctypes.c_int32()
+        lib.ruig_render_curve_layout(ctypes.byref(bits), ctypes.byref(octaves))
+        #: the tone curves' cells: 2^bits per octave, octaves 2^-octaves .. 2^0
+        self.curve_layout = (bits.value, octaves.value)
+        self._curves: dict = {}
+        self.path = path
+        self._physics = lib.ruig_render_physics
+        self._camera = lib.ruig_render_camera
+
+    def curve(self, fn: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
+        """:func:`curve_table` of ``fn`` in this build's layout (made once per function)."""
+        if fn not in self._curves:
+            self._curves[fn] = curve_table(fn, *self.curve_layout)
+        return self._curves[fn]
+
+    def physics(self, clean: torch.Tensor, decode: torch.Tensor | None, range_m: torch.Tensor,
+                t: torch.Tensor, kb: torch.Tensor, nodes_per_m: float, k_veil: float,
+                veil: torch.Tensor, out: torch.Tensor) -> torch.Tensor | None:
+        """One sample: linear ``J T + min(k B/r r, veil)`` into ``out`` (3, P) float32
+        contiguous; returns its channel means (3,) float64, or None where a range is NaN,
+        Inf or negative.
+
+        ``clean``: uint8 levels (3, H, W) whose H and W collapse to one stride, with
+        ``decode`` their 256-entry table; or float32 (3, P) contiguous, through the tone
+        curve ``decode`` (:func:`curve_table`) where it is given. ``range_m`` (P,), ``t`` and ``kb`` (3, n), ``veil`` (3,) float32
+        contiguous: the range tables of T and B / r (before k_veil) and k_veil b_inf.
+        """
+        p = range_m.shape[0]
+        sums = torch.empty(3, dtype=torch.float64)
+        u8 = clean.dtype == torch.uint8
+        rc = self._physics(p, _ptr(clean) if u8 else None, clean.stride(0) if u8 else 0, clean.stride(2) if u8 else 0,
+                           _ptr(decode) if u8 else None, None if u8 else _ptr(clean), None if u8 else _ptr(decode),
+                           _ptr(range_m), _ptr(t),
+                           _ptr(kb), t.shape[-1], nodes_per_m, k_veil, _ptr(veil), _ptr(out), _ptr(sums))
+        if rc == 1:
+            return None
+        if rc:
+            raise MemoryError(f"the render kernel could not allocate its {t.shape[-1]}-node table")
+        return sums / p
+
+    def camera(self, x: torch.Tensor, gains: list[float], shot: float, read_var: float, noise: torch.Tensor | None,
+               curve: torch.Tensor | None, table: torch.Tensor | None) -> torch.Tensor:
+        """One sample (3, P) float32 in place: ``x gain_c [+ sqrt(read_var + x gain_c shot) n]``,
+        then clipped to [0, 1] through the tone ``curve`` (:func:`curve_table`), or through
+        the 8-bit encode ``table`` (x in its cells), or neither."""
+        p = x.shape[1]
+        last = float(table.numel() - 1) if table is not None else 0.0
+        for c in range(3):
+            self._camera(p, _ptr(x[c]), gains[c], gains[c] * shot, read_var,
+                         None if noise is None else _ptr(noise[c * p:]), _ptr(curve), _ptr(table), last)
+        return x
+
+
+def load_kernel(out_dir: Path | None = None, cc: str | None = None,
+                flags: list[tuple[str, ...]] | None = None) -> Kernel | None:
+    """Build (or find) and load the kernel; None where no compiler or flag set works."""
+    return load_library(NAME, kernel_source(), Kernel, find_compiler() if cc is None else cc, out_dir, flags)
+
+
+@lru_cache(maxsize=None)
+def kernel() -> Kernel | None:
+    """The process's kernel, built on first use; None where no compiler could build it."""
+    return load_or_warn(load_kernel, "the render's fast path", "rendering uses the torch stages")

@@ -1,0 +1,201 @@
+/* CPU fast path of RUIG's render for grey reflectors in uniform water (ruig/render/kernel.py
+ * builds, loads and checks it; the reference is the composition of the stage functions in
+ * functional.py, and tests/test_render_kernel.py fails naming the stage where the two differ).
+ *
+ * Written by hand because neither torch nor torch.compile has it: per pixel the render looks
+ * up T, k B/r and their slopes at the pixel's range, and on a CPU those table lookups are the
+ * cost. torch fetches every channel's four values as separate gathers from twelve planes; here
+ * one pixel reads one 64-byte row holding all twelve values, and the three channels are
+ * computed in the lanes of one vector (GCC/Clang vector extensions: SSE on x86, NEON on Arm).
+ * One set of loops for every machine: on an AVX2-only AMD EPYC these plain loops rendered a
+ * frame faster than the AVX2 intrinsics they replace (scripts/bench_render.py).
+ *
+ * Two passes per image, with the camera gains computed between them in Python (one formula,
+ * functional.camera_gains, for both paths):
+ *   ruig_render_physics: sRGB decode (8-bit levels by table, floats by tone_curve below),
+ *     x_c = min((K_c + f dK_c) r, veil_c) + lin_c (T_c + f dT_c) into planar (3, P), the
+ *     channel sums (float within blocks of 256 pixels, double across blocks) and the range
+ *     check (NaN, Inf, negative);
+ *   ruig_render_camera, per channel in place: x = x gain [+ sqrt(max(read_var + x gain shot,
+ *     0)) noise], then the encode table (sRGB encode and 8-bit quantisation in one lookup) or
+ *     the float sRGB encode (tone_curve), or nothing (linear out).
+ * Every table is made in kernel.py from the torch functions, so the kernel holds no sRGB
+ * formula and no constant of the model.
+ */
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef float v4f __attribute__((vector_size(16)));
+typedef int32_t v4i __attribute__((vector_size(16)));
+typedef double v4d __attribute__((vector_size(32)));
+
+static inline v4f load4(const float *p) { v4f v; memcpy(&v, p, sizeof v); return v; }
+static inline v4f vmin(v4f a, v4f b) {
+    v4i m = a < b;
+    return (v4f)(((v4i)a & m) | ((v4i)b & ~m));
+}
+
+/* A tone curve f on [0, 2) (the sRGB decode, or the encode) from its table, as in
+ * kernel.py's curve_table: cells are the floats of one exponent 2^e, e = -CURVE_OCTAVES ..
+ * 0, and one pattern of their CURVE_BITS leading mantissa bits, so that the cells are narrow
+ * where the curve bends and the interpolation is within 3e-7 of f in float64
+ * (tests/test_render_kernel.py); a table, not a formula, so that the curve is written once, in torch, and no libm call keeps
+ * the loops from vectorising (kornia's pow-based conversion costs 16 ms per 640x480 frame).
+ * curve = [value of each cell (CURVE_CELLS), slope to the next cell's (CURVE_CELLS),
+ * f(2^-CURVE_OCTAVES) / 2^-CURVE_OCTAVES]: below the first cell (and for negative x), f is the
+ * line through 0 with that slope, which the sRGB curves are. */
+#define CURVE_BITS 10
+#define CURVE_OCTAVES 16
+#define CURVE_CELLS ((CURVE_OCTAVES + 1) << CURVE_BITS)
+
+/* The tone curves' layout, which kernel.py reads to make the tables. */
+void ruig_render_curve_layout(int32_t *bits, int32_t *octaves) { *bits = CURVE_BITS; *octaves = CURVE_OCTAVES; }
+
+static inline float tone_curve(float x, const float *restrict curve)
+{
+    int32_t bits;
+    memcpy(&bits, &x, sizeof bits);
+    const int32_t octave = ((bits >> 23) & 0xff) - (127 - CURVE_OCTAVES);
+    int32_t cell = (octave << CURVE_BITS) + ((bits >> (23 - CURVE_BITS)) & ((1 << CURVE_BITS) - 1));
+    cell = cell > 0 ? cell : 0;
+    cell = cell < CURVE_CELLS - 1 ? cell : CURVE_CELLS - 1;
+    const float frac = (float)(bits & ((1 << (23 - CURVE_BITS)) - 1)) * (1.0f / (1 << (23 - CURVE_BITS)));
+    const float y = curve[cell] + frac * curve[CURVE_CELLS + cell];
+    return (bits < 0 || octave < 0) ? x * curve[2 * CURVE_CELLS] : y;
+}
+
+/* Node-major table rows of one sample from its range tables t and kb (3, n) each, kb times k:
+ * row j = [t(j) 0 k kb(j) 0 dt(j) 0 d(k kb)(j) 0], the slopes to node j + 1 (0 at the last);
+ * k kb is rounded once, as torch's range_slopes(k * kb). */
+static void table_rows(int64_t n, const float *restrict t, const float *restrict kb, float k, float *restrict rows)
+{
+    for (int64_t j = 0; j < n; j++) {
+        float *row = rows + 16 * j;
+        for (int c = 0; c < 3; c++) {
+            row[c] = t[c * n + j];
+            row[4 + c] = kb[c * n + j] * k;
+        }
+        row[3] = row[7] = row[11] = row[15] = 0.0f;
+    }
+    for (int64_t j = 0; j < n; j++) {
+        float *row = rows + 16 * j;
+        const float *next = rows + 16 * (j + 1 < n ? j + 1 : j);
+        for (int c = 0; c < 3; c++) {
+            row[8 + c] = next[c] - row[c];
+            row[12 + c] = next[4 + c] - row[4 + c];
+        }
+    }
+}
+
+/* The physics pass over one image of P pixels. Clean image: uint8 levels (u8 != NULL;
+ * channel c of pixel p at u8[c * channel_stride + p * pixel_stride]) decoded through
+ * decode[256], or floats lin[c * P + p], through decode_curve where it is given.
+ * range_m (P,) metres; t, kb (3, n) the range tables of T and B / r (before k_veil), node j
+ * at range j / nodes_per_m; veil (3,) k_veil b_inf. out (3, P); sums (3,).
+ * Returns 0, 1 where a range is NaN, Inf or negative, 2 where the table could not be
+ * allocated. In chunks of 256 pixels: the node positions (and float decodes) in loops that
+ * the compiler vectorises, then the lookups and the physics per pixel. */
+#define CHUNK 256
+int ruig_render_physics(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
+                        const float *restrict decode, const float *restrict lin, const float *restrict decode_curve,
+                        const float *restrict range_m, const float *restrict t, const float *restrict kb,
+                        int64_t n_nodes, float nodes_per_m, float k_veil, const float *restrict veil,
+                        float *restrict out, double *restrict sums)
+{
+    float *rows = malloc((size_t)(16 * n_nodes) * sizeof(float));
+    if (!rows) return 2;
+    table_rows(n_nodes, t, kb, k_veil, rows);
+    const float last = (float)(n_nodes - 1);
+    const v4f veil4 = {veil[0], veil[1], veil[2], 0.0f};
+    v4d acc = {0.0, 0.0, 0.0, 0.0};
+    int32_t node[CHUNK];
+    float frac[CHUNK], dec[3][CHUNK];
+    int bad = 0;
+    for (int64_t p0 = 0; p0 < P; p0 += CHUNK) {
+        const int64_t n = P - p0 < CHUNK ? P - p0 : CHUNK;
+        const float *restrict rc = range_m + p0;
+        for (int64_t k = 0; k < n; k++) {
+            const float r = rc[k];
+            bad |= !(r >= 0.0f && r < __builtin_inff()); /* NaN, Inf or negative */
+            float pos = r * nodes_per_m;
+            pos = pos > 0.0f ? pos : 0.0f; /* also maps NaN to node 0: never an out-of-table read */
+            pos = pos < last ? pos : last;
+            node[k] = (int32_t)pos;
+            frac[k] = pos - (float)node[k];
+        }
+        if (!u8 && decode_curve)
+            for (int c = 0; c < 3; c++)
+                for (int64_t k = 0; k < n; k++) dec[c][k] = tone_curve(lin[c * P + p0 + k], decode_curve);
+        v4f block = {0.0f, 0.0f, 0.0f, 0.0f};
+        for (int64_t k = 0; k < n; k++) {
+            const int64_t p = p0 + k;
+            const float *row = rows + 16 * (int64_t)node[k];
+            const float f = frac[k], r = rc[k];
+            const v4f tv = load4(row) + f * load4(row + 8);
+            const v4f kbv = load4(row + 4) + f * load4(row + 12);
+            v4f c;
+            if (u8) {
+                const uint8_t *q = u8 + p * pixel_stride;
+                c = (v4f){decode[q[0]], decode[q[channel_stride]], decode[q[2 * channel_stride]], 0.0f};
+            } else if (decode_curve) {
+                c = (v4f){dec[0][k], dec[1][k], dec[2][k], 0.0f};
+            } else {
+                c = (v4f){lin[p], lin[P + p], lin[2 * P + p], 0.0f};
+            }
+            const v4f x = vmin(kbv * r, veil4) + c * tv;
+            out[p] = x[0];
+            out[P + p] = x[1];
+            out[2 * P + p] = x[2];
+            block += x;
+        }
+        acc += __builtin_convertvector(block, v4d);
+    }
+    free(rows);
+    sums[0] = acc[0];
+    sums[1] = acc[1];
+    sums[2] = acc[2];
+    return bad;
+}
+
+/* The camera pass over one channel of P values x, in place. noise NULL: no noise. Then
+ * x clipped to [0, 1] through encode_curve (float sRGB out), or the 8-bit encode table enc
+ * of enc_last + 1 entries (x in table cells), or neither (x stays linear). In chunks: the arithmetic in one loop that the
+ * compiler vectorises (the square root included), the table lookups in a second one; a
+ * lookup in the first loop would keep it scalar (measured 3x slower). */
+void ruig_render_camera(int64_t P, float *x, float gain, float gain_shot, float read_var,
+                        const float *restrict noise, const float *restrict encode_curve, const float *restrict enc,
+                        float enc_last)
+{
+    int32_t cell[CHUNK];
+    for (int64_t p0 = 0; p0 < P; p0 += CHUNK) {
+        const int64_t n = P - p0 < CHUNK ? P - p0 : CHUNK;
+        float *restrict xc = x + p0;
+        const float *restrict nc = noise ? noise + p0 : NULL;
+        if (nc) {
+            for (int64_t k = 0; k < n; k++) {
+                const float v = xc[k];
+                float s = read_var + v * gain_shot;
+                s = s > 0.0f ? s : 0.0f;
+                xc[k] = v * gain + __builtin_sqrtf(s) * nc[k];
+            }
+        } else if (gain != 1.0f) {
+            for (int64_t k = 0; k < n; k++) xc[k] *= gain;
+        }
+        if (encode_curve) {
+            for (int64_t k = 0; k < n; k++) {
+                float y = xc[k];
+                y = y > 0.0f ? y : 0.0f; /* NaN -> 0 */
+                xc[k] = tone_curve(y < 1.0f ? y : 1.0f, encode_curve);
+            }
+        } else if (enc) {
+            for (int64_t k = 0; k < n; k++) {
+                float y = xc[k];
+                y = y > 0.0f ? y : 0.0f; /* NaN -> 0 */
+                y = y < enc_last ? y : enc_last;
+                cell[k] = (int32_t)y;
+            }
+            for (int64_t k = 0; k < n; k++) xc[k] = enc[cell[k]];
+        }
+    }
+}

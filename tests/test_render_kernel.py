@@ -1,0 +1,322 @@
+"""The render's CPU kernel against the torch stages (the reference), stage by stage; its
+binding, its build and its fallback."""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+
+import pytest
+import torch
+
+import ruig.render.functional as fn
+from ruig import native
+from ruig.data import ParameterSampler
+from ruig.errors import InvalidParameterError, UnknownNameError
+from ruig.render import RenderParams, Stages, kernel as kernel_module, render
+
+HAVE_CC = native.find_compiler() is not None
+needs_cc = pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+
+
+def _case(b=3, h=37, w=53, seed=3, smooth=False):
+    gen = torch.Generator().manual_seed(seed)
+    clean = torch.randint(0, 256, (b, 3, h, w), dtype=torch.uint8, generator=gen)
+    range_m = torch.rand(b, h, w, generator=gen) * 8
+    if smooth:  # as real depth maps: neighbours within a table node or two, a few jumps
+        ramp = 2.0 + 0.1 * torch.linspace(0, 1, w) + 0.5 * torch.linspace(0, 1, h)[:, None]
+        jumps = torch.rand(b, h, w, generator=gen) < 0.01
+        range_m = torch.where(jumps, range_m, ramp + 0.005 * torch.rand(b, h, w, generator=gen))
+    range_m[:, 0, 0] = 0.0  # the first node
+    range_m[:, -1, -1] = 1e4  # past the table: its last node
+    items = [ParameterSampler().sample(0, 0, 11 + i, 2.0) for i in range(b)]
+    for it, water in zip(items, ["I", "IB", "9C", "II", "5C"]):
+        it["water"] = water
+        it["medium_sigma"] = 0.3
+    return clean, range_m, RenderParams.collate(items)
+
+
+def test_kernel_builds_here():
+    if not HAVE_CC:
+        pytest.fail("no C compiler on this machine: the render kernel cannot be checked")
+    k = kernel_module.kernel()
+    assert k is not None and k.path.is_file()
+
+
+# Each stage of the fast path, isolated on top of the physics, with the torch functions that
+# are its reference. Linear in and out unless the stage is the sRGB curves.
+_LINEAR = dict(decode_srgb=False, exposure=False, white_balance=False, noise=False, quantize=False)
+STAGES = {
+    "physics (underwater_linear)": Stages(**_LINEAR),
+    "nonuniform_medium (medium_field)": Stages(**{**_LINEAR, "nonuniform_medium": True}),
+    "exposure (auto_exposure, camera_gains)": Stages(**{**_LINEAR, "exposure": True}),
+    "white_balance (white_balance_error)": Stages(**{**_LINEAR, "white_balance": True}),
+    "noise (sensor_noise)": Stages(**{**_LINEAR, "noise": True}),
+    "decode and encode (srgb_to_linear, linear_to_srgb)": Stages.physics_only(),
+    "quantize (quantize_8bit)": Stages(decode_srgb=False, exposure=False, white_balance=False, noise=False),
+    "encode and quantize (encode_quantize)": Stages(exposure=False, white_balance=False, noise=False),
+    "all stages": Stages(nonuniform_medium=True),
+}
+
+
+def stage_mismatches(clean, range_m, params) -> dict[str, str]:
+    """Stage -> how the kernel differs from the torch stages, for each stage that does."""
+    out = {}
+    for name, stages in STAGES.items():
+        for image in (clean, clean.float() / 255):
+            got = render(image, range_m, params, stages, backend="kernel")
+            ref = render(image, range_m, params, stages, backend="torch")
+            off = (got.double() - ref.double()).abs()
+            if stages.quantize:  # 8-bit levels: one level at most, near level boundaries only
+                bad = float(off.max()) > 1 / 255 + 1e-6 or float((off > 1e-6).double().mean()) > 2e-3
+            else:
+                bad = not torch.allclose(got.double(), ref.double(), rtol=1e-5, atol=2e-6)
+            if bad:
+                out[name] = f"{image.dtype} input: largest difference {float(off.max()):.3g}"
+    return out
+
+
+@needs_cc
+@pytest.mark.parametrize("smooth", [False, True])
+def test_every_stage_of_the_kernel_equals_its_torch_function(smooth):
+    clean, range_m, params = _case(smooth=smooth)
+    bad = stage_mismatches(clean, range_m, params)
+    assert not bad, ("the render kernel (ruig/render/render_kernel.c) differs from the torch stage functions "
+                     f"in stage(s): {bad}; change the kernel to match, or render with backend='torch'")
+
+
+@needs_cc
+def test_a_stage_changed_in_torch_only_is_named(monkeypatch):
+    """A researcher's new noise model, in the torch stage alone: the check names that stage
+    and no other."""
+    clean, range_m, params = _case(b=2)
+    real = fn.sensor_noise
+    monkeypatch.setattr(fn, "sensor_noise", lambda x, shot, read, seeds: real(x, 4 * shot, 2 * read, seeds))
+    bad = stage_mismatches(clean, range_m, params)
+    assert set(bad) == {"noise (sensor_noise)", "all stages"}
+
+
+@needs_cc
+def test_the_camera_gains_are_one_function_for_both_paths(monkeypatch):
+    """camera_gains is the kernel's formula too: an auto-exposure that aims at half the
+    target changes both paths alike."""
+    clean, range_m, params = _case(b=2)
+    params.exposure_target = params.exposure_target * 0.2  # no gain reaches the cap
+    stages = STAGES["exposure (auto_exposure, camera_gains)"]
+    before = render(clean, range_m, params, stages, backend="kernel")
+    real = fn.camera_gains
+
+    def half(means, target, wb, max_gain=fn.MAX_EXPOSURE_GAIN):
+        return real(means, None if target is None else 0.5 * target, wb, max_gain)
+
+    monkeypatch.setattr(fn, "camera_gains", half)
+    after = render(clean, range_m, params, stages, backend="kernel")
+    torch.testing.assert_close(after, before * 0.5, rtol=1e-6, atol=1e-7)
+    assert not stage_mismatches(clean, range_m, params)
+
+
+@needs_cc
+@pytest.mark.parametrize("curve", ["srgb_to_linear", "linear_to_srgb"])
+def test_tone_curve_tables_follow_the_torch_curves(curve):
+    """The kernel's float sRGB decode and encode interpolate a table made from the torch
+    functions: within 3e-7 of them in float64 over [0, 1], exact at 0 and 1."""
+    kern = kernel_module.kernel()
+    f = getattr(fn, curve)
+    x = torch.cat([torch.linspace(0, 1, 1_000_001), torch.tensor([1e-9, 1e-6, 0.0031308, 0.04045, 1.0])])
+    x = x.float()
+    ref = f(x.double().reshape(1, 1, 1, -1).expand(1, 3, 1, -1))[0, 0, 0]
+    planes = x.expand(3, -1).contiguous()
+    if curve == "linear_to_srgb":  # the camera pass: gain 1, no noise, the encode curve
+        got = kern.camera(planes.clone(), [1.0, 1.0, 1.0], 0.0, 0.0, None, kern.curve(f), None)
+    else:  # the physics pass with T = 1 and no backscatter: the decoded input itself
+        got = torch.empty_like(planes)
+        ones, zeros = torch.ones(3, 2), torch.zeros(3, 2)
+        kern.physics(planes, kern.curve(f), torch.zeros(x.numel()), ones, zeros, 1.0, 1.0, torch.zeros(3), got)
+    err = (got[0].double() - ref).abs()
+    assert float(err.max()) <= 3e-7, f"{curve}: {float(err.max()):.3g} at x = {float(x[err.argmax()])}"
+    assert float(got[0, 0]) == 0.0 and abs(float(got[0, -1]) - 1.0) <= 1e-7
+
+
+@needs_cc
+def test_kernel_reads_strided_and_float_inputs():
+    clean, range_m, params = _case(b=2)
+    unq = Stages(quantize=False)
+    ref = render(clean, range_m, params, unq)
+    hwc = clean.permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)  # channels-last, as images are read
+    torch.testing.assert_close(render(hwc, range_m, params, unq), ref, rtol=0, atol=0)
+    alpha = torch.full_like(clean[:, :1], 255)
+    rgba = torch.cat([clean, alpha], 1).permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)[:, :3]  # 4-byte pixels
+    torch.testing.assert_close(render(rgba, range_m, params, unq), ref, rtol=0, atol=0)
+    cropped = torch.randint(0, 256, (2, 3, 37, 60), dtype=torch.uint8)
+    cropped[..., :53] = clean
+    torch.testing.assert_close(render(cropped[..., :53], range_m, params, unq), ref, rtol=0, atol=0)
+
+
+def test_gradients_and_float64_render_with_the_torch_stages():
+    clean, range_m, params = _case(b=1)
+    x = (clean.double() / 255).requires_grad_(True)
+    out = render(x, range_m.double(), params, Stages(quantize=False))
+    assert out.dtype == torch.float64 and out.requires_grad
+    y = (clean.float() / 255).requires_grad_(True)
+    render(y, range_m, params, Stages(quantize=False)).sum().backward()
+    assert y.grad is not None and float(y.grad.abs().sum()) > 0
+
+
+def test_backend_is_an_argument_with_clear_refusals():
+    clean, range_m, params = _case(b=1)
+    with pytest.raises(UnknownNameError, match="render backend"):
+        render(clean, range_m, params, backend="fast")
+    with pytest.raises(InvalidParameterError, match="cannot run: it reads uint8 or float32 images, not torch.float64"):
+        render(clean.double() / 255, range_m, params, backend="kernel")
+    with pytest.raises(InvalidParameterError, match="cannot run: it renders grey reflectors only"):
+        render(clean, range_m, params, Stages(reflectance=True), backend="kernel")
+    with pytest.raises(InvalidParameterError, match="cannot run: it computes no gradients"):
+        render((clean.float() / 255).requires_grad_(True), range_m, params, backend="kernel")
+
+
+@dataclasses.dataclass
+class _NoiseRowParams(RenderParams):
+    """RenderParams with one more sampled parameter, as a researcher adds one."""
+
+    noise_row: torch.Tensor | None = dataclasses.field(default=None, metadata={"dtype": torch.float32})
+
+
+@needs_cc
+def test_a_parameter_the_kernel_does_not_know_sends_the_render_to_torch(monkeypatch):
+    items = [dict(ParameterSampler().sample(0, 0, i, 2.0), noise_row=0.01 * i) for i in range(2)]
+    params = _NoiseRowParams.collate(items)
+    assert torch.equal(params.noise_row, torch.tensor([0.0, 0.01]))  # filled from the samples' key
+    clean, range_m, _ = _case(b=2)
+    monkeypatch.setattr(fn, "_WARNED_UNKNOWN", set())
+    with pytest.warns(RuntimeWarning, match="does not know the parameter\\(s\\) noise_row"):
+        got = render(clean, range_m, params)
+    torch.testing.assert_close(got, render(clean, range_m, params, backend="torch"), rtol=0, atol=0)
+    with pytest.raises(InvalidParameterError, match="noise_row"):
+        render(clean, range_m, params, backend="kernel")
+
+
+def test_collate_names_a_missing_parameter():
+    item = ParameterSampler().sample(0, 0, 0, 2.0)
+    del item["noise_read"]
+    with pytest.raises(InvalidParameterError, match="sample parameters lack 'noise_read'"):
+        RenderParams.collate([item])
+
+
+@pytest.mark.parametrize("module", ["ruig.render.kernel", "ruig.metrics.native"])
+def test_bindings_come_from_the_c_prototypes(module):
+    """Every entry point of a kernel source gets its ctypes from its own prototype: one
+    argument per C parameter, pointers as pointers, sizes as int64."""
+    import ctypes
+    import importlib
+    import re
+
+    source = importlib.import_module(module).kernel_source()
+    points = native.entry_points(source)
+    exported = re.findall(r"^(?!static)[A-Za-z_][\w \t*]*?\b(ruig_\w+)\s*\(", source, flags=re.MULTILINE)
+    assert sorted(points) == sorted(set(exported)) and points
+    for name, (args, _) in points.items():
+        proto = re.search(rf"\b{name}\s*\(([^)]*)\)", source).group(1)
+        params = [] if proto.strip() in ("", "void") else proto.split(",")
+        assert len(args) == len(params), name
+        for decl, arg in zip(params, args):
+            assert (arg is ctypes.c_void_p) == ("*" in decl), f"{name}: {decl}"
+            if "int64_t" in decl and "*" not in decl:
+                assert arg is ctypes.c_int64
+    with pytest.raises(TypeError, match="C type 'size_t' has no ctypes binding"):
+        native.entry_points("size_t ruig_bad(size_t n) {\n")
+
+
+@needs_cc
+def test_portable_build_equals_the_torch_stages(tmp_path):
+    """The build without -march (as a machine of another kind gets) gives the same images."""
+    k = kernel_module.load_kernel(tmp_path, flags=[native.flag_sets()[-1]])
+    assert k is not None
+    saved = kernel_module.kernel
+    kernel_module.kernel = lambda: k
+    try:
+        for smooth in (False, True):
+            clean, range_m, params = _case(b=2, smooth=smooth)
+            assert not stage_mismatches(clean, range_m, params)
+    finally:
+        kernel_module.kernel = saved
+    assert len(list(tmp_path.glob("render_kernel-*.so"))) == 1
+    assert kernel_module.load_kernel(tmp_path, flags=[native.flag_sets()[-1]]).path == k.path  # built once, reused
+
+
+def test_no_compiler_falls_back_with_a_warning(tmp_path, monkeypatch):
+    monkeypatch.setattr(native, "find_compiler", lambda: None)
+    monkeypatch.setattr(kernel_module, "find_compiler", lambda: None)
+    monkeypatch.setenv("RUIG_CACHE_DIR", str(tmp_path))
+    kernel_module.kernel.cache_clear()
+    try:
+        with pytest.warns(RuntimeWarning, match="not available \\(no C compiler was found\\)"):
+            assert kernel_module.kernel() is None
+        clean, range_m, params = _case(b=1)
+        assert render(clean, range_m, params).shape == clean.shape  # the torch stages
+        with pytest.raises(InvalidParameterError, match="cannot run: it is not available"):
+            render(clean, range_m, params, backend="kernel")
+    finally:
+        kernel_module.kernel.cache_clear()
+
+
+def test_refusing_compiler_and_switch_off(tmp_path, monkeypatch):
+    false = shutil.which("false")
+    assert kernel_module.build_kernel(false, native.flag_sets()[-1], tmp_path) is None
+    with pytest.warns(RuntimeWarning, match="render_kernel did not compile"):
+        assert kernel_module.load_kernel(tmp_path, cc=false) is None
+    assert not list(tmp_path.glob("*.so"))
+    monkeypatch.setenv(native.ENV_SWITCH, "0")
+    kernel_module.kernel.cache_clear()
+    try:
+        assert kernel_module.kernel() is None
+    finally:
+        kernel_module.kernel.cache_clear()
+
+
+@needs_cc
+@pytest.mark.parametrize("bad, message", [(float("nan"), "NaN or Inf"), (float("inf"), "NaN or Inf"),
+                                          (-0.5, "negative")])
+def test_kernel_finds_one_bad_range_anywhere(bad, message):
+    """The kernel checks the range in its own pass: one bad pixel of the second sample, in a
+    full chunk or in the last, partial one, is found and named."""
+    clean, range_m, params = _case(b=2, h=23, w=23)  # 529 pixels: two chunks of 256 and a tail
+    for flat in (3, 300, 528):
+        r = range_m.clone()
+        r[1].view(-1)[flat] = bad
+        for backend in ("kernel", "torch"):
+            with pytest.raises(InvalidParameterError, match=message):
+                render(clean, r, params, backend=backend)
+
+
+@needs_cc
+def test_kernel_caps_the_exposure_gain_as_the_torch_stages():
+    """A dark frame (deep, turbid, far) needs more than MAX_EXPOSURE_GAIN, and a black one
+    (no light, no veil) would divide by zero: both paths cap the gain alike."""
+    clean, range_m, params = _case(b=2)
+    params.water = ["9C", "9C"]
+    params.depth_m = torch.tensor([20.0, 20.0], dtype=torch.float64)
+    params.k_veil = torch.tensor([0.05, 0.0])
+    clean[1] = 0
+    far = range_m + 6.0
+    linear_io = Stages(decode_srgb=False, quantize=False, noise=False, white_balance=False)
+    got = render(clean, far, params, linear_io, backend="kernel")
+    torch.testing.assert_close(got, render(clean, far, params, linear_io, backend="torch"), rtol=1e-5, atol=2e-6)
+    assert torch.equal(got[1], torch.zeros_like(got[1]))  # black stays black
+    plain = render(clean, far, params, Stages(**_LINEAR))
+    lit = plain[0] > 1e-7
+    assert float(plain[0].max()) * fn.MAX_EXPOSURE_GAIN < 1  # nothing clipped at 1
+    torch.testing.assert_close(got[0][lit] / plain[0][lit], torch.full_like(plain[0][lit], fn.MAX_EXPOSURE_GAIN),
+                               rtol=1e-5, atol=0)
+
+
+def test_half_precision_input_renders_with_the_torch_stages():
+    """The kernel reads uint8 or float32 only: float16 images render through the torch
+    stages, in half precision as every stage function follows its input's dtype, and give
+    what their float32 copies give within half precision."""
+    clean, range_m, params = _case(b=2)
+    as_float = clean.float() / 255
+    unq = Stages(quantize=False)
+    assert "float16" in fn.fast_path_refusal(as_float.half(), params, unq)
+    half = render(as_float.half(), range_m, params, unq)
+    assert half.dtype == torch.float16
+    torch.testing.assert_close(half.float(), render(as_float, range_m, params, unq), rtol=0, atol=4e-3)
