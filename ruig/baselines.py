@@ -13,7 +13,7 @@ import kornia
 import torch
 import torch.nn.functional as F
 
-from ruig.optics.lut import Optics, optics_at
+from ruig.optics.lut import RangeTables, optics_at
 from ruig.render.functional import linear_to_srgb, srgb_to_linear
 
 BASELINES = ("gray_world", "clahe", "udcp")
@@ -59,7 +59,7 @@ def udcp(x: torch.Tensor, patch: int = 15, omega: float = 0.95, t_min: float = 0
     return ((x - light) / t + light).clamp(0, 1)
 
 
-def invert_revised_model(degraded: torch.Tensor, range_m: torch.Tensor, optics: Optics,
+def invert_revised_model(degraded: torch.Tensor, range_m: torch.Tensor, optics: RangeTables,
                          k_veil: torch.Tensor | float = 1.0) -> torch.Tensor:
     """Exact inverse of :func:`ruig.render.functional.underwater_linear` (grey path):
     ``J = (I - k_veil B(r; d)) / T(r; d)`` in linear units, sRGB in and out."""

@@ -29,7 +29,7 @@ from ruig.errors import InputFileError, RUIGError
 from ruig.io import PHOTO_SUFFIXES, atomic_output, label_tile, read_photo, write_image, write_text_atomic
 from ruig.metrics import ccf, uciqe, uiqm
 from ruig.metrics.ccf import CANNY_VARIANTS
-from ruig.metrics.common import check_convention, quantise_for_metrics
+from ruig.metrics.common import check_convention, quantize_for_metrics
 from ruig.optics import batch_optics
 from ruig.render import RenderParams, Stages
 
@@ -195,7 +195,7 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
         row = {"file": f.name, "scene": _scene_of(f.stem, scenes), "size": list(x.shape[-2:]), "methods": {}}
         for m, o in outputs.items():
             if metrics:
-                levels = quantise_for_metrics(o[None])  # quantised once (§0) for the three metrics
+                levels = quantize_for_metrics(o[None])  # quantised once (§0) for the three metrics
             values = {k: float(fn(levels)[0]) for k, fn in metrics.items()}
             if reference is not None and reference.shape == o.shape:
                 # Full-reference metrics on the 8-bit images a user would save and compare.

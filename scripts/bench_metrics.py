@@ -19,20 +19,21 @@ metric kernel was compiled for. Usage: python scripts/bench_metrics.py
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
 import statistics
 import time
 from pathlib import Path
-from unittest import mock
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from ruig.memory import retain_freed_memory
-from ruig.metrics import ccf, native, uciqe, uiqm
+from ruig.metrics import ccf, uciqe, uiqm
+from ruig.metrics.kernel import kernel
 from ruig.native import cpu_name
 
 REFERENCE_UIQM_1280x720_S = 0.84
@@ -128,7 +129,7 @@ def varied_images(gen: torch.Generator) -> dict[str, torch.Tensor]:
 
 
 def kernel_build() -> dict:
-    k = native.kernel()
+    k = kernel()
     if k is None:
         return {"built": False}
     from ruig.native import find_compiler, vector_extensions
@@ -142,8 +143,7 @@ def main() -> None:
     gen = torch.Generator().manual_seed(0)
     big, source = test_image(gen)
     t_uiqm, t_uciqe, t_ccf = (seconds(f, big) for f in (uiqm, uciqe, ccf))
-    with mock.patch.object(native, "kernel", lambda: None):  # the torch code, as without a compiler
-        t_torch = {f.__name__: seconds(f, big, repeat=3) for f in (uiqm, uciqe, ccf)}
+    t_torch = {f.__name__: seconds(functools.partial(f, backend="torch"), big, repeat=3) for f in (uiqm, uciqe, ccf)}
     rgb = big[0].mul(255).round().clamp(0, 255).to(torch.uint8).permute(1, 2, 0).numpy()
     t_ref = seconds(reference_style_uiqm, rgb, repeat=3)
     ref_value, ours = reference_style_uiqm(rgb), float(uiqm(big, convention="funiegan"))
@@ -163,7 +163,7 @@ def main() -> None:
         "threads": torch.get_num_threads(), "image": source,
         "s_1280x720": {"uiqm[paper]": round(t_uiqm, 4), "uciqe[matlab]": round(t_uciqe, 4), "ccf[matlab]": round(t_ccf, 4),
                        "all_three": round(total, 4)},
-        "native_kernel": native.kernel() is not None,
+        "native_kernel": kernel() is not None,
         "s_1280x720_torch_code": {k: round(v, 4) for k, v in t_torch.items()} | {"all_three": round(sum(t_torch.values()), 4)},
         "reference_style_uiqm_s": round(t_ref, 4),
         "reference_style_uiqm_value": round(ref_value, 6), "ruig_uiqm_funiegan_value": round(ours, 6),

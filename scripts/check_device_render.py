@@ -21,8 +21,8 @@ import sys
 
 import torch
 
-from ruig.data import EmbeddedScenes, ParameterSampler, UnderwaterDataset, collate
-from ruig.data.dataset import render_batch
+from ruig.data import EmbeddedScenes, ParameterSampler, UnderwaterDataset
+from ruig.data.dataset import collate, render_batch
 from ruig.render import RenderParams, Stages, render
 
 

@@ -35,8 +35,8 @@ def main() -> int:
                              cwd=tmp, env=env, capture_output=True, text=True)
         ok = run.returncode == 0 and (tmp / "out" / "wideband.csv").is_file() and where.startswith(str(site))
         # the C kernels' sources ship as package data (they are compiled on first use)
-        kernel = subprocess.run([sys.executable, "-c", "from ruig.render.native import kernel_source as a; "
-                                 "from ruig.metrics.native import kernel_source as b; print(min(len(a()), len(b())))"],
+        kernel = subprocess.run([sys.executable, "-c", "from ruig.render.kernel import kernel_source as a; "
+                                 "from ruig.metrics.kernel import kernel_source as b; print(min(len(a()), len(b())))"],
                                 cwd=tmp, env=env, capture_output=True, text=True)
         kernel_ok = kernel.returncode == 0 and int(kernel.stdout.strip() or 0) > 1000
         # the shipped restorer's weights and model card are package data too

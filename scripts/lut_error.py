@@ -14,7 +14,9 @@ import json
 import numpy as np
 import torch
 
-from ruig.optics import WATER_TYPES, backscatter, batch_optics, get_lut, reflectance_matrix, spectral_model, transmission
+from ruig.optics import WATER_TYPES, backscatter, batch_optics, spectral_model, transmission
+from ruig.optics.lut import get_lut
+from ruig.optics.wideband import reflectance_matrix
 from ruig.optics.lut import backscatter_at, interp_range, transmission_at
 
 

@@ -14,7 +14,8 @@ import numpy as np
 import torch
 from PIL import Image
 
-from ruig.data import Augment, motorcycle
+from ruig.data import Augment
+from ruig.data.embedded import motorcycle
 from ruig.data.dataset import prepare_clean
 from ruig.data.sampling import c_at_550
 from ruig.io import label_tile, write_image

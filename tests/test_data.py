@@ -9,10 +9,9 @@ import torch
 from PIL import Image
 from torch.utils.data import DataLoader, DistributedSampler
 
-from ruig.data import (
-    Augment, EmbeddedScenes, NYUDepthV2, ParameterSampler, RGBDFolder, SamplerConfig, UnderwaterDataset,
-    collate, motorcycle, procedural, read_rgb, render_batch, worker_init_fn,
-)
+from ruig.data import Augment, EmbeddedScenes, NYUDepthV2, ParameterSampler, RGBDFolder, SamplerConfig, UnderwaterDataset, read_rgb
+from ruig.data.dataset import collate, render_batch, worker_init_fn
+from ruig.data.embedded import motorcycle, procedural
 from ruig.data.sampling import c_at_550
 from ruig.errors import InputFileError, InvalidParameterError, UnknownNameError
 from ruig.optics import wideband

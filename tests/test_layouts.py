@@ -55,9 +55,7 @@ def _as(x: torch.Tensor, dtype: str) -> torch.Tensor:
 def test_metric_kernel_equals_torch_path_for_any_layout(monkeypatch, metric, dtype):
     for seed in range(2):
         base = _as(_image(seed), dtype)
-        with monkeypatch.context() as m:
-            m.setattr(MODULES[metric], "levels_for_kernel", lambda x: None)
-            ref = METRICS[metric](base[None].contiguous().double() / (255 if dtype == "uint8" else 1))
+        ref = METRICS[metric](base[None].contiguous().double() / (255 if dtype == "uint8" else 1), backend="torch")
         for name, x in _layouts(base, seed):
             got = METRICS[metric](x)
             torch.testing.assert_close(got.double(), ref.double(), rtol=1e-9, atol=1e-9,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import sys
@@ -12,7 +13,8 @@ import torch
 from PIL import Image
 
 from ruig.errors import UnknownNameError
-from ruig.metrics import CCF, UCIQE, UIQM, ccf, native, uciqe, uiqm
+from ruig.metrics import CCF, UCIQE, UIQM, ccf, uciqe, uiqm
+from ruig.metrics.kernel import kernel as metric_kernel
 from ruig.metrics.uciqe import srgb_to_xyz_d50_matrix
 
 
@@ -20,11 +22,12 @@ from ruig.metrics.uciqe import srgb_to_xyz_d50_matrix
 def metric_path(request, monkeypatch):
     """Runs a test through the C kernel (the default conventions' CPU path) and again through
     the torch code, so that both meet the references."""
-    if request.param == "torch":
-        for mod in ("uiqm", "uciqe", "ccf"):
-            monkeypatch.setattr(sys.modules[f"ruig.metrics.{mod}"], "levels_for_kernel", lambda x: None)
-    elif native.kernel() is None:
+    if request.param == "kernel" and metric_kernel() is None:
         pytest.fail("no C compiler on this machine: the metric kernel cannot be checked")
+    here = sys.modules[__name__]
+    backend = "auto" if request.param == "kernel" else "torch"  # auto: the kernel where it serves
+    for name, fn in (("uiqm", uiqm), ("uciqe", uciqe), ("ccf", ccf), ("UIQM", UIQM), ("UCIQE", UCIQE), ("CCF", CCF)):
+        monkeypatch.setattr(here, name, functools.partial(fn, backend=backend))
     return request.param
 
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import functools
 import importlib
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -11,29 +13,29 @@ import torch
 from PIL import Image
 
 from ruig.errors import InvalidParameterError
-from ruig.metrics import ccf, native, uciqe, uiqm
+from ruig.metrics import ccf, threads, uciqe, uiqm
+from ruig.metrics import kernel as mk
+from ruig.metrics.common import kernel_levels
 
-HAVE_CC = native.find_compiler() is not None
+HAVE_CC = mk.find_compiler() is not None
 MODULES = {name: importlib.import_module(f"ruig.metrics.{name}") for name in ("uiqm", "uciqe", "ccf")}
 METRICS = {"uiqm": uiqm, "uciqe": uciqe, "ccf": ccf}
 needs_cc = pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
 
 
 def _torch_path(monkeypatch, metric, *args, **kw):
-    with monkeypatch.context() as m:
-        m.setattr(MODULES[metric], "levels_for_kernel", lambda x: None)
-        return METRICS[metric](*args, **kw)
+    return METRICS[metric](*args, backend="torch", **kw)
 
 
 def _both(monkeypatch, metric, x, **kw):
     """(kernel result, torch result), checking that the first really went through the kernel."""
-    kern = native.kernel()
+    kern = mk.kernel()
     calls = []
     entry = {"uiqm": "uiqm_paper", "uciqe": "uciqe_matlab", "ccf": "ccf_ci"}[metric]
     with monkeypatch.context() as m:
-        real = getattr(native.MetricKernel, entry)
+        real = getattr(mk.MetricKernel, entry)
         m.setattr(kern, entry, lambda *a, **k: calls.append(1) or real(kern, *a, **k))
-        got = METRICS[metric](x, **kw)
+        got = METRICS[metric](x, backend="kernel", **kw)
     assert calls, f"{metric} did not use the kernel"
     return got, _torch_path(monkeypatch, metric, x, **kw)
 
@@ -58,7 +60,7 @@ def photos(shared_dir):
 def test_kernel_builds_here():
     if not HAVE_CC:
         pytest.fail("no C compiler on this machine: the metric kernel cannot be checked")
-    k = native.kernel()
+    k = mk.kernel()
     assert k is not None and k.path.is_file()
 
 
@@ -107,8 +109,7 @@ def test_kernel_matches_torch_on_degenerate_images(monkeypatch):
 
 @pytest.mark.parametrize("path", ["kernel", "torch"])
 def test_uiqm_under_its_block_size_is_undefined_not_a_crash(monkeypatch, path):
-    if path == "torch":
-        monkeypatch.setattr(MODULES["uiqm"], "levels_for_kernel", lambda x: None)
+    monkeypatch.setattr(sys.modules[__name__], "uiqm", functools.partial(uiqm, backend="auto" if path == "kernel" else path))
     x = torch.rand(2, 3, 7, 40, generator=torch.Generator().manual_seed(3))
     with pytest.raises(ValueError, match=r"uiqm\[paper\]: undefined, image under 8 px \(no 8x8 block\)"):
         uiqm(x)
@@ -125,9 +126,9 @@ def test_uiqm_under_its_block_size_is_undefined_not_a_crash(monkeypatch, path):
 def test_non_finite_input_goes_to_the_torch_code(monkeypatch):
     x = torch.rand(1, 3, 40, 40, generator=torch.Generator().manual_seed(2))
     x[0, 0, 3, 3] = float("nan")
-    kern = native.kernel()
-    assert kern.levels(x) is None and native.levels_for_kernel(x) is None
-    assert native.levels_for_kernel(x.double()) is None
+    kern = mk.kernel()
+    assert kern.levels(x) is None and kernel_levels(x) is None
+    assert kernel_levels(x.double()) is None
     ok = x.nan_to_num(0.5)
     q = kern.levels(ok)
     torch.testing.assert_close(q, torch.round(ok.double() * 255).clamp(0, 255).to(torch.uint8), rtol=0, atol=0)
@@ -137,7 +138,7 @@ def test_non_finite_input_goes_to_the_torch_code(monkeypatch):
 def test_levels_round_and_clip_as_the_torch_code():
     x = torch.tensor([0.5, 0.25, -0.2, 1.3, 1 / 255, 254.4 / 255, 1.0, 0.75], dtype=torch.float32)
     x = x.reshape(1, 1, 1, -1).expand(1, 3, 1, -1)
-    q = native.kernel().levels(x)[0, 0, 0].tolist()
+    q = mk.kernel().levels(x)[0, 0, 0].tolist()
     assert q == [128, 64, 0, 255, 1, 254, 255, 191]  # 127.5 -> 128, 63.75 -> 64, 191.25 -> 191
     assert q == torch.round(x[0, 0, 0].double() * 255).clamp(0, 255).tolist()
 
@@ -153,7 +154,7 @@ def test_octave_canny_counts_equal_the_torch_detector():
     x[..., :64, :64] = 0.3
     q8 = torch.round(x * 255).to(torch.uint8)
     tabs = C._native_tables()
-    kern = native.kernel()
+    kern = mk.kernel()
     gray = kern.octave_gray(q8[0], tabs["gray"])
     torch.testing.assert_close(gray.double(), C.octave_gray(q8.double())[0], rtol=0, atol=0)
     counts, rms = kern.coni_octave(gray, tabs["gauss16"], 1 << 30)
@@ -186,71 +187,71 @@ def test_threads_and_batches_give_the_same_values(monkeypatch, photos):
 
 @needs_cc
 def test_fade_scratch_is_reused_between_images():
-    kern = native.MetricKernel(native.kernel().path)  # a fresh instance: nothing kept yet
+    kern = mk.MetricKernel(mk.kernel().path)  # a fresh instance: nothing kept yet
     first = kern._scratch(1000)
     assert kern._scratch(900) is first and kern._scratch(2000) is not first
-    assert kern._scratch(native.SCRATCH_KEPT_BYTES // 8 + 1) is not kern._scratch(native.SCRATCH_KEPT_BYTES // 8 + 1)  # not kept
+    assert kern._scratch(mk.SCRATCH_KEPT_BYTES // 8 + 1) is not kern._scratch(mk.SCRATCH_KEPT_BYTES // 8 + 1)  # not kept
 
 
 def test_no_compiler_falls_back_with_a_warning(tmp_path, monkeypatch):
     import ruig.native
 
-    monkeypatch.setattr(native, "find_compiler", lambda: None)
+    monkeypatch.setattr(mk, "find_compiler", lambda: None)
     monkeypatch.setattr(ruig.native, "find_compiler", lambda: None)
     monkeypatch.setenv("RUIG_CACHE_DIR", str(tmp_path))
-    native.kernel.cache_clear()
+    mk.kernel.cache_clear()
     try:
         with pytest.warns(RuntimeWarning, match="the metric kernel is not available \\(no C compiler was found\\)"):
-            assert native.kernel() is None
+            assert mk.kernel() is None
         x = torch.rand(1, 3, 64, 64, generator=torch.Generator().manual_seed(6))
         assert math.isfinite(float(uiqm(x))) and math.isfinite(float(uciqe(x)))
     finally:
-        native.kernel.cache_clear()
+        mk.kernel.cache_clear()
 
 
 def test_switch_off_and_refusing_compiler(tmp_path, monkeypatch):
     import shutil
 
-    assert native.load_kernel(tmp_path, cc=shutil.which("false")) is None
+    assert mk.load_kernel(tmp_path, cc=shutil.which("false")) is None
     assert not list(tmp_path.glob("*.so"))
     monkeypatch.setenv("RUIG_NATIVE", "0")
-    native.kernel.cache_clear()
+    mk.kernel.cache_clear()
     try:
-        assert native.kernel() is None
-        assert native.levels_for_kernel(torch.zeros(1, 3, 8, 8)) is None
+        assert mk.kernel() is None
+        assert kernel_levels(torch.zeros(1, 3, 8, 8)) is None
     finally:
-        native.kernel.cache_clear()
+        mk.kernel.cache_clear()
 
 
 @needs_cc
 def test_portable_build_gives_the_same_values(tmp_path, monkeypatch, photos):
     from ruig.native import flag_sets
 
-    k = native.load_kernel(tmp_path, flags=[flag_sets()[-1]])
+    k = mk.load_kernel(tmp_path, flags=[flag_sets()[-1]])
     assert k is not None and k.path.parent == tmp_path
     x = photos[0][..., :300, :400]
     ref = [f(x) for f in (uiqm, uciqe, ccf)]
     with monkeypatch.context() as m:
-        m.setattr(native, "kernel", lambda: k)
+        m.setattr(mk, "kernel", lambda: k)
         got = [f(x) for f in (uiqm, uciqe, ccf)]
     for a, b in zip(got, ref):
         torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-13)
-    assert native.load_kernel(tmp_path, flags=[flag_sets()[-1]]).path == k.path  # built once, reused
+    assert mk.load_kernel(tmp_path, flags=[flag_sets()[-1]]).path == k.path  # built once, reused
 
 
-def test_torch_serial_restores_the_thread_count_and_keeps_the_parts():
+def test_torch_single_threaded_restores_the_thread_count_and_keeps_the_parts():
     before = torch.get_num_threads()
     try:
         torch.set_num_threads(2)
         with pytest.raises(RuntimeError, match="inside"):
-            with native.torch_serial():
-                assert torch.get_num_threads() == 1 and native.parallel_parts() == 2
-                with native.torch_serial():  # nested: still the outer count for the kernel
-                    assert native.parallel_parts() == 2
+            with threads.torch_single_threaded():
+                assert torch.get_num_threads() == 1 and threads.parallel_parts() == 2
+                with threads.torch_single_threaded():  # nested: still the outer count for the kernel
+                    assert threads.parallel_parts() == 2
                 raise RuntimeError("inside")
-        assert torch.get_num_threads() == 2 and native.parallel_parts() == 2
+        assert torch.get_num_threads() == 2 and threads.parallel_parts() == 2
         torch.set_num_threads(1)
-        assert native.parallel_parts() == 1
+        assert threads.parallel_parts() == 1
     finally:
         torch.set_num_threads(before)
 
@@ -261,16 +262,16 @@ def test_in_parallel_keeps_the_order_and_nested_calls_run_inline():
     before = torch.get_num_threads()
     try:
         torch.set_num_threads(2)
-        threads = set()
+        seen = set()
 
         def task(i):
-            threads.add(threading.get_ident())
-            inner = native.in_parallel([lambda: i, lambda: -i])  # inside a task: no new threads
+            seen.add(threading.get_ident())
+            inner = threads.in_parallel([lambda: i, lambda: -i])  # inside a task: no new threads
             return i, inner
 
-        out = native.in_parallel([lambda i=i: task(i) for i in range(7)])
+        out = threads.in_parallel([lambda i=i: task(i) for i in range(7)])
         assert out == [(i, [i, -i]) for i in range(7)]
-        assert len(threads) == 2
+        assert len(seen) == 2
     finally:
         torch.set_num_threads(before)
 

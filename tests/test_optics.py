@@ -14,13 +14,13 @@ from ruig.optics import (
     WATER_TYPES,
     backscatter,
     camera_sensitivity,
-    iop_flags,
-    reflectance_matrix,
     spectral_model,
     transmission,
     veiling_light,
     wideband,
 )
+from ruig.optics.spectra import iop_flags
+from ruig.optics.wideband import reflectance_matrix
 
 # ---------------------------------------------------------------- independent reference
 # Reads the source CSVs of ../shared (not the package copies), resamples with numpy.interp

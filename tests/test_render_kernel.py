@@ -202,7 +202,7 @@ def test_collate_names_a_missing_parameter():
         RenderParams.collate([item])
 
 
-@pytest.mark.parametrize("module", ["ruig.render.kernel", "ruig.metrics.native"])
+@pytest.mark.parametrize("module", ["ruig.render.kernel", "ruig.metrics.kernel"])
 def test_bindings_come_from_the_c_prototypes(module):
     """Every entry point of a kernel source gets its ctypes from its own prototype: one
     argument per C parameter, pointers as pointers, sizes as int64."""

@@ -51,16 +51,10 @@ ConfigStore.instance().store(name="generate_schema", node=GenerateConfig)
 
 
 def _open_source(cfg: dict):
-    from ruig.data.embedded import EmbeddedScenes
-    from ruig.data.sources import NYUDepthV2, RGBDFolder
+    from ruig.data.datamodule import open_source
 
-    if cfg["source"] == "embedded":
-        return EmbeddedScenes(int(cfg["limit"] or 8))
-    if cfg["source"] == "nyu":
-        return NYUDepthV2(cfg["source_path"], cfg["split"], cfg["splits_path"])
-    if cfg["source"] == "folder":
-        return RGBDFolder(cfg["source_path"])
-    raise UnknownNameError("source", cfg["source"], ("embedded", "nyu", "folder"))
+    return open_source(cfg["source"], cfg["source_path"], split=cfg["split"], splits_path=cfg["splits_path"],
+                       limit=cfg["limit"])
 
 
 _STATE: dict = {}

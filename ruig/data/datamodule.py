@@ -51,6 +51,20 @@ def mix_sources(photo_dirs=(), rgbd_dirs=(), embedded: int = 0, variants: int = 
     return ConcatDataset(train), ConcatDataset(val), ConcatDataset(val)
 
 
+def open_source(kind: str, path: str | None = None, *, split: str | None = None, splits_path: str | None = None,
+                depth_field: str = "depths", limit: int | None = None):
+    """All frames of one source: ``embedded`` (``limit`` procedural scenes, default 8 with the
+    real one), ``nyu`` (the .mat at ``path``; ``split`` train or test with ``splits_path``) or
+    ``folder`` (RGB-D pairs at ``path``)."""
+    if kind == "embedded":
+        return EmbeddedScenes(int(limit or 8))
+    if kind == "nyu":
+        return NYUDepthV2(path, split, splits_path, depth_field)
+    if kind == "folder":
+        return RGBDFolder(Path(path))
+    raise UnknownNameError("data source", kind, ("embedded", "nyu", "folder"))
+
+
 def make_sources(kind: str, *, path: str | None = None, splits_path: str | None = None,
                  depth_field: str = "depths", n_train: int = 64, n_val: int = 8, n_test: int = 8,
                  val_fraction: float = 0.1, scene_height: int = 480, scene_width: int = 640, **mix):
@@ -72,15 +86,17 @@ def make_sources(kind: str, *, path: str | None = None, splits_path: str | None 
     if kind in ("nyu", "folder") and not path:
         raise InvalidParameterError(f"data source {kind!r} needs source_kwargs.path")
     if kind == "nyu":
-        train_all = NYUDepthV2(path, "train" if splits_path else None, splits_path, depth_field)
+        train_all = open_source("nyu", path, split="train" if splits_path else None, splits_path=splits_path,
+                                depth_field=depth_field)
         n_val_frames = max(1, int(len(train_all) * val_fraction))
         train = Subset(train_all, range(len(train_all) - n_val_frames)) if len(train_all) > 1 else train_all
         val = Subset(train_all, range(len(train_all) - n_val_frames, len(train_all)))
         # Without the official split, the held-out validation frames double as the test set.
-        test = NYUDepthV2(path, "test", splits_path, depth_field) if splits_path else val
+        test = open_source("nyu", path, split="test", splits_path=splits_path, depth_field=depth_field) \
+            if splits_path else val
         return train, val, test
     if kind == "folder":
-        src = RGBDFolder(Path(path))
+        src = open_source("folder", path)
         n_val_frames = max(1, int(len(src) * val_fraction)) if len(src) > 1 else 0
         train = Subset(src, range(len(src) - n_val_frames)) if n_val_frames else src
         val = Subset(src, range(len(src) - n_val_frames, len(src))) if n_val_frames else src

@@ -23,8 +23,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, to_8bit_levels
-from ruig.metrics.native import levels_for_kernel, per_image, torch_serial
+from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, kernel_levels, to_8bit_levels
+from ruig.metrics.threads import per_image, torch_single_threaded
 
 CCF_CONVENTIONS = ("matlab",)
 CANNY_VARIANTS = ("octave", "matlab")
@@ -477,8 +477,8 @@ def _native_tables() -> dict[str, torch.Tensor]:
 
 def _ccf_parts_native(kern, q8: torch.Tensor):
     """(CI, CONI, FADE) (B,) each and the CONI and FADE undefined masks through the C kernel
-    (:mod:`ruig.metrics.native`), finished by the same functions as the torch code."""
-    with torch_serial():
+    (:mod:`ruig.metrics.kernel`), finished by the same functions as the torch code."""
+    with torch_single_threaded():
         b, _, h, w = q8.shape
         tabs = _native_tables()
         with_coni = h >= 64 and w >= 64
@@ -515,15 +515,16 @@ def _ccf_parts_native(kern, q8: torch.Tensor):
 
 
 def ccf(x: torch.Tensor, convention: str = "matlab", canny: str = "octave", nan_policy: str = "raise",
-        components: bool = False):
+        components: bool = False, backend: str = "auto"):
     """CCF of (B, 3, H, W) sRGB in [0, 1] (or uint8) -> (B,) float64, at the given resolution.
 
     Undefined (``nan_policy``) when a side is under 64 px or no 64x64 block has edges, or
     FADE has no valid patch. ``components=True`` also returns (CI, CONI, FADE).
+    ``backend``: :data:`ruig.metrics.common.BACKENDS` (the C kernel computes Octave's Canny).
     """
     check_convention("ccf", convention, CCF_CONVENTIONS)
     check_convention("ccf canny", canny, CANNY_VARIANTS)
-    fast = levels_for_kernel(x) if canny == "octave" else None
+    fast = kernel_levels(x, backend, None if canny == "octave" else f"canny={canny}")
     if fast is not None:
         (ci, coni, density), bad_coni, bad_fade = _ccf_parts_native(*fast)
     else:

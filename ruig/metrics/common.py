@@ -20,19 +20,64 @@ def to_8bit_levels(x: torch.Tensor) -> torch.Tensor:
     return torch.round(x.double() * 255.0).clamp(0, 255)
 
 
-def quantise_for_metrics(x: torch.Tensor) -> torch.Tensor:
+def quantize_for_metrics(x: torch.Tensor) -> torch.Tensor:
     """:func:`to_8bit_levels` as uint8, which every metric takes without quantising again (an
     image scored by several metrics is quantised once); float64 levels where ``x`` holds a
     value that is not finite, so that the metrics see it as they would have."""
     if x.dtype == torch.uint8:
         return x
-    from ruig.metrics.native import levels_for_kernel
-
-    fast = levels_for_kernel(x)
+    fast = kernel_levels(x)
     if fast is not None:
         return fast[1]
     q = to_8bit_levels(x)
     return q.to(torch.uint8) if bool(torch.isfinite(q).all()) else q
+
+
+#: ``backend=`` of the metrics: "auto" is the C kernel (:mod:`ruig.metrics.kernel`) where it
+#: serves the call, else the torch code; "kernel" insists (an error says why it cannot
+#: serve); "torch" is the torch code, the reference.
+BACKENDS = ("auto", "kernel", "torch")
+
+
+def kernel_levels(x: torch.Tensor, backend: str = "auto", convention: str | None = None):
+    """``(kernel, uint8 levels (B, 3, H, W) contiguous)`` where the metric kernel computes
+    this call, else None (the torch code). ``convention``: the caller's, when the kernel does
+    not compute it (the kernel serves only the default conventions)."""
+    if backend not in BACKENDS:
+        raise UnknownNameError("metric backend", backend, BACKENDS)
+    if backend == "torch":
+        return None
+    from ruig.metrics.kernel import kernel
+
+    why = k = q = None
+    if convention is not None:
+        why = f"it computes the default conventions only, not {convention!r}"
+    elif x.device.type != "cpu":
+        why = f"it runs on the CPU, the images are on {x.device}"
+    elif x.dim() != 4 or x.shape[1] != 3:
+        why = f"it takes (B, 3, H, W) images, got shape {tuple(x.shape)}"
+    elif x.requires_grad:
+        why = "it computes no gradients, and the images require them"
+    elif x.dtype not in (torch.uint8, torch.float32, torch.float64):
+        why = f"it reads uint8, float32 or float64 images, not {x.dtype}"
+    elif (k := kernel()) is None:
+        why = "it is not available (no C compiler, or it did not build: see the warning)"
+    elif x.dtype == torch.uint8:
+        q = x
+    elif x.dtype == torch.float32:
+        q = k.levels(x)
+    else:
+        q = to_8bit_levels(x)
+        q = q.to(torch.uint8) if bool(torch.isfinite(q).all()) else None
+    if why is None and q is None:  # the torch code decides what values that are not finite give
+        why = "the images hold values that are not finite"
+    if why is not None:
+        if backend == "kernel":
+            raise InvalidParameterError(f"metric backend 'kernel' cannot run: {why}; use backend='auto' or 'torch'")
+        return None
+    # The kernel reads dense (B, 3, H, W) levels: any other layout of the input (a permuted
+    # HWC photo, a slice, channels-last) is copied into that order here, for every dtype.
+    return k, q.contiguous()
 
 
 def check_convention(metric: str, convention: str, choices: tuple[str, ...]) -> None:

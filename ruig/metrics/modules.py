@@ -15,9 +15,9 @@ class _MeanOfImages(Metric):
     higher_is_better = True
     is_differentiable = False
 
-    def __init__(self, convention: str, **kwargs):
+    def __init__(self, convention: str, backend: str = "auto", **kwargs):
         super().__init__(**kwargs)
-        self.convention = convention
+        self.convention, self.backend = convention, backend
         self.add_state("total", torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("count", torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
 
@@ -36,30 +36,30 @@ class _MeanOfImages(Metric):
 class UIQM(_MeanOfImages):
     """Mean UIQM of (B, 3, H, W) sRGB images; convention ``paper`` by default."""
 
-    def __init__(self, convention: str = "paper", **kwargs):
-        super().__init__(convention, **kwargs)
+    def __init__(self, convention: str = "paper", backend: str = "auto", **kwargs):
+        super().__init__(convention, backend, **kwargs)
 
     def _score(self, images):
-        return uiqm(images, self.convention)
+        return uiqm(images, self.convention, backend=self.backend)
 
 
 class UCIQE(_MeanOfImages):
     """Mean UCIQE of (B, 3, H, W) sRGB images; convention ``matlab`` by default."""
 
-    def __init__(self, convention: str = "matlab", **kwargs):
-        super().__init__(convention, **kwargs)
+    def __init__(self, convention: str = "matlab", backend: str = "auto", **kwargs):
+        super().__init__(convention, backend, **kwargs)
 
     def _score(self, images):
-        return uciqe(images, self.convention)
+        return uciqe(images, self.convention, backend=self.backend)
 
 
 class CCF(_MeanOfImages):
     """Mean CCF of (B, 3, H, W) sRGB images; convention ``matlab`` with Octave's Canny
     (``canny="octave"``) by default, or ``canny="matlab"``."""
 
-    def __init__(self, convention: str = "matlab", canny: str = "octave", **kwargs):
-        super().__init__(convention, **kwargs)
+    def __init__(self, convention: str = "matlab", canny: str = "octave", backend: str = "auto", **kwargs):
+        super().__init__(convention, backend, **kwargs)
         self.canny = canny
 
     def _score(self, images):
-        return ccf(images, self.convention, canny=self.canny)
+        return ccf(images, self.convention, canny=self.canny, backend=self.backend)

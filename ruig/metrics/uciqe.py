@@ -15,8 +15,9 @@ from functools import lru_cache
 import kornia
 import torch
 
-from ruig.metrics.common import check_convention, level_quantile_pair, quantile_pair_of_counts, sorted_quantile_pair, to_8bit_levels
-from ruig.metrics.native import levels_for_kernel, per_image, torch_serial
+from ruig.metrics.common import (check_convention, kernel_levels, level_quantile_pair, quantile_pair_of_counts,
+                                 sorted_quantile_pair, to_8bit_levels)
+from ruig.metrics.threads import per_image, torch_single_threaded
 
 UCIQE_CONVENTIONS = ("matlab", "paper")
 SRGB_TO_XYZ = ((0.4124, 0.3576, 0.1805), (0.2126, 0.7152, 0.0722), (0.0193, 0.1192, 0.9505))
@@ -67,9 +68,9 @@ def _matlab_tables() -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Te
 
 def _uciqe_matlab_native(kern, q8: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``matlab`` (sigma_c, con_l, mu_s) (B,) each from the C kernel's lab8 histograms
-    (:mod:`ruig.metrics.native`): the same sums as the torch code, taken over the 65536
+    (:mod:`ruig.metrics.kernel`): the same sums as the torch code, taken over the 65536
     (a8, b8) pairs instead of the pixels."""
-    with torch_serial():
+    with torch_single_threaded():
         lin, matrix, white, chroma = _matlab_tables()
         n = q8.shape[-2] * q8.shape[-1]
         parts = per_image(lambda img, n_parts: kern.uciqe_matlab(img, lin, matrix, white, EPS, n_parts), q8)
@@ -82,8 +83,9 @@ def _uciqe_matlab_native(kern, q8: torch.Tensor) -> tuple[torch.Tensor, torch.Te
         return sigma_c, _stretch_contrast(*quantile_pair_of_counts(hist_l, n)), mu_s
 
 
-def uciqe(x: torch.Tensor, convention: str = "matlab", components: bool = False):
+def uciqe(x: torch.Tensor, convention: str = "matlab", components: bool = False, backend: str = "auto"):
     """UCIQE of (B, 3, H, W) sRGB in [0, 1] (or uint8) -> (B,) float64; always finite.
+    ``backend``: :data:`ruig.metrics.common.BACKENDS` (the C kernel computes ``matlab``).
 
     >>> import torch
     >>> grey = torch.full((1, 3, 8, 8), 0.5)
@@ -91,7 +93,7 @@ def uciqe(x: torch.Tensor, convention: str = "matlab", components: bool = False)
     0.4799
     """
     check_convention("uciqe", convention, UCIQE_CONVENTIONS)
-    fast = levels_for_kernel(x) if convention == "matlab" else None
+    fast = kernel_levels(x, backend, None if convention == "matlab" else convention)
     if fast is not None:
         sigma_c, con_l, mu_s = _uciqe_matlab_native(*fast)
         value = 0.4680 * sigma_c + 0.2745 * con_l + 0.2576 * mu_s

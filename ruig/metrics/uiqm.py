@@ -16,8 +16,8 @@ import kornia
 import torch
 import torch.nn.functional as F
 
-from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, to_8bit_levels
-from ruig.metrics.native import levels_for_kernel, per_image, torch_serial
+from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, kernel_levels, to_8bit_levels
+from ruig.metrics.threads import per_image, torch_single_threaded
 
 UIQM_CONVENTIONS = ("paper", "funiegan", "xueleichen")
 CROP_BLOCK_PX = {"paper": 8, "funiegan": 10}  # block side (pixels) of the crop-tiled EME and AMEE
@@ -214,8 +214,8 @@ def _uiqm_xueleichen(q: torch.Tensor):
 
 def _uiqm_paper_native(kern, q8: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``paper`` UICM, UISM and UIConM (B,) each from the C kernel's histograms and block
-    extrema (:mod:`ruig.metrics.native`), finished by the same functions as the torch code."""
-    with torch_serial():
+    extrema (:mod:`ruig.metrics.kernel`), finished by the same functions as the torch code."""
+    with torch_single_threaded():
         parts = per_image(lambda img, n_parts: kern.uiqm_paper(img, 8, n_parts), q8)
         hist_rg, hist_yb, emax, emin, ymax, ymin = (torch.stack(p) for p in zip(*parts))
         c1 = _uicm_of_histograms(hist_rg, hist_yb, q8.shape[-2] * q8.shape[-1], off_by_one=False)
@@ -224,14 +224,16 @@ def _uiqm_paper_native(kern, q8: torch.Tensor) -> tuple[torch.Tensor, torch.Tens
         return c1, c2, _uiconm_paper_of_extrema(ymax, ymin)
 
 
-def uiqm(x: torch.Tensor, convention: str = "paper", nan_policy: str = "raise", components: bool = False):
+def uiqm(x: torch.Tensor, convention: str = "paper", nan_policy: str = "raise", components: bool = False,
+         backend: str = "auto"):
     """UIQM of (B, 3, H, W) sRGB in [0, 1] (or uint8) -> (B,) float64.
 
     Images are quantised to 8 bits first (§0). ``funiegan`` is undefined when a channel
     is constant, ``xueleichen`` when an 8x8 block is entirely black, ``paper`` and
     ``funiegan`` when a side is under their block size (8, 10) (``nan_policy``: ``"raise"`` a
     ValueError, or ``"nan"``); ``paper`` is otherwise always finite. ``components=True`` also
-    returns (uicm, uism, uiconm).
+    returns (uicm, uism, uiconm). ``backend``: :data:`ruig.metrics.common.BACKENDS` (the C
+    kernel computes ``paper``; both give the same values within 1e-9).
 
     >>> import torch
     >>> x = torch.rand(2, 3, 40, 48, generator=torch.Generator().manual_seed(0))
@@ -245,7 +247,7 @@ def uiqm(x: torch.Tensor, convention: str = "paper", nan_policy: str = "raise", 
         value = apply_nan_policy(nan, torch.ones_like(nan, dtype=torch.bool), nan_policy,
                                  f"uiqm[{convention}]: undefined, image under {block} px (no {block}x{block} block)")
         return (value, (value, value, value)) if components else value
-    fast = levels_for_kernel(x) if convention == "paper" else None
+    fast = kernel_levels(x, backend, None if convention == "paper" else convention)
     if fast is not None:
         c1, c2, c3 = _uiqm_paper_native(*fast)
         value = C1 * c1 + C2 * c2 + C3 * c3

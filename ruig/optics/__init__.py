@@ -1,35 +1,13 @@
-"""Spectral underwater optics: Jerlov water types, cameras, wideband coefficients, lookup tables."""
+"""Spectral underwater optics: Jerlov water types, cameras, wideband coefficients, and the
+per-batch range tables the renderer reads (:func:`batch_optics`). The lookup tables,
+spectra and basis details live in :mod:`ruig.optics.lut`, :mod:`ruig.optics.spectra` and
+:mod:`ruig.optics.wideband`."""
 
-from ruig.optics.lut import Optics, OpticsLUT, batch_optics, build_lut, get_lut
-from ruig.optics.spectra import (
-    CAMERAS,
-    COASTAL_TYPES,
-    KD_SOURCES,
-    OCEAN_TYPES,
-    SPECTRAL_SHAPE,
-    WATER_TYPES,
-    camera_sensitivity,
-    illuminant_d65,
-    iop_flags,
-    mallett_basis,
-    wavelengths_nm,
-    water_spectra,
-)
-from ruig.optics.wideband import (
-    SpectralModel,
-    Wideband,
-    backscatter,
-    reflectance_matrix,
-    spectral_model,
-    transmission,
-    veiling_light,
-    wideband,
-)
+from ruig.optics.lut import batch_optics
+from ruig.optics.spectra import CAMERAS, COASTAL_TYPES, OCEAN_TYPES, WATER_TYPES, camera_sensitivity, water_spectra
+from ruig.optics.wideband import Wideband, backscatter, spectral_model, transmission, veiling_light, wideband
 
 __all__ = [
-    "CAMERAS", "COASTAL_TYPES", "KD_SOURCES", "OCEAN_TYPES", "SPECTRAL_SHAPE", "WATER_TYPES",
-    "Optics", "OpticsLUT", "SpectralModel", "Wideband", "backscatter", "batch_optics",
-    "build_lut", "camera_sensitivity", "get_lut", "illuminant_d65", "iop_flags",
-    "mallett_basis", "reflectance_matrix", "spectral_model", "transmission", "veiling_light",
-    "wavelengths_nm", "water_spectra", "wideband",
+    "CAMERAS", "COASTAL_TYPES", "OCEAN_TYPES", "WATER_TYPES", "Wideband", "backscatter", "batch_optics",
+    "camera_sensitivity", "spectral_model", "transmission", "veiling_light", "water_spectra", "wideband",
 ]

@@ -189,8 +189,8 @@ def interp_range(table: torch.Tensor, range_m: torch.Tensor, range_step_m) -> to
 
 
 @dataclass(frozen=True)
-class Optics:
-    """Optics of a batch at given vertical depths, ready for per-pixel lookup.
+class RangeTables:
+    """The range tables of a batch at given vertical depths, ready for per-pixel lookup.
 
     ``transmission`` (B, 3, n_range) is T_c(r; d); ``backscatter_per_m`` is B_c(r; d) / r
     (1/m), so that per pixel ``B = r * interp(backscatter_per_m)``; ``reflectance``
@@ -209,7 +209,7 @@ class Optics:
 
 def batch_optics(water: list[str], camera: list[str], depth_m: torch.Tensor, *,
                  with_mallett: bool = False, dtype: torch.dtype = torch.float32,
-                 device: torch.device | str | None = None) -> Optics:
+                 device: torch.device | str | None = None) -> RangeTables:
     """Per-sample range tables for water types, cameras and vertical depths (B,).
 
     Only small per-sample work happens here (4 depth rows blended per table); the
@@ -240,7 +240,7 @@ def batch_optics(water: list[str], camera: list[str], depth_m: torch.Tensor, *,
     def stacked(arrays):
         return torch.from_numpy(np.stack(arrays)).to(**kw)
 
-    return Optics(
+    return RangeTables(
         transmission=stacked(t_rows),
         backscatter_per_m=stacked(b_rows),
         b_inf=stacked(binf_rows),
@@ -250,23 +250,23 @@ def batch_optics(water: list[str], camera: list[str], depth_m: torch.Tensor, *,
     )
 
 
-def optics_at(optics: Optics, range_m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def optics_at(optics: RangeTables, range_m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """T_c and B_c at per-pixel ranges (B, H, W), each (B, 3, H, W), in one lookup."""
     both = interp_range(torch.cat([optics.transmission, optics.backscatter_per_m], 1), range_m, optics.range_step_m)
     return both[:, :3], _backscatter_from_per_m(both[:, 3:], range_m, optics)
 
 
-def _backscatter_from_per_m(b_per_m: torch.Tensor, range_m: torch.Tensor, optics: Optics) -> torch.Tensor:
+def _backscatter_from_per_m(b_per_m: torch.Tensor, range_m: torch.Tensor, optics: RangeTables) -> torch.Tensor:
     """B = r * (B / r), and the limit b_inf beyond the table."""
     return torch.minimum(b_per_m * range_m.unsqueeze(1), optics.b_inf[..., None, None])
 
 
-def transmission_at(optics: Optics, range_m: torch.Tensor) -> torch.Tensor:
+def transmission_at(optics: RangeTables, range_m: torch.Tensor) -> torch.Tensor:
     """T_c at per-pixel ranges (B, H, W) -> (B, 3, H, W)."""
     return interp_range(optics.transmission, range_m, optics.range_step_m)
 
 
-def backscatter_at(optics: Optics, range_m: torch.Tensor) -> torch.Tensor:
+def backscatter_at(optics: RangeTables, range_m: torch.Tensor) -> torch.Tensor:
     """B_c at per-pixel ranges (B, H, W) -> (B, 3, H, W); b_inf beyond the table."""
     return _backscatter_from_per_m(interp_range(optics.backscatter_per_m, range_m, optics.range_step_m), range_m, optics)
 

@@ -23,7 +23,7 @@ import kornia
 import torch
 
 from ruig.errors import InvalidParameterError, UnknownNameError
-from ruig.optics.lut import Optics, backscatter_at, batch_optics, interp_range, optics_at, transmission_at
+from ruig.optics.lut import RangeTables, backscatter_at, batch_optics, interp_range, optics_at, transmission_at
 
 #: NYU Depth v2 colour camera at 640x480: fx, fy, cx, cy (pixels).
 NYU_INTRINSICS = (518.8579, 519.46961, 325.58245, 253.73617)
@@ -79,7 +79,7 @@ def _check_range(range_m: torch.Tensor) -> torch.Tensor:
     return range_m
 
 
-def reflectance_direct(linear: torch.Tensor, range_m: torch.Tensor, optics: Optics) -> torch.Tensor:
+def reflectance_direct(linear: torch.Tensor, range_m: torch.Tensor, optics: RangeTables) -> torch.Tensor:
     """Reflectance-aware direct signal D = M(r; d) C J (Mallett & Yuksel 2019 basis).
 
     ``C = M(0; 0)^-1`` turns the in-air camera colour J into basis weights whose spectrum the
@@ -99,7 +99,7 @@ def reflectance_direct(linear: torch.Tensor, range_m: torch.Tensor, optics: Opti
     return torch.einsum("bckp,bkp->bcp", per_pixel.to(linear.dtype), weights).reshape(linear.shape)
 
 
-def direct_and_backscatter(linear: torch.Tensor, range_m: torch.Tensor, optics: Optics,
+def direct_and_backscatter(linear: torch.Tensor, range_m: torch.Tensor, optics: RangeTables,
                            reflectance: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
     """Direct signal ``J T_c(r; d)`` (or the reflectance-aware ``M C J``) and backscatter
     ``B_c(r; d)``, each (B, 3, H, W), from one range lookup."""
@@ -110,7 +110,7 @@ def direct_and_backscatter(linear: torch.Tensor, range_m: torch.Tensor, optics: 
     return linear * t.to(linear.dtype), veil.to(linear.dtype)
 
 
-def underwater_linear(linear: torch.Tensor, range_m: torch.Tensor, optics: Optics,
+def underwater_linear(linear: torch.Tensor, range_m: torch.Tensor, optics: RangeTables,
                       k_veil: torch.Tensor | float = 1.0, reflectance: bool = False) -> torch.Tensor:
     """Revised model in linear units: ``J T_c(r; d) + k_veil B_c(r; d)``, (B, 3, H, W).
 
@@ -126,7 +126,7 @@ def underwater_linear(linear: torch.Tensor, range_m: torch.Tensor, optics: Optic
 CLASSIC_RANGE_M = 5.0
 
 
-def constant_coefficient_model(linear: torch.Tensor, range_m: torch.Tensor, optics: Optics,
+def constant_coefficient_model(linear: torch.Tensor, range_m: torch.Tensor, optics: RangeTables,
                                k_veil: torch.Tensor | float = 1.0) -> torch.Tensor:
     """The classic model of earlier synthetic sets (UWCNN style), for ablations:
     ``J t_vertical e^{-beta r} + k_veil b_inf (1 - e^{-beta r})`` with ONE wideband
@@ -455,7 +455,7 @@ def _kernel_for(clean: torch.Tensor, params: RenderParams, stages: Stages, backe
 
 
 def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, stages: Stages = Stages(),
-           optics: Optics | None = None, backend: str = "auto") -> torch.Tensor:
+           optics: RangeTables | None = None, backend: str = "auto") -> torch.Tensor:
     """Render underwater versions of sRGB images ``clean`` (B, 3, H, W) at ``range_m``.
 
     ``clean`` is float in [0, 1] or uint8 levels (decoded through a table, faster).
@@ -495,7 +495,7 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
     return _render_stages(clean, range_m, params, stages, optics)
 
 
-def _render_stages(clean, range_m, params: RenderParams, stages: Stages, optics: Optics) -> torch.Tensor:
+def _render_stages(clean, range_m, params: RenderParams, stages: Stages, optics: RangeTables) -> torch.Tensor:
     """The reference: the composition of the stage functions above."""
     dev = clean.device
     wants_grad = torch.is_grad_enabled() and clean.requires_grad
@@ -522,7 +522,7 @@ def _render_stages(clean, range_m, params: RenderParams, stages: Stages, optics:
     return quantize_8bit(x) if stages.quantize else x
 
 
-def _render_kernel(kern, clean, range_m, params: RenderParams, stages: Stages, optics: Optics) -> torch.Tensor:
+def _render_kernel(kern, clean, range_m, params: RenderParams, stages: Stages, optics: RangeTables) -> torch.Tensor:
     """The render through the CPU kernel (float32): the physics pass per sample, the camera
     gains of all samples from :func:`camera_gains`, the camera pass per sample."""
     b, _, h, w = clean.shape

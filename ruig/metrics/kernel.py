@@ -1,29 +1,26 @@
-"""The C kernel of the metrics' per-pixel passes (``metric_kernel.c``), built on first use.
+"""The C kernel of the metrics' per-pixel passes (``metric_kernel.c``): its build and its
+typed entry points.
 
 It serves the default conventions (UIQM ``paper``, UCIQE ``matlab``, CCF ``matlab`` with
 Octave's Canny) on CPU tensors: each entry point reduces one 8-bit image to what the torch
 code in :mod:`ruig.metrics` needs to finish the metric, so both paths share every formula
 after the pixels. On a 1280x720 photograph the three metrics together measured 7-8x faster
 than the torch code (``scripts/bench_metrics.py`` prints both). Work is split over torch's
-intra-op thread count (images of a batch, or parts of one image). Build, cache and switch
-(``RUIG_NATIVE=0``) as :mod:`ruig.native`; without a compiler the torch code runs, with one
-warning.
+intra-op thread count (:mod:`ruig.metrics.threads`). Build and cache as :mod:`ruig.native`;
+without a compiler the metrics' ``backend="auto"`` uses the torch code, with one warning.
 """
 
 from __future__ import annotations
 
 import ctypes
-import os
 import threading
-from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
 import torch
 
-from ruig.metrics.common import to_8bit_levels
+from ruig.metrics.threads import in_parallel, parallel_parts, spans
 from ruig.native import bind, find_compiler, load_library, load_or_warn
 
 #: The conventions' Canny and FADE sums are ordered (docs/metrics.md §A): no fused multiply-adds.
@@ -43,83 +40,6 @@ def _ptr(t: torch.Tensor | None):
 def _ok(status: int, what: str) -> None:
     if status != 0:
         raise MemoryError(f"{what}: out of memory")
-
-
-def _spans(n: int, parts: int) -> list[tuple[int, int]]:
-    """``parts`` contiguous ranges covering 0..n."""
-    cuts = [n * p // parts for p in range(parts + 1)]
-    return list(zip(cuts[:-1], cuts[1:]))
-
-
-_POOL: tuple[ThreadPoolExecutor, int] | None = None
-_POOL_LOCK = threading.Lock()
-_LOCAL = threading.local()
-
-
-def _forget_pool_after_fork() -> None:
-    """A forked child has none of the parent's threads: it starts a pool of its own."""
-    global _POOL, _POOL_LOCK
-    _POOL, _POOL_LOCK = None, threading.Lock()
-
-
-if hasattr(os, "register_at_fork"):
-    os.register_at_fork(after_in_child=_forget_pool_after_fork)
-
-
-def parallel_parts() -> int:
-    """How many threads the kernel's calls may use: torch's intra-op thread count (1 in
-    DataLoader workers, which set it so), as it was when :func:`torch_serial` was entered;
-    1 inside a task already run by :func:`in_parallel`."""
-    if getattr(_LOCAL, "in_task", False):
-        return 1
-    return getattr(_LOCAL, "parts", None) or max(1, torch.get_num_threads())
-
-
-@contextmanager
-def torch_serial():
-    """Torch on one thread inside: the metrics' own torch work is small, and after every
-    parallel torch op OpenMP's idle workers spin for milliseconds on the cores that the
-    kernel's threads need (measured: up to a fifth of the time of the three metrics)."""
-    before, parts = getattr(_LOCAL, "parts", None), parallel_parts()
-    threads = torch.get_num_threads()
-    _LOCAL.parts = parts
-    if threads > 1:
-        torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        if threads > 1:
-            torch.set_num_threads(threads)
-        _LOCAL.parts = before
-
-
-def _run_group(tasks: list) -> list:
-    _LOCAL.in_task = True
-    try:
-        return [t() for t in tasks]
-    finally:
-        _LOCAL.in_task = False
-
-
-def in_parallel(tasks: list) -> list:
-    """Results of the callables ``tasks`` in order, run in up to :func:`parallel_parts`
-    groups at once (this thread takes the first). The kernel's functions are reentrant and
-    ctypes releases the GIL while they run; a task does not start threads of its own."""
-    global _POOL
-    n = min(len(tasks), parallel_parts())
-    if n <= 1:
-        return [t() for t in tasks]
-    with _POOL_LOCK:
-        if _POOL is None or _POOL[1] < n - 1:
-            _POOL = (ThreadPoolExecutor(n - 1, thread_name_prefix="ruig-metrics"), n - 1)
-        pool = _POOL[0]
-    groups = [tasks[g::n] for g in range(n)]
-    futures = [pool.submit(_run_group, group) for group in groups[1:]]
-    done = [_run_group(groups[0])] + [f.result() for f in futures]
-    out = [None] * len(tasks)
-    for g, results in enumerate(done):
-        out[g::n] = results
-    return out
 
 
 class MetricKernel:
@@ -142,9 +62,8 @@ class MetricKernel:
         x = x.contiguous()
         out = torch.empty(x.shape, dtype=torch.uint8)
         n = x.numel()
-        spans = _spans(n, parallel_parts())
         bad = in_parallel([lambda a=a, e=e: self._lib.ruig_levels_f32(e - a, x.data_ptr() + 4 * a, out.data_ptr() + a)
-                           for a, e in spans])
+                           for a, e in spans(n, parallel_parts())])
         return None if any(bad) else out
 
     def uiqm_paper(self, q: torch.Tensor, block: int, parts: int = 1) -> tuple[torch.Tensor, ...]:
@@ -163,7 +82,7 @@ class MetricKernel:
                                           *outs), f"UIQM of a {h}x{w} image")
 
         in_parallel([lambda p=p, rows=rows, brows=brows: part(p, rows, brows)
-                     for p, (rows, brows) in enumerate(zip(_spans(h, parts), _spans(kr, parts)))])
+                     for p, (rows, brows) in enumerate(zip(spans(h, parts), spans(kr, parts)))])
         hist = hists.sum(0)
         return hist[:511], hist[511:], emax, emin, ymax, ymin
 
@@ -180,7 +99,7 @@ class MetricKernel:
             self._lib.ruig_uciqe_matlab(e - a, r + a, g + a, b + a, *map(_ptr, (lin, matrix, white)), eps, hp.data_ptr(),
                                         hp.data_ptr() + 8 * 256, ctypes.addressof(totals) + 8 * p)
 
-        in_parallel([lambda p=p, a=a, e=e: part(p, a, e) for p, (a, e) in enumerate(_spans(h * w, parts))])
+        in_parallel([lambda p=p, a=a, e=e: part(p, a, e) for p, (a, e) in enumerate(spans(h * w, parts))])
         hist = hists.sum(0)
         return hist[:256], hist[256:].reshape(256, 256), sum(totals)
 
@@ -196,7 +115,7 @@ class MetricKernel:
         h, w, r, g, b = self._planes(q)
         out = torch.empty(h, w, dtype=torch.uint8)
         in_parallel([lambda a=a, e=e: self._lib.ruig_octave_gray(e - a, r + a, g + a, b + a, gray_tables.data_ptr(),
-                                                                 out.data_ptr() + a) for a, e in _spans(h * w, parts)])
+                                                                 out.data_ptr() + a) for a, e in spans(h * w, parts)])
         return out
 
     def coni_octave(self, gray: torch.Tensor, gauss: torch.Tensor, enough: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -241,34 +160,3 @@ def load_kernel(out_dir: Path | None = None, cc: str | None = None,
 def kernel() -> MetricKernel | None:
     """The process's kernel, built on first use; None when switched off or unavailable."""
     return load_or_warn(load_kernel, "the metric kernel", "UIQM, UCIQE and CCF use the slower torch code")
-
-
-def per_image(fn, q8: torch.Tensor) -> list:
-    """``fn(image, parts)`` for each image of ``q8``: the threads spread over the images of a
-    batch, or within each image (``parts`` of them) when the batch is smaller."""
-    t = parallel_parts()
-    if len(q8) >= t:
-        return in_parallel([lambda img=img: fn(img, 1) for img in q8])
-    return [fn(img, t) for img in q8]
-
-
-def levels_for_kernel(x: torch.Tensor) -> tuple[MetricKernel, torch.Tensor] | None:
-    """The kernel and the (B, 3, H, W) uint8 levels of ``x`` when the kernel serves it
-    (a CPU tensor, uint8 or float32/float64 with finite values); else None."""
-    if x.device.type != "cpu" or x.dim() != 4 or x.shape[1] != 3 or x.requires_grad:
-        return None
-    if x.dtype not in (torch.uint8, torch.float32, torch.float64):
-        return None
-    k = kernel()
-    if k is None:
-        return None
-    if x.dtype == torch.uint8:
-        return k, x.contiguous()
-    if x.dtype == torch.float32:
-        q = k.levels(x)
-    else:
-        q = to_8bit_levels(x)
-        q = q.to(torch.uint8) if bool(torch.isfinite(q).all()) else None
-    # The kernel reads dense (B, 3, H, W) levels: any other layout of the input (a permuted
-    # HWC photo, a slice, channels-last) is copied into that order here, for every dtype.
-    return None if q is None else (k, q.contiguous())
