@@ -228,7 +228,7 @@ def test_render_later_equals_render_now():
 def test_datamodule_splits_and_render_on_device_hook():
     from ruig.data.datamodule import UnderwaterDataModule
 
-    kw = dict(source_kwargs={"n_train": 4, "n_val": 2, "n_test": 2}, augment=Augment(None, 64), batch_size=2)
+    kw = dict(source_kwargs={"n_train": 4, "n_val": 2, "n_test": 2}, load_size=None, crop_size=64, flip=True, batch_size=2)
     cpu = UnderwaterDataModule(**kw)
     dev = UnderwaterDataModule(render_on="device", **kw)
     cpu.setup(), dev.setup()

@@ -1,4 +1,6 @@
 # The embedded default: Middlebury Motorcycle + procedural scenes (no download).
+# Every key is an argument of the data module (physics and seed come from their own groups).
+_target_: ruig.data.UnderwaterDataModule
 source: embedded
 source_kwargs:
   n_train: 64

@@ -1,4 +1,6 @@
 # pix2pix defaults (Isola et al. 2017): unet_256, 70x70 PatchGAN, lr 2e-4, 100 + 100 epochs.
+# Every key is an argument of the model (ruig.lit.module.RestorationGAN).
+_target_: ruig.lit.module.RestorationGAN
 num_downs: 8
 ngf: 64
 ndf: 64

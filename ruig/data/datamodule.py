@@ -107,15 +107,22 @@ def make_sources(kind: str, *, path: str | None = None, splits_path: str | None 
 class UnderwaterDataModule(L.LightningDataModule):
     """Train/val/test loaders of rendered pairs. Validation and test use fixed parameters
     per index; training draws new parameters and crops every epoch (see
-    :class:`ruig.lit.callbacks.DatasetEpoch`)."""
+    :class:`ruig.lit.callbacks.DatasetEpoch`).
+
+    The arguments are the keys of the ``data`` config group (``conf/data/embedded.yaml``,
+    instantiated through its ``_target_``) plus ``sampler``, ``stages`` and ``seed``;
+    ``load_size``, ``crop_size``, ``flip`` and ``grey_balance`` make the :class:`Augment`.
+    """
 
     def __init__(self, source: str = "embedded", source_kwargs: dict | None = None,
-                 sampler: SamplerConfig = SamplerConfig(), augment: Augment = Augment(),
-                 stages: Stages = Stages(), batch_size: int = 4, num_workers: int = 0, seed: int = 0,
-                 train_length: int | None = None, render_on: str = "cpu", render_backend: str = "auto"):
+                 sampler: SamplerConfig = SamplerConfig(), stages: Stages = Stages(), *, load_size: int | None = 286,
+                 crop_size: int = 256, flip: bool = True, grey_balance=(0.0, 0.0), batch_size: int = 4,
+                 num_workers: int = 0, seed: int = 0, train_length: int | None = None, render_on: str = "cpu",
+                 render_backend: str = "auto"):
         super().__init__()
         self.kind, self.source_kwargs = source, dict(source_kwargs or {})
-        self.sampler, self.augment, self.stages = ParameterSampler(sampler), augment, stages
+        self.augment = Augment(load_size, crop_size, flip, grey_balance)
+        self.sampler, self.stages = ParameterSampler(sampler), stages
         self.batch_size, self.num_workers, self.seed = batch_size, num_workers, seed
         self.train_length = train_length
         if render_on not in ("cpu", "device"):

@@ -17,7 +17,6 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from ruig.data.datamodule import UnderwaterDataModule
-from ruig.data.dataset import Augment
 from ruig.data.sampling import SamplerConfig
 from ruig.errors import InputFileError, InvalidParameterError
 from ruig.io import write_text_atomic
@@ -39,12 +38,10 @@ def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trai
     for key, low in (("batch_size", 1), ("num_workers", 0), ("crop_size", 1)):
         if not isinstance(d[key], int) or d[key] < low:
             raise InvalidParameterError(f"data.{key} must be an integer >= {low}, got {d[key]!r}")
-    dm = UnderwaterDataModule(
-        source=d.source, source_kwargs=OmegaConf.to_container(d.source_kwargs, resolve=True), sampler=sampler,
-        augment=Augment(d.load_size, d.crop_size, d.flip, d.get("grey_balance", (0.0, 0.0))), stages=stages, batch_size=d.batch_size,
-        num_workers=d.num_workers, seed=cfg.seed, train_length=d.train_length, render_on=d.render_on,
-        render_backend=d.get("render_backend", "auto"))
-    model = RestorationGAN(**OmegaConf.to_container(cfg.model, resolve=True))
+    # the data group's keys from the config; objects built here are passed to the partial (Hydra
+    # would turn the dataclasses into configs)
+    dm = hydra.utils.instantiate(d, _partial_=True, _convert_="all")(sampler=sampler, stages=stages, seed=cfg.seed)
+    model = hydra.utils.instantiate(cfg.model, _convert_="all")
     if cfg.data.crop_size % model.downsample_factor:
         raise InvalidParameterError(
             f"data.crop_size {cfg.data.crop_size} is not a multiple of the generator's downsample_factor "
