@@ -450,7 +450,7 @@ enum { FADE_TILE = 256 };
 
 /* The scratch ``ruig_fade_features`` needs for an h x w crop, in doubles. */
 int64_t ruig_fade_scratch(int64_t h, int64_t w) {
-    return 9 * h * w + (w + 20) + 3 * FADE_TILE;
+    return 7 * h * w + (w + 20) + 3 * FADE_TILE;
 }
 
 /* FADE's 12 features of every 8x8 patch (§3.4), patches row-major, into ``feats``
@@ -472,7 +472,7 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
     int64_t n = h * w, kc = w / 8, kr = h / 8;
     /* rowsum/rowsum_sq: the 7-tap row sums of ig and ig^2; rowsum holds each opponent plane after */
     double *ig = buf, *rowsum = buf + n, *rowsum_sq = buf + 2 * n, *sig = buf + 3 * n, *mscn = buf + 4 * n,
-           *cv = buf + 5 * n, *ce = buf + 6 * n /* 3 planes */, *line = buf + 9 * n,
+           *cv = buf + 5 * n, *ce = buf + 6 * n /* one opponent plane at a time */, *line = buf + 7 * n,
            *mu = line + (w + 20),
            *ms = mu + TILE, *vert = ms + TILE;
     /* grey levels, and the rows of the 7x7 local means of ig and ig^2 (replicate borders) */
@@ -498,7 +498,9 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
             filter_rows_fused(jn, 7, rows, u7, mu);
             filter_rows_fused(jn, 7, rows2, u7, ms);
             const double *x = ig + i * w + jt;
-            for (int64_t j = 0; j < jn; j++) {
+            int ties = 0;  /* whether the row has a tie pixel: a test that vectorises, the chain is rare */
+            for (int64_t j = 0; j < jn; j++) ties |= fabs(x[j] - mu[j]) < tie;
+            for (int64_t j = 0; ties && j < jn; j++) {
                 if (fabs(x[j] - mu[j]) < tie) {  /* the convention's chain (docs/metrics.md §A.4): column 6 to 0, row 6 to 0 within */
                     double e = 0.0, e2 = 0.0;
                     for (int c = 6; c >= 0; c--) {
@@ -524,11 +526,11 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
             }
         }
     }
-    /* CE: |(horizontal, vertical) second-derivative filtering| of the opponent planes; the
-     * normalisation by the plane's maximum is applied where the patches are summed */
+    /* CE: |(horizontal, vertical) second-derivative filtering| of the opponent planes, then,
+     * once a plane's maximum is known, its normalisation summed per patch (features 5-7) */
     double zmax[3];
     for (int c = 0; c < 3; c++) {
-        double *zc = ce + c * n, *plane = rowsum;
+        double *zc = ce, *plane = rowsum;
         zmax[c] = 0.0;
         for (int64_t i = 0; i < h; i++) {  /* horizontal: offsets -9..10, 10 values copied in order at each end */
             const uint8_t *rr = r + i * ld, *gg = g + i * ld, *bb = b + i * ld;
@@ -559,6 +561,23 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
                 double m = max_nonnegative(jn, o);
                 zmax[c] = m > zmax[c] ? m : zmax[c];
             }
+        /* CE.m: z zmax / (z + 0.1 zmax) - tau, kept above 1e-7, per patch: in row order, each
+         * patch's 8 lanes summed over its 8 rows, then the lanes pairwise (the order of the
+         * sums in registers below); a sequential sweep, so the plane streams from memory */
+        const double zm = zmax[c], zm10 = 0.1 * zmax[c], t = tau[c];
+        for (int64_t u = 0; u < kr; u++) {
+            double *acc = line;  /* patch v's lane l at 8 v + l; w = 8 kc */
+            memset(acc, 0, (size_t)w * sizeof(double));
+            if (zm > 0)
+                for (int i = 0; i < 8; i++) {
+                    const double *z = zc + (8 * u + i) * w;
+                    for (int64_t j = 0; j < w; j++) {
+                        double rn = z[j] * zm / (z[j] + zm10) - t;
+                        acc[j] += rn * (rn > 1e-7);
+                    }
+                }
+            for (int64_t v = 0; v < kc; v++) feats[(u * kc + v) * 12 + 5 + c] = hsum(acc + 8 * v) / 64;
+        }
     }
     /* per 8x8 patch, in registers: one vector per patch row; sums in a fixed order (the 8
      * rows lane-wise, then the 8 lanes pairwise), then the squared deviations from the means */
@@ -566,7 +585,7 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
     memset(hist, 0, sizeof hist);
     for (int64_t u = 0; u < kr; u++)
         for (int64_t v = 0; v < kc; v++) {
-            double s_m[8] = {0}, s_sig[8] = {0}, s_cv[8] = {0}, s_ce[3][8] = {{0}}, s_mn[8] = {0}, s_sat[8] = {0},
+            double s_m[8] = {0}, s_sig[8] = {0}, s_cv[8] = {0}, s_mn[8] = {0}, s_sat[8] = {0},
                    s_rg[8] = {0}, s_by[8] = {0}, s_pp[8] = {0}, n_pp[8] = {0}, s_pn[8] = {0}, n_pn[8] = {0};
             for (int i = 0; i < 8; i++) {
                 int64_t row = 8 * u + i, k = row * w + 8 * v, kk = row * ld + 8 * v;
@@ -585,16 +604,6 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
                     s_rg[l] += rv[l] - gv[l], s_by[l] += 0.5 * (rv[l] + gv[l]) - bv[l];
                     s_pp[l] += pair * pos, n_pp[l] += pos;  /* +-0 where excluded: the sums are unchanged */
                     s_pn[l] += pair * neg, n_pn[l] += neg;
-                }
-                for (int c = 0; c < 3; c++) {
-                    if (zmax[c] > 0) {  /* CE.m: z zmax / (z + 0.1 zmax) - tau, kept above 1e-7 */
-                        const double *z = ce + c * n + k, zm = zmax[c], zm10 = 0.1 * zmax[c], t = tau[c];
-                        double *acc = s_ce[c];
-                        for (int l = 0; l < 8; l++) {
-                            double rn = z[l] * zm / (z[l] + zm10) - t;
-                            acc[l] += rn * (rn > 1e-7);
-                        }
-                    }
                 }
             }
             double mean_m = hsum(s_m) / 64, mrg = hsum(s_rg) / 64, mby = hsum(s_by) / 64;
@@ -620,7 +629,6 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
             ft[1] = np == 0 ? NAN : np == 1 ? 0.0 : hsum(q_pp) / (np - 1);
             ft[2] = nq == 0 ? NAN : nq == 1 ? 0.0 : hsum(q_pn) / (nq - 1);
             ft[3] = hsum(s_sig) / 64, ft[4] = hsum(s_cv) / 64;
-            for (int c = 0; c < 3; c++) ft[5 + c] = hsum(s_ce[c]) / 64;
             double ent = 0.0;
             for (int i = 0; i < 8; i++) {
                 const double *x = ig + (8 * u + i) * w + 8 * v;
