@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from ruig.metrics import ccf, uciqe, uiqm
-from ruig.render.functional import RenderParams, Stages, render
+from ruig.render import RenderParams, Stages, render
 
 MODULES = {name: importlib.import_module(f"ruig.metrics.{name}") for name in ("uiqm", "uciqe", "ccf")}
 METRICS = {"uiqm": uiqm, "uciqe": uciqe, "ccf": ccf}

@@ -10,6 +10,7 @@ import pytest
 import torch
 
 import ruig.render.functional as fn
+import ruig.render.pipeline as pipeline
 from ruig import native
 from ruig.data import ParameterSampler
 from ruig.errors import InvalidParameterError, UnknownNameError
@@ -187,7 +188,7 @@ def test_a_parameter_the_kernel_does_not_know_sends_the_render_to_torch(monkeypa
     params = _NoiseRowParams.collate(items)
     assert torch.equal(params.noise_row, torch.tensor([0.0, 0.01]))  # filled from the samples' key
     clean, range_m, _ = _case(b=2)
-    monkeypatch.setattr(fn, "_WARNED_UNKNOWN", set())
+    monkeypatch.setattr(pipeline, "_WARNED_UNKNOWN", set())
     with pytest.warns(RuntimeWarning, match="does not know the parameter\\(s\\) noise_row"):
         got = render(clean, range_m, params)
     torch.testing.assert_close(got, render(clean, range_m, params, backend="torch"), rtol=0, atol=0)
@@ -316,7 +317,7 @@ def test_half_precision_input_renders_with_the_torch_stages():
     clean, range_m, params = _case(b=2)
     as_float = clean.float() / 255
     unq = Stages(quantize=False)
-    assert "float16" in fn.fast_path_refusal(as_float.half(), params, unq)
+    assert "float16" in kernel_module.fast_path_refusal(as_float.half(), params, unq)
     half = render(as_float.half(), range_m, params, unq)
     assert half.dtype == torch.float16
     torch.testing.assert_close(half.float(), render(as_float, range_m, params, unq), rtol=0, atol=4e-3)

@@ -20,8 +20,8 @@ from ruig.lit.checkpoint import save_weights, shipped_weights
 from ruig.lit.inference import restore_tensor
 from ruig.nn import AffineRestorer
 from ruig.nn.affine import work_shape
-from ruig.render.functional import (RenderParams, Stages, constant_coefficient_model, linear_to_srgb, render,
-                                    srgb_to_linear)
+from ruig.render import render
+from ruig.render.functional import RenderParams, Stages, constant_coefficient_model, linear_to_srgb, srgb_to_linear
 
 BIN = Path(sys.executable).parent
 

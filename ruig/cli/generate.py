@@ -122,7 +122,7 @@ def run(cfg: GenerateConfig) -> int:
     from ruig.optics.report import parse_water_types
     from ruig.optics.spectra import check_camera
     from ruig.optics.wideband import check_nonnegative
-    from ruig.render.functional import check_backend
+    from ruig.render.pipeline import check_backend
 
     if cfg.source in ("nyu", "folder") and not cfg.source_path:
         raise InvalidParameterError(f"source={cfg.source} needs source_path (the .mat file or the folder of pairs)")

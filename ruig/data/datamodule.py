@@ -13,7 +13,8 @@ from ruig.data.embedded import EmbeddedScenes
 from ruig.data.sampling import ParameterSampler, SamplerConfig
 from ruig.data.sources import NYUDepthV2, RGBDFolder
 from ruig.errors import InvalidParameterError, UnknownNameError
-from ruig.render.functional import Stages, check_backend
+from ruig.render.functional import Stages
+from ruig.render.pipeline import check_backend
 
 SOURCES = ("embedded", "nyu", "folder", "mix")
 #: Embedded scenes of the validation and test splits start at these procedural indices.

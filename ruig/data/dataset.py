@@ -20,7 +20,8 @@ from ruig.data.sampling import ParameterSampler, generator_for
 from ruig.data.sources import RGBD, scale_intrinsics
 from ruig.errors import InvalidParameterError
 from ruig.memory import retain_freed_memory
-from ruig.render.functional import RenderParams, Stages, depth_to_range, render
+from ruig.render.functional import RenderParams, Stages, depth_to_range
+from ruig.render.pipeline import render
 
 
 @dataclass(frozen=True)

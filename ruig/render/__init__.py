@@ -2,7 +2,6 @@
 composition :func:`render` (with its CPU fast path, ``backend=``) and its module twin."""
 
 from ruig.render.functional import (
-    BACKENDS,
     NYU_INTRINSICS,
     RenderParams,
     Stages,
@@ -11,14 +10,13 @@ from ruig.render.functional import (
     depth_to_range,
     linear_to_srgb,
     quantize_8bit,
-    render,
-    render_one,
     sensor_noise,
     srgb_to_linear,
     underwater_linear,
     white_balance_error,
 )
 from ruig.render.module import Renderer
+from ruig.render.pipeline import BACKENDS, render, render_one
 
 __all__ = [
     "BACKENDS", "NYU_INTRINSICS", "RenderParams", "Renderer", "Stages", "auto_exposure", "camera_gains",

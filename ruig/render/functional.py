@@ -17,13 +17,12 @@ import math
 from collections.abc import Sequence
 from dataclasses import MISSING, dataclass, field, fields
 from functools import lru_cache
-import warnings
 
 import kornia
 import torch
 
-from ruig.errors import InvalidParameterError, UnknownNameError
-from ruig.optics.lut import RangeTables, backscatter_at, batch_optics, interp_range, optics_at, transmission_at
+from ruig.errors import InvalidParameterError
+from ruig.optics.lut import RangeTables, backscatter_at, interp_range, optics_at, transmission_at
 
 #: NYU Depth v2 colour camera at 640x480: fx, fy, cx, cy (pixels).
 NYU_INTRINSICS = (518.8579, 519.46961, 325.58245, 253.73617)
@@ -395,108 +394,10 @@ class Stages:
         return cls(exposure=False, white_balance=False, noise=False, quantize=False)
 
 
-#: ``render(backend=...)``: "auto" is the CPU kernel where it serves the render
-#: (:func:`fast_path_refusal`), else the torch stages; "kernel" insists on the kernel (an
-#: error says why it cannot serve); "torch" is the composition of the stage functions.
-BACKENDS = ("auto", "kernel", "torch")
-_WARNED_UNKNOWN: set[tuple[str, ...]] = set()
-
-
-def check_backend(backend: str) -> str:
-    """``backend`` if it is one of :data:`BACKENDS`, else an error naming the choices."""
-    if backend not in BACKENDS:
-        raise UnknownNameError("render backend", backend, BACKENDS)
-    return backend
-
-
-def _extra_params(params: RenderParams) -> tuple[str, ...]:
-    from ruig.render.kernel import KNOWN_PARAMS
-
-    return tuple(f.name for f in fields(params) if f.name not in KNOWN_PARAMS and getattr(params, f.name) is not None)
-
-
-def fast_path_refusal(clean: torch.Tensor, params: RenderParams, stages: Stages) -> str | None:
-    """Why the CPU kernel (:mod:`ruig.render.kernel`) cannot render this call, or None: it
-    renders grey reflectors in uniform or field-scaled water, uint8 or float32 images on the
-    CPU without gradients, with the parameters it knows."""
-    if stages.reflectance or stages.forward_scatter or stages.classic:
-        return "it renders grey reflectors only (no reflectance, forward_scatter or classic stage)"
-    if clean.device.type != "cpu":
-        return f"it runs on the CPU, the images are on {clean.device}"
-    if clean.dtype not in (torch.uint8, torch.float32):
-        return f"it reads uint8 or float32 images, not {clean.dtype}"
-    if torch.is_grad_enabled() and clean.requires_grad:
-        return "it computes no gradients, and the images require them"
-    extra = _extra_params(params)
-    if extra:
-        return f"it does not know the parameter(s) {', '.join(extra)} (add them to ruig.render.kernel)"
-    return None
-
-
-def _kernel_for(clean: torch.Tensor, params: RenderParams, stages: Stages, backend: str):
-    """The loaded kernel that renders this call, or None for the torch stages."""
-    if check_backend(backend) == "torch":
-        return None
-    why = fast_path_refusal(clean, params, stages)
-    if why is None:
-        from ruig.render.kernel import kernel
-
-        kern = kernel()
-        if kern is not None:
-            return kern
-        why = "it is not available (no C compiler, or it did not build: see the warning)"
-    if backend == "kernel":
-        raise InvalidParameterError(f"render(backend='kernel') cannot run: {why}; use backend='auto' or 'torch'")
-    extra = _extra_params(params)
-    if extra and extra not in _WARNED_UNKNOWN:  # a stage grew a parameter: say once that this is slower
-        _WARNED_UNKNOWN.add(extra)
-        warnings.warn(f"ruig: the render kernel cannot render this batch: {why}; rendering with the torch stages", RuntimeWarning, stacklevel=3)
-    return None
-
-
-def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, stages: Stages = Stages(),
-           optics: RangeTables | None = None, backend: str = "auto") -> torch.Tensor:
-    """Render underwater versions of sRGB images ``clean`` (B, 3, H, W) at ``range_m``.
-
-    ``clean`` is float in [0, 1] or uint8 levels (decoded through a table, faster).
-    Returns sRGB (B, 3, H, W) in [0, 1] (linear when ``decode_srgb`` is off).
-    ``optics`` may be passed to reuse the per-sample tables.
-
-    ``backend`` (:data:`BACKENDS`): the torch stages, composed below, are the reference and
-    the gradient and accelerator path. On the CPU, "auto" renders grey reflectors with the
-    C kernel of :mod:`ruig.render.kernel` (about 4x faster; built once per machine), which
-    gives the same images except for rare values one 8-bit level apart.
-    """
-    if clean.dim() != 4 or clean.shape[1] != 3:
-        raise InvalidParameterError(f"clean must be (B, 3, H, W), got {tuple(clean.shape)}")
-    b, _, h, w = clean.shape
-    if tuple(range_m.shape) not in ((b, h, w), (b, 1, h, w)):
-        raise InvalidParameterError(f"range_m must be (B, H, W) = {(b, h, w)} as clean {tuple(clean.shape)}, "
-                                    f"got {tuple(range_m.shape)}")
-    if len(params.water) != b:
-        raise InvalidParameterError(f"params hold {len(params.water)} samples, clean {b}")
-    if stages.classic and (stages.reflectance or stages.forward_scatter):
-        raise InvalidParameterError("Stages(classic=True) is the constant-coefficient model alone; it does not "
-                                    "combine with reflectance or forward_scatter")
-    kern = _kernel_for(clean, params, stages, backend)
-    if optics is None:
-        optics = batch_optics(params.water, params.camera, params.depth_m, with_mallett=stages.reflectance,
-                              dtype=torch.float64 if clean.dtype == torch.float64 else torch.float32,
-                              device=clean.device)
-    range_m = range_m.to(clean.device)
-    range_m = range_m.squeeze(1) if range_m.dim() == 4 else range_m  # (B, H, W)
-    if kern is None:  # the kernel checks the range in its own pass
-        range_m = _check_range(range_m)
-    if stages.nonuniform_medium and params.medium_sigma is not None:  # positive, finite: keeps what the check finds
-        range_m = range_m * medium_field(tuple(range_m.shape), params.medium_sigma, params.medium_seed,
-                                         dtype=range_m.dtype, device=range_m.device)
-    if kern is not None:
-        return _render_kernel(kern, clean, range_m, params, stages, optics)
-    return _render_stages(clean, range_m, params, stages, optics)
-
-
-def _render_stages(clean, range_m, params: RenderParams, stages: Stages, optics: RangeTables) -> torch.Tensor:
-    """The reference: the composition of the stage functions above."""
+def render_stages(clean, range_m, params: RenderParams, stages: Stages, optics: RangeTables) -> torch.Tensor:
+    """The reference: the composition of the stage functions above, on a checked (B, H, W)
+    range (already scaled by the medium field where that stage is on); :func:`ruig.render.render`
+    calls it after its checks, or the CPU kernel in its place."""
     dev = clean.device
     wants_grad = torch.is_grad_enabled() and clean.requires_grad
     if not stages.decode_srgb and clean.dtype == torch.uint8:
@@ -520,71 +421,3 @@ def _render_stages(clean, range_m, params: RenderParams, stages: Stages, optics:
         return encode_quantize(x)  # the same levels from a table of linear_to_srgb, in one gather
     x = linear_to_srgb(x) if stages.decode_srgb else x.clamp(0, 1)
     return quantize_8bit(x) if stages.quantize else x
-
-
-def _render_kernel(kern, clean, range_m, params: RenderParams, stages: Stages, optics: RangeTables) -> torch.Tensor:
-    """The render through the CPU kernel (float32): the physics pass per sample, the camera
-    gains of all samples from :func:`camera_gains`, the camera pass per sample."""
-    b, _, h, w = clean.shape
-    p, f32 = h * w, torch.float32
-    table_encode = stages.decode_srgb and stages.quantize
-    # With the table encode, outputs are in table cells (linear * ENCODE_TABLE_SIZE): the
-    # factor rides on the gains and the noise levels instead of costing a pass.
-    scale = float(ENCODE_TABLE_SIZE) if table_encode else 1.0
-    decode = encode_curve = None
-    if clean.dtype == torch.uint8:
-        decode = _decode_table(clean.device, f32) if stages.decode_srgb else torch.arange(256, dtype=f32) / 255
-        if h > 1 and clean.stride(2) != w * clean.stride(3):
-            clean = clean.contiguous()  # H and W must collapse to one pixel stride
-    else:
-        clean = clean.reshape(b, 3, p).contiguous()
-        decode = kern.curve(srgb_to_linear) if stages.decode_srgb else None
-    if stages.decode_srgb and not table_encode:
-        encode_curve = kern.curve(linear_to_srgb)
-    r = range_m.reshape(b, p).to(f32).contiguous()
-    t, kb = optics.transmission.to(f32).contiguous(), optics.backscatter_per_m.to(f32).contiguous()
-    k_veil = params.k_veil.to(f32)
-    veil = (optics.b_inf.to(f32) * k_veil[:, None]).contiguous()
-    nodes_per_m = (1.0 / optics.range_step_m.double()).tolist()
-    out, means = torch.empty(b, 3, p, dtype=f32), torch.empty(b, 3, dtype=torch.float64)
-    for i in range(b):
-        mean = kern.physics(clean[i], decode, r[i], t[i], kb[i], nodes_per_m[i], float(k_veil[i]), veil[i], out[i])
-        if mean is None:
-            _check_range(range_m)  # raises, naming the problem
-        means[i] = mean
-    gains = torch.full((b, 3), scale)
-    if stages.exposure or stages.white_balance:
-        gains = gains * camera_gains(means.to(f32), params.exposure_target.to(f32) if stages.exposure else None,
-                                     params.wb_gains.to(f32) if stages.white_balance else None)
-    shot = (params.noise_shot.to(f32) * scale).tolist()
-    read_var = (params.noise_read.to(f32) * scale).square().tolist()
-    enc = _encode_table(clean.device, f32) if table_encode else None
-    for i, g in enumerate(gains.tolist()):
-        noise = standard_normal(3 * p, int(params.noise_seed[i])) if stages.noise else None
-        kern.camera(out[i], g, shot[i] if stages.noise else 0.0, read_var[i] if stages.noise else 0.0, noise,
-                    encode_curve, enc)
-    out = out.reshape(b, 3, h, w)
-    if not stages.decode_srgb:
-        out = out.clamp_(0, 1)
-        return quantize_8bit(out) if stages.quantize else out
-    return out
-
-
-def render_one(clean: torch.Tensor, range_m: torch.Tensor, *, water: str, depth_m: float,
-               camera: str = "nikon_d90") -> torch.Tensor:
-    """One sRGB image (3, H, W) in [0, 1] at ranges (H, W) or (1, H, W) -> underwater sRGB
-    (3, H, W), with k_veil = 1 and every camera stage off (DESIGN section 4).
-
-    >>> import torch
-    >>> img = torch.full((3, 4, 4), 0.5)
-    >>> out = render_one(img, torch.zeros(4, 4), water="I", depth_m=0.0)
-    >>> bool(torch.allclose(out, img, atol=1e-5))
-    True
-    """
-    if clean.dim() != 3 or clean.shape[0] != 3:
-        raise InvalidParameterError(f"clean must be (3, H, W), got {tuple(clean.shape)}")
-    r = range_m.reshape(1, *clean.shape[1:])
-    params = RenderParams.plain([water], [float(depth_m)], camera)
-    if params.depth_m.lt(0).any() or not torch.isfinite(params.depth_m).all():
-        raise InvalidParameterError(f"depth_m must be finite and >= 0, got {depth_m!r}")
-    return render(clean[None], r, params, Stages.physics_only())[0]

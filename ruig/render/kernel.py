@@ -20,14 +20,19 @@ with one warning: the same images except for rare values one 8-bit level apart.
 from __future__ import annotations
 
 import ctypes
+from dataclasses import fields
 from functools import lru_cache
-from typing import Callable
 from importlib import resources
 from pathlib import Path
+from typing import Callable
 
 import torch
 
 from ruig.native import bind, build_library, find_compiler, load_library, load_or_warn
+from ruig.optics.lut import RangeTables
+from ruig.render import functional
+from ruig.render.functional import (ENCODE_TABLE_SIZE, RenderParams, Stages, _check_range, _decode_table, _encode_table,
+                                    linear_to_srgb, quantize_8bit, srgb_to_linear, standard_normal)
 
 NAME = "render_kernel"
 
@@ -124,6 +129,81 @@ class Kernel:
             self._camera(p, _ptr(x[c]), gains[c], gains[c] * shot, read_var,
                          None if noise is None else _ptr(noise[c * p:]), _ptr(curve), _ptr(table), last)
         return x
+
+
+def extra_params(params: RenderParams) -> tuple[str, ...]:
+    """The fields of ``params`` that are set and not in :data:`KNOWN_PARAMS`."""
+    return tuple(f.name for f in fields(params) if f.name not in KNOWN_PARAMS and getattr(params, f.name) is not None)
+
+
+def fast_path_refusal(clean: torch.Tensor, params: RenderParams, stages: Stages) -> str | None:
+    """Why the CPU kernel (this module) cannot render this call, or None: it
+    renders grey reflectors in uniform or field-scaled water, uint8 or float32 images on the
+    CPU without gradients, with the parameters it knows."""
+    if stages.reflectance or stages.forward_scatter or stages.classic:
+        return "it renders grey reflectors only (no reflectance, forward_scatter or classic stage)"
+    if clean.device.type != "cpu":
+        return f"it runs on the CPU, the images are on {clean.device}"
+    if clean.dtype not in (torch.uint8, torch.float32):
+        return f"it reads uint8 or float32 images, not {clean.dtype}"
+    if torch.is_grad_enabled() and clean.requires_grad:
+        return "it computes no gradients, and the images require them"
+    extra = extra_params(params)
+    if extra:
+        return f"it does not know the parameter(s) {', '.join(extra)} (add them to ruig.render.kernel)"
+    return None
+
+
+def render_with(kern: Kernel, clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, stages: Stages,
+                optics: RangeTables) -> torch.Tensor:
+    """:func:`ruig.render.render` through ``kern`` (float32), on the range (B, H, W) that
+    ``render`` prepared (scaled by the medium field, not yet checked: the physics pass checks
+    it): the physics pass per sample, the camera gains of all samples from
+    :func:`~ruig.render.functional.camera_gains`, the camera pass per sample."""
+    b, _, h, w = clean.shape
+    p, f32 = h * w, torch.float32
+    table_encode = stages.decode_srgb and stages.quantize
+    # With the table encode, outputs are in table cells (linear * ENCODE_TABLE_SIZE): the
+    # factor rides on the gains and the noise levels instead of costing a pass.
+    scale = float(ENCODE_TABLE_SIZE) if table_encode else 1.0
+    decode = encode_curve = None
+    if clean.dtype == torch.uint8:
+        decode = _decode_table(clean.device, f32) if stages.decode_srgb else torch.arange(256, dtype=f32) / 255
+        if h > 1 and clean.stride(2) != w * clean.stride(3):
+            clean = clean.contiguous()  # H and W must collapse to one pixel stride
+    else:
+        clean = clean.reshape(b, 3, p).contiguous()
+        decode = kern.curve(srgb_to_linear) if stages.decode_srgb else None
+    if stages.decode_srgb and not table_encode:
+        encode_curve = kern.curve(linear_to_srgb)
+    r = range_m.reshape(b, p).to(f32).contiguous()
+    t, kb = optics.transmission.to(f32).contiguous(), optics.backscatter_per_m.to(f32).contiguous()
+    k_veil = params.k_veil.to(f32)
+    veil = (optics.b_inf.to(f32) * k_veil[:, None]).contiguous()
+    nodes_per_m = (1.0 / optics.range_step_m.double()).tolist()
+    out, means = torch.empty(b, 3, p, dtype=f32), torch.empty(b, 3, dtype=torch.float64)
+    for i in range(b):
+        mean = kern.physics(clean[i], decode, r[i], t[i], kb[i], nodes_per_m[i], float(k_veil[i]), veil[i], out[i])
+        if mean is None:
+            _check_range(range_m)  # raises, naming the problem
+        means[i] = mean
+    gains = torch.full((b, 3), scale)
+    if stages.exposure or stages.white_balance:
+        # looked up at each call: the torch stages' own function
+        gains = gains * functional.camera_gains(means.to(f32), params.exposure_target.to(f32) if stages.exposure else None,
+                                                params.wb_gains.to(f32) if stages.white_balance else None)
+    shot = (params.noise_shot.to(f32) * scale).tolist()
+    read_var = (params.noise_read.to(f32) * scale).square().tolist()
+    enc = _encode_table(clean.device, f32) if table_encode else None
+    for i, g in enumerate(gains.tolist()):
+        noise = standard_normal(3 * p, int(params.noise_seed[i])) if stages.noise else None
+        kern.camera(out[i], g, shot[i] if stages.noise else 0.0, read_var[i] if stages.noise else 0.0, noise,
+                    encode_curve, enc)
+    out = out.reshape(b, 3, h, w)
+    if not stages.decode_srgb:
+        out = out.clamp_(0, 1)
+        return quantize_8bit(out) if stages.quantize else out
+    return out
 
 
 def load_kernel(out_dir: Path | None = None, cc: str | None = None,

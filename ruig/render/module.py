@@ -5,7 +5,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from ruig.render.functional import RenderParams, Stages, check_backend, render
+from ruig.render.functional import RenderParams, Stages
+from ruig.render.pipeline import check_backend, render
 
 
 class Renderer(nn.Module):
