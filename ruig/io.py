@@ -166,12 +166,17 @@ def label_tile(tile, text: str):
 
     arr = (tile.clamp(0, 1).permute(1, 2, 0).cpu().numpy() * 255).round().astype(np.uint8)
     im = Image.fromarray(arr)
-    size = max(11, round(im.height / 20))  # readable on the tile at its own scale
-    try:
-        font = ImageFont.load_default(size=size)
-    except TypeError:  # Pillow < 10.1: the fixed bitmap font
-        font = ImageFont.load_default()
     draw = ImageDraw.Draw(im)
+    size = max(11, round(im.height / 20))  # readable on the tile at its own scale
+    while True:  # smaller, down to 8 px, until the whole caption fits across the tile
+        try:
+            font = ImageFont.load_default(size=size)
+        except TypeError:  # Pillow < 10.1: the fixed bitmap font
+            font = ImageFont.load_default()
+            break
+        if size <= 8 or draw.textlength(text, font=font) <= im.width - 6:
+            break
+        size -= 1
     draw.rectangle([0, 0, im.width, size + 4], fill=(0, 0, 0))
     draw.text((3, 1), text, fill=(255, 255, 255), font=font)
     return torch.from_numpy(np.array(im)).permute(2, 0, 1).float() / 255

@@ -308,3 +308,15 @@ def test_device_check_script_runs_and_agrees_on_the_cpu():
     report = json.loads(res.stdout)
     assert report["ok"] and 0.0 < report["eager"]["linear_max_abs"] <= 1e-5
     assert report["render_on_device"]["off_fraction"] < 1e-3
+
+
+def test_a_long_caption_fits_across_its_tile():
+    """Figure captions shrink to fit the tile instead of running off its right edge."""
+    from ruig.io import label_tile
+
+    tile = torch.full((3, 240, 240), 0.5)
+    out = label_tile(tile, "Jerlov IB, depth 5 m, median c(550 nm) r = 1")  # the render preview's caption
+    band = out[:, :16]
+    assert float(band.max()) > 0.6  # text was drawn
+    assert float(band[:, :, -3:].max()) == 0.0  # and none of it in the last columns
+    torch.testing.assert_close(out[:, 20:], tile[:, 20:], rtol=0, atol=1 / 255)  # the image below is kept
