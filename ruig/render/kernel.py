@@ -47,7 +47,7 @@ def curve_table(fn: Callable[[torch.Tensor], torch.Tensor], bits: int, octaves: 
     float64 images, as :func:`ruig.render.srgb_to_linear`) over cells of ``2^bits`` per
     octave, octaves ``2^-octaves .. 2^0`` (``tone_curve`` in the C source): its values at
     the cells' starts, the slopes to the next cell's, and the slope of the line through 0
-    that it follows below the first cell."""
+    that it follows up to the end of the first cell."""
     cells = (octaves + 1) << bits
     index = torch.arange(cells + 1, dtype=torch.int64)
     mantissa = 1 + (index % (1 << bits)).double() / (1 << bits)

@@ -43,8 +43,8 @@ static inline v4f vmin(v4f a, v4f b) {
  * (tests/test_render_kernel.py); a table, not a formula, so that the curve is written once, in torch, and no libm call keeps
  * the loops from vectorising (kornia's pow-based conversion costs 16 ms per 640x480 frame).
  * curve = [value of each cell (CURVE_CELLS), slope to the next cell's (CURVE_CELLS),
- * f(2^-CURVE_OCTAVES) / 2^-CURVE_OCTAVES]: below the first cell (and for negative x), f is the
- * line through 0 with that slope, which the sRGB curves are. */
+ * f(2^-CURVE_OCTAVES) / 2^-CURVE_OCTAVES]: below the end of the first cell (and for negative x),
+ * f is the line through 0 with that slope, which the sRGB curves are there. */
 #define CURVE_BITS 10
 #define CURVE_OCTAVES 16
 #define CURVE_CELLS ((CURVE_OCTAVES + 1) << CURVE_BITS)
@@ -56,13 +56,14 @@ static inline float tone_curve(float x, const float *restrict curve)
 {
     int32_t bits;
     memcpy(&bits, &x, sizeof bits);
-    const int32_t octave = ((bits >> 23) & 0xff) - (127 - CURVE_OCTAVES);
-    int32_t cell = (octave << CURVE_BITS) + ((bits >> (23 - CURVE_BITS)) & ((1 << CURVE_BITS) - 1));
+    /* exponent and leading mantissa bits in one shift: the cell, counted from 2^-CURVE_OCTAVES
+     * (negative for smaller and for negative x) */
+    int32_t cell = (bits >> (23 - CURVE_BITS)) - ((127 - CURVE_OCTAVES) << CURVE_BITS);
     cell = cell > 0 ? cell : 0;
     cell = cell < CURVE_CELLS - 1 ? cell : CURVE_CELLS - 1;
     const float frac = (float)(bits & ((1 << (23 - CURVE_BITS)) - 1)) * (1.0f / (1 << (23 - CURVE_BITS)));
     const float y = curve[cell] + frac * curve[CURVE_CELLS + cell];
-    return (bits < 0 || octave < 0) ? x * curve[2 * CURVE_CELLS] : y;
+    return cell == 0 ? x * curve[2 * CURVE_CELLS] : y; /* the first cell lies on the line too */
 }
 
 /* Node-major table rows of one sample from its range tables t and kb (3, n) each, kb times k:
