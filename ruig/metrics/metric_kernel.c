@@ -285,18 +285,34 @@ static inline double hsum(const double *v) { return ((v[0] + v[1]) + (v[2] + v[3
 #endif
 
 /* NAME(n, ntaps, rows, taps, out): out[j] = ((taps[0] rows[0][j] + taps[1] rows[1][j]) + ...)
- * for j < n, taps in order: one pass over the row per tap (the rows of a call fit in L1/L2);
- * ATTR/BEGIN choose whether each product is rounded before it is added (filter_rows) or
- * fused (filter_rows_fused). */
+ * for j < n, taps in order. Each output is summed in a register over the taps (unrolled for
+ * the tap counts used: 7, 16 and 20), so a vector of outputs costs one load per tap and no
+ * store until the end; before, one pass over the output per tap made the loads and stores
+ * the cost (measured 2x slower for FADE). ATTR/BEGIN choose whether each product is rounded
+ * before it is added (filter_rows) or fused (filter_rows_fused); the order is the same. */
+#define FILTER_ROWS_BODY(NT)                                                                         \
+    {                                                                                                \
+        const double *restrict x[NT];                                                                \
+        double t[NT];                                                                                \
+        for (int k = 0; k < NT; k++) x[k] = rows[k], t[k] = taps[k];                                 \
+        for (int64_t j = 0; j < n; j++) {                                                            \
+            double a = t[0] * x[0][j];                                                               \
+            _Pragma("GCC unroll 20")                                                                 \
+            for (int k = 1; k < NT; k++) a = a + t[k] * x[k][j];                                     \
+            out[j] = a;                                                                              \
+        }                                                                                            \
+    }
 #define DEFINE_FILTER_ROWS(NAME, ATTR, BEGIN)                                                          \
     ATTR static void NAME(int64_t n, int ntaps, const double *const *rows, const double *taps,        \
                           double *restrict out) {                                                    \
         BEGIN                                                                                        \
-        const double t0 = taps[0], *restrict x0 = rows[0];                                           \
-        for (int64_t j = 0; j < n; j++) out[j] = t0 * x0[j];                                         \
-        for (int k = 1; k < ntaps; k++) {                                                            \
-            const double t = taps[k], *restrict x = rows[k];                                         \
-            for (int64_t j = 0; j < n; j++) out[j] = out[j] + t * x[j];                              \
+        if (ntaps == 7) FILTER_ROWS_BODY(7)                                                          \
+        else if (ntaps == 16) FILTER_ROWS_BODY(16)                                                   \
+        else if (ntaps == 20) FILTER_ROWS_BODY(20)                                                   \
+        else {                                                                                       \
+            for (int64_t j = 0; j < n; j++) out[j] = taps[0] * rows[0][j];                           \
+            for (int k = 1; k < ntaps; k++)                                                          \
+                for (int64_t j = 0; j < n; j++) out[j] = out[j] + taps[k] * rows[k][j];              \
         }                                                                                            \
     }
 
