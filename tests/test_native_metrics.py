@@ -101,6 +101,14 @@ def test_kernel_matches_torch_on_degenerate_images(monkeypatch):
     with pytest.raises(ValueError, match=r"ccf\[matlab\]: undefined"):
         ccf(const)
     _assert_same(ccf(const, nan_policy="nan"), _torch_path(monkeypatch, "ccf", const, nan_policy="nan"))
+    # flat shapes on a textured ground: rows with many tie pixels take FADE's whole-row chain,
+    # rows with few the per-pixel one; both must give the torch code's features
+    gen = torch.Generator().manual_seed(7)
+    shapes = torch.rand(1, 3, 160, 224, generator=gen) * 0.2 + 0.4
+    shapes[..., 20:90, 30:200] = 0.3
+    shapes[..., 100:150, 60:120] = torch.tensor([0.8, 0.5, 0.2])[:, None, None]
+    got, ref = _both(monkeypatch, "ccf", shapes, components=True)
+    _assert_same(got, ref)
     tiny = torch.rand(1, 3, 12, 30, generator=torch.Generator().manual_seed(1))  # no CONI block, FADE on 8x24
     got, ref = _both(monkeypatch, "ccf", tiny, nan_policy="nan", components=True)
     assert torch.isnan(got[0]).all()

@@ -464,9 +464,31 @@ void ruig_coni_octave(int64_t h, int64_t w, const uint8_t *restrict gray, const 
 /* ------------------------------------------------------------------------------- FADE */
 enum { FADE_TILE = 256 };
 
+/* The convention's chain (docs/metrics.md §A.4) at every pixel j < n of a row: the 7x7
+ * weighted sums of the values and of their squares, column 6 to 0, row 6 to 0 within, each
+ * product rounded before it is added; ``pad``: the 7 rows of the window, ``stride`` apart,
+ * replicate-padded by 3 columns. The same operations as the per-pixel chain in
+ * ruig_fade_features, vectorised across the row. */
+static void chain_row(int64_t n, const double *restrict pad, int64_t stride, const double *restrict w49,
+                      double *restrict e_out, double *restrict e2_out) {
+    for (int64_t j = 0; j < n; j++) {
+        double e = 0.0, e2 = 0.0;
+        #pragma GCC unroll 7
+        for (int c = 6; c >= 0; c--) {
+            #pragma GCC unroll 7
+            for (int k = 6; k >= 0; k--) {
+                double v = pad[k * stride + j + c];
+                e = e + v * w49[k * 7 + c];
+                e2 = e2 + (v * v) * w49[k * 7 + c];
+            }
+        }
+        e_out[j] = e, e2_out[j] = e2;
+    }
+}
+
 /* The scratch ``ruig_fade_features`` needs for an h x w crop, in doubles. */
 int64_t ruig_fade_scratch(int64_t h, int64_t w) {
-    return 7 * h * w + (w + 20) + 3 * FADE_TILE;
+    return 7 * h * w + (w + 20) + 5 * FADE_TILE + 7 * (FADE_TILE + 6);
 }
 
 /* FADE's 12 features of every 8x8 patch (§3.4), patches row-major, into ``feats``
@@ -490,7 +512,8 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
     double *ig = buf, *rowsum = buf + n, *rowsum_sq = buf + 2 * n, *sig = buf + 3 * n, *mscn = buf + 4 * n,
            *cv = buf + 5 * n, *ce = buf + 6 * n /* one opponent plane at a time */, *line = buf + 7 * n,
            *mu = line + (w + 20),
-           *ms = mu + TILE, *vert = ms + TILE;
+           *ms = mu + TILE, *vert = ms + TILE, *chain = vert + TILE, *chain2 = chain + TILE,
+           *pad = chain2 + TILE /* 7 rows of TILE + 6 */;
     /* grey levels, and the rows of the 7x7 local means of ig and ig^2 (replicate borders) */
     for (int64_t i = 0; i < h; i++) {
         const uint8_t *gr = gray + i * ld;
@@ -514,8 +537,24 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
             filter_rows_fused(jn, 7, rows, u7, mu);
             filter_rows_fused(jn, 7, rows2, u7, ms);
             const double *x = ig + i * w + jt;
-            int ties = 0;  /* whether the row has a tie pixel: a test that vectorises, the chain is rare */
-            for (int64_t j = 0; j < jn; j++) ties |= fabs(x[j] - mu[j]) < tie;
+            int64_t ties = 0;  /* the row's tie pixels, counted in a loop that vectorises */
+            for (int64_t j = 0; j < jn; j++) ties += fabs(x[j] - mu[j]) < tie;
+            if (ties >= 16) {  /* many (flat regions): the chain for the whole row, vectorised, kept at the ties */
+                for (int k = 0; k < 7; k++) {
+                    int64_t ii = i + k - 3;
+                    ii = ii < 0 ? 0 : ii >= h ? h - 1 : ii;
+                    for (int64_t t = 0; t < jn + 6; t++) {
+                        int64_t jj = jt + t - 3;
+                        pad[k * (TILE + 6) + t] = ig[ii * w + (jj < 0 ? 0 : jj >= w ? w - 1 : jj)];
+                    }
+                }
+                chain_row(jn, pad, TILE + 6, w49, chain, chain2);
+                for (int64_t j = 0; j < jn; j++) {
+                    const int at = fabs(x[j] - mu[j]) < tie;
+                    mu[j] = at ? chain[j] : mu[j], ms[j] = at ? chain2[j] : ms[j];
+                }
+                ties = 0;
+            }
             for (int64_t j = 0; ties && j < jn; j++) {
                 if (fabs(x[j] - mu[j]) < tie) {  /* the convention's chain (docs/metrics.md §A.4): column 6 to 0, row 6 to 0 within */
                     double e = 0.0, e2 = 0.0;
