@@ -471,18 +471,19 @@ enum { FADE_TILE = 256 };
  * ruig_fade_features, vectorised across the row. */
 static void chain_row(int64_t n, const double *restrict pad, int64_t stride, const double *restrict w49,
                       double *restrict e_out, double *restrict e2_out) {
-    for (int64_t j = 0; j < n; j++) {
-        double e = 0.0, e2 = 0.0;
-        #pragma GCC unroll 7
-        for (int c = 6; c >= 0; c--) {
-            #pragma GCC unroll 7
+    enum { L = 16 };  /* pixels at once: 4 vectors of independent sums, so the adds' latency overlaps */
+    for (int64_t j0 = 0; j0 < n; j0 += L) {
+        const int64_t m = n - j0 < L ? n - j0 : L;
+        double e[L] = {0}, e2[L] = {0};
+        for (int c = 6; c >= 0; c--)
             for (int k = 6; k >= 0; k--) {
-                double v = pad[k * stride + j + c];
-                e = e + v * w49[k * 7 + c];
-                e2 = e2 + (v * v) * w49[k * 7 + c];
+                const double wt = w49[k * 7 + c], *v = pad + k * stride + j0 + c;
+                for (int l = 0; l < L; l++) {  /* past m: padding read, results dropped */
+                    e[l] = e[l] + v[l] * wt;
+                    e2[l] = e2[l] + (v[l] * v[l]) * wt;
+                }
             }
-        }
-        e_out[j] = e, e2_out[j] = e2;
+        for (int l = 0; l < m; l++) e_out[j0 + l] = e[l], e2_out[j0 + l] = e2[l];
     }
 }
 
@@ -543,10 +544,13 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
                 for (int k = 0; k < 7; k++) {
                     int64_t ii = i + k - 3;
                     ii = ii < 0 ? 0 : ii >= h ? h - 1 : ii;
+                    double *pk = pad + k * (TILE + 6);
+                    const double *src = ig + ii * w;
                     for (int64_t t = 0; t < jn + 6; t++) {
                         int64_t jj = jt + t - 3;
-                        pad[k * (TILE + 6) + t] = ig[ii * w + (jj < 0 ? 0 : jj >= w ? w - 1 : jj)];
+                        pk[t] = src[jj < 0 ? 0 : jj >= w ? w - 1 : jj];
                     }
+                    for (int64_t t = jn + 6; t < TILE + 6; t++) pk[t] = 0.0;  /* read past n by chain_row */
                 }
                 chain_row(jn, pad, TILE + 6, w49, chain, chain2);
                 for (int64_t j = 0; j < jn; j++) {
