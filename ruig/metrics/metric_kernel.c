@@ -546,10 +546,11 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
                     ii = ii < 0 ? 0 : ii >= h ? h - 1 : ii;
                     double *pk = pad + k * (TILE + 6);
                     const double *src = ig + ii * w;
-                    for (int64_t t = 0; t < jn + 6; t++) {
-                        int64_t jj = jt + t - 3;
-                        pk[t] = src[jj < 0 ? 0 : jj >= w ? w - 1 : jj];
-                    }
+                    /* columns jt - 3 .. jt + jn + 2, replicated past the image's edges */
+                    const int64_t lo = jt >= 3 ? 0 : 3 - jt, hi = jt + jn + 3 <= w ? jn + 6 : w - jt + 3;
+                    for (int64_t t = 0; t < lo; t++) pk[t] = src[0];
+                    memcpy(pk + lo, src + jt - 3 + lo, (size_t)(hi - lo) * sizeof(double));
+                    for (int64_t t = hi; t < jn + 6; t++) pk[t] = src[w - 1];
                     for (int64_t t = jn + 6; t < TILE + 6; t++) pk[t] = 0.0;  /* read past n by chain_row */
                 }
                 chain_row(jn, pad, TILE + 6, w49, chain, chain2);
