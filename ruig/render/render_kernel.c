@@ -52,18 +52,36 @@ static inline v4f vmin(v4f a, v4f b) {
 /* The tone curves' layout, which kernel.py reads to make the tables. */
 void ruig_render_curve_layout(int32_t *bits, int32_t *octaves) { *bits = CURVE_BITS; *octaves = CURVE_OCTAVES; }
 
-static inline float tone_curve(float x, const float *restrict curve)
+#define CHUNK 256
+
+/* tone_curve of n <= CHUNK values ``in`` (clipped to [0, 1] first where ``clip``) into ``out``
+ * (which may be ``in``). The float's bits are read from a union, and the line's value is
+ * kept in its own array: a loop that reads one memory as two types does not vectorise
+ * (GCC 12), this one does (measured 1.1 against 1.7-3.2 ns per value). */
+static void tone_curve(int64_t n, const float *in, float *out, const float *restrict curve, int clip)
 {
-    int32_t bits;
-    memcpy(&bits, &x, sizeof bits);
-    /* exponent and leading mantissa bits in one shift: the cell, counted from 2^-CURVE_OCTAVES
-     * (negative for smaller and for negative x) */
-    int32_t cell = (bits >> (23 - CURVE_BITS)) - ((127 - CURVE_OCTAVES) << CURVE_BITS);
-    cell = cell > 0 ? cell : 0;
-    cell = cell < CURVE_CELLS - 1 ? cell : CURVE_CELLS - 1;
-    const float frac = (float)(bits & ((1 << (23 - CURVE_BITS)) - 1)) * (1.0f / (1 << (23 - CURVE_BITS)));
-    const float y = curve[cell] + frac * curve[CURVE_CELLS + cell];
-    return cell == 0 ? x * curve[2 * CURVE_CELLS] : y; /* the first cell lies on the line too */
+    union { float f[CHUNK]; int32_t i[CHUNK]; } x;
+    float line[CHUNK];
+    const float slope0 = curve[2 * CURVE_CELLS];
+    for (int64_t k = 0; k < n; k++) {
+        float v = in[k];
+        if (clip) {
+            v = v > 0.0f ? v : 0.0f; /* NaN -> 0 */
+            v = v < 1.0f ? v : 1.0f;
+        }
+        x.f[k] = v, line[k] = v * slope0;
+    }
+    for (int64_t k = 0; k < n; k++) {
+        const int32_t bits = x.i[k];
+        /* exponent and leading mantissa bits in one shift: the cell, counted from
+         * 2^-CURVE_OCTAVES (negative for smaller and for negative values) */
+        int32_t cell = (bits >> (23 - CURVE_BITS)) - ((127 - CURVE_OCTAVES) << CURVE_BITS);
+        cell = cell > 0 ? cell : 0;
+        cell = cell < CURVE_CELLS - 1 ? cell : CURVE_CELLS - 1;
+        const float frac = (float)(bits & ((1 << (23 - CURVE_BITS)) - 1)) * (1.0f / (1 << (23 - CURVE_BITS)));
+        const float y = curve[cell] + frac * curve[CURVE_CELLS + cell];
+        out[k] = cell == 0 ? line[k] : y; /* the first cell lies on the line too */
+    }
 }
 
 /* Node-major table rows of one sample from its range tables t and kb (3, n) each, kb times k:
@@ -97,7 +115,6 @@ static void table_rows(int64_t n, const float *restrict t, const float *restrict
  * Returns 0, 1 where a range is NaN, Inf or negative, 2 where the table could not be
  * allocated. In chunks of 256 pixels: the node positions (and float decodes) in loops that
  * the compiler vectorises, then the lookups and the physics per pixel. */
-#define CHUNK 256
 int ruig_render_physics(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
                         const float *restrict decode, const float *restrict lin, const float *restrict decode_curve,
                         const float *restrict range_m, const float *restrict t, const float *restrict kb,
@@ -126,8 +143,7 @@ int ruig_render_physics(int64_t P, const uint8_t *restrict u8, int64_t channel_s
             frac[k] = pos - (float)node[k];
         }
         if (!u8 && decode_curve)
-            for (int c = 0; c < 3; c++)
-                for (int64_t k = 0; k < n; k++) dec[c][k] = tone_curve(lin[c * P + p0 + k], decode_curve);
+            for (int c = 0; c < 3; c++) tone_curve(n, lin + c * P + p0, dec[c], decode_curve, 0);
         v4f block = {0.0f, 0.0f, 0.0f, 0.0f};
         for (int64_t k = 0; k < n; k++) {
             const int64_t p = p0 + k;
@@ -184,11 +200,7 @@ void ruig_render_camera(int64_t P, float *x, float gain, float gain_shot, float 
             for (int64_t k = 0; k < n; k++) xc[k] *= gain;
         }
         if (encode_curve) {
-            for (int64_t k = 0; k < n; k++) {
-                float y = xc[k];
-                y = y > 0.0f ? y : 0.0f; /* NaN -> 0 */
-                xc[k] = tone_curve(y < 1.0f ? y : 1.0f, encode_curve);
-            }
+            tone_curve(n, xc, xc, encode_curve, 1);
         } else if (enc) {
             for (int64_t k = 0; k < n; k++) {
                 float y = xc[k];
