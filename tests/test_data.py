@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 
 import numpy as np
 import pytest
@@ -327,3 +328,29 @@ def test_folder_intrinsics_by_prefix_and_sidecar(tmp_path):
     (tmp_path / "intrinsics.csv").write_text("cam_b, 300, 300\n")
     with pytest.raises(InputFileError, match="intrinsics.csv: line 1: expected prefix,fx,fy,cx,cy"):
         RGBDFolder(tmp_path)
+
+
+def test_sampler_config_from_a_physics_group_checks_every_value():
+    """Values from a config become floats and tuples; a bad one is one error naming its key."""
+    cfg = SamplerConfig.from_mapping({"depth_m": [2, 9], "k_veil": 1, "water_types": "III", "discrete_depths_m": [1, 5],
+                                      "optical_depth": None, "stages": {"noise": True}})
+    assert cfg.depth_m == (2.0, 9.0) and cfg.k_veil == (1.0, 1.0) and cfg.water_types == ("III",)
+    assert cfg.discrete_depths_m == (1.0, 5.0) and cfg.optical_depth is None and cfg.wb_log_sigma == 0.05
+    for bad, message in [({"depth_m": "abc"}, "physics.depth_m must be [lo, hi]"),
+                         ({"depth_m": [1, 2, 3]}, "physics.depth_m must be [lo, hi]"),
+                         ({"noise_shot": [0, "x"]}, "physics.noise_shot must be a finite number >= 0"),
+                         ({"exposure_target": [0.3, 0.1]}, "physics.exposure_target must be [lo, hi]"),
+                         ({"wb_log_sigma": -1}, "physics.wb_log_sigma must be a finite number >= 0"),
+                         ({"water_types": []}, "physics.water_types must name at least one"),
+                         ({"noise_row": [0, 1]}, "physics has no sampled parameter 'noise_row'")]:
+        with pytest.raises(InvalidParameterError, match=re.escape(message)):
+            SamplerConfig.from_mapping(bad)
+
+
+@pytest.mark.parametrize("kw, message", [(dict(crop_size=0), "data.crop_size must be an integer >= 1"),
+                                         (dict(load_size=100, crop_size=128), "data.load_size must be null or an integer >= crop_size"),
+                                         (dict(load_size="abc"), "data.load_size must be null or an integer"),
+                                         (dict(flip="maybe"), "data.flip must be true or false")])
+def test_augment_refuses_bad_values_in_one_line(kw, message):
+    with pytest.raises(InvalidParameterError, match=re.escape(message)):
+        Augment(**kw)

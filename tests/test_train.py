@@ -163,6 +163,9 @@ def test_multirun_two_jobs_two_folders(tmp_path):
                                          ("data.grey_balance=[0.9,0.1]", "data.grey_balance must be [low, high]"),
                                          ("data.grey_balance=abc", "data.grey_balance must be [low, high]"),
                                          ("data.render_backend=fast", "unknown render backend 'fast'"),
+                                         ("physics.depth_m=abc", "physics.depth_m must be [lo, hi] with 0 <= lo <= hi"),
+                                         ("physics.exposure_target=[0.3,0.1]", "physics.exposure_target must be [lo, hi]"),
+                                         ("data.flip=maybe", "data.flip must be true or false"),
                                          ("data.crop_size=72", "not a multiple of the generator's downsample_factor")])
 def test_bad_config_value_one_line_error(tmp_path, arg, message):
     res = subprocess.run([EXE, "experiment=smoke", arg, f"hydra.run.dir={tmp_path}"], capture_output=True, text=True,

@@ -44,6 +44,14 @@ class Augment:
     grey_balance: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self):
+        if isinstance(self.crop_size, bool) or not isinstance(self.crop_size, int) or self.crop_size < 1:
+            raise InvalidParameterError(f"data.crop_size must be an integer >= 1, got {self.crop_size!r}")
+        if self.load_size is not None and (isinstance(self.load_size, bool) or not isinstance(self.load_size, int)
+                                           or self.load_size < self.crop_size):
+            raise InvalidParameterError(f"data.load_size must be null or an integer >= crop_size ({self.crop_size}), "
+                                        f"got {self.load_size!r}")
+        if not isinstance(self.flip, bool):
+            raise InvalidParameterError(f"data.flip must be true or false, got {self.flip!r}")
         try:
             low, high = (float(v) for v in self.grey_balance)
         except (TypeError, ValueError):

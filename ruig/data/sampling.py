@@ -50,40 +50,67 @@ class SamplerConfig:
     @classmethod
     def from_mapping(cls, values: dict, ignore: tuple[str, ...] = ("stages",)) -> "SamplerConfig":
         """A config from plain values (a Hydra ``physics`` group): every field from the key of
-        its name (defaults for the others), lists as tuples, one number as a fixed range
-        ``(v, v)`` where the field is a range; a key that is no field (nor in ``ignore``) is
-        an error naming it. A new sampled parameter is then one field here and one key in
+        its name (defaults for the others; :meth:`__post_init__` checks and normalises them);
+        a key that is no field (nor in ``ignore``) is an error naming it. A new sampled parameter is then one field here and one key in
         ``conf/physics/all.yaml``, with no list of keys to keep in step."""
         names = {f.name: f for f in fields(cls)}
         unknown = sorted(set(values) - set(names) - set(ignore))
         if unknown:
             raise InvalidParameterError(f"physics has no sampled parameter {unknown[0]!r}; "
                                         f"known: {', '.join(names)}")
-        kw = {}
-        for name, value in values.items():
-            if name not in names:
-                continue
-            default = names[name].default
-            if isinstance(value, (list, tuple)):
-                value = tuple(value)
-            elif isinstance(default, tuple) and len(default) == 2 and isinstance(value, (int, float)) \
-                    and not isinstance(value, bool):
-                value = (value, value)
-            kw[name] = value
-        return cls(**kw)
+        try:  # checked and normalised in __post_init__; the message names the config key
+            return cls(**{k: v for k, v in values.items() if k in names})
+        except InvalidParameterError as err:
+            raise InvalidParameterError(f"physics.{err}") from None
 
     def __post_init__(self):
+        """Every value checked and normalised (floats, tuples), each error one line naming
+        the key: the ranges ``(lo, hi)`` with 0 <= lo <= hi, the scalars >= 0, the names."""
+        for f in fields(self):
+            value, kind = getattr(self, f.name), str(f.type)
+            if value is None and "None" in kind:
+                continue
+            if kind.startswith("tuple[float, float]"):
+                value = _range(f.name, value)
+            elif kind.startswith("tuple[float, ...]"):
+                value = tuple(_number(f.name, v) for v in _sequence(f.name, value))
+            elif kind.startswith("tuple[str, ...]"):
+                value = (value,) if isinstance(value, str) else tuple(str(v) for v in _sequence(f.name, value))
+                if not value:
+                    raise InvalidParameterError(f"{f.name} must name at least one, got {value!r}")
+            else:
+                value = _number(f.name, value)
+            object.__setattr__(self, f.name, value)
         for w in self.water_types:
             check_water_type(w)
         for c in self.cameras:
             check_camera(c)
-        if not self.water_types or not self.cameras:
-            raise InvalidParameterError("water_types and cameras must not be empty")
-        lo, hi = self.depth_m
-        if not 0 <= lo <= hi:
-            raise InvalidParameterError(f"depth_m must be 0 <= lo <= hi, got {self.depth_m}")
-        if self.optical_depth is not None and not 0 < self.optical_depth[0] <= self.optical_depth[1]:
+        if self.optical_depth is not None and not 0 < self.optical_depth[0]:
             raise InvalidParameterError(f"optical_depth must be 0 < lo <= hi, got {self.optical_depth}")
+
+
+def _sequence(name: str, value) -> tuple:
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        raise InvalidParameterError(f"{name} must be a list, got {value!r}")
+    return tuple(value)
+
+
+def _number(name: str, value) -> float:
+    """``value`` as a finite float >= 0, or an error naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        raise InvalidParameterError(f"{name} must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
+def _range(name: str, value) -> tuple[float, float]:
+    """``(lo, hi)`` floats with 0 <= lo <= hi (one number v: ``(v, v)``), or an error naming ``name``."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = (value, value)
+    pair = tuple(value) if isinstance(value, (list, tuple)) else ()
+    lo, hi = (_number(name, v) for v in pair) if len(pair) == 2 else (None, None)
+    if lo is None or lo > hi:
+        raise InvalidParameterError(f"{name} must be [lo, hi] with 0 <= lo <= hi (or one number), got {value!r}")
+    return lo, hi
 
 
 @lru_cache(maxsize=None)

@@ -94,7 +94,7 @@ class Kernel:
         return self._curves[fn]
 
     def physics(self, clean: torch.Tensor, decode: torch.Tensor | None, range_m: torch.Tensor,
-                t: torch.Tensor, kb: torch.Tensor, nodes_per_m: float, k_veil: float,
+                t: torch.Tensor, b_per_m: torch.Tensor, nodes_per_m: float, k_veil: float,
                 veil: torch.Tensor, out: torch.Tensor) -> torch.Tensor | None:
         """One sample: linear ``J T + min(k B/r r, veil)`` into ``out`` (3, P) float32
         contiguous; returns its channel means (3,) float64, or None where a range is NaN,
@@ -102,7 +102,7 @@ class Kernel:
 
         ``clean``: uint8 levels (3, H, W) whose H and W collapse to one stride, with
         ``decode`` their 256-entry table; or float32 (3, P) contiguous, through the tone
-        curve ``decode`` (:func:`curve_table`) where it is given. ``range_m`` (P,), ``t`` and ``kb`` (3, n), ``veil`` (3,) float32
+        curve ``decode`` (:func:`curve_table`) where it is given. ``range_m`` (P,), ``t`` and ``b_per_m`` (3, n), ``veil`` (3,) float32
         contiguous: the range tables of T and B / r (before k_veil) and k_veil b_inf.
         """
         p = range_m.shape[0]
@@ -111,7 +111,7 @@ class Kernel:
         rc = self._physics(p, _ptr(clean) if u8 else None, clean.stride(0) if u8 else 0, clean.stride(2) if u8 else 0,
                            _ptr(decode) if u8 else None, None if u8 else _ptr(clean), None if u8 else _ptr(decode),
                            _ptr(range_m), _ptr(t),
-                           _ptr(kb), t.shape[-1], nodes_per_m, k_veil, _ptr(veil), _ptr(out), _ptr(sums))
+                           _ptr(b_per_m), t.shape[-1], nodes_per_m, k_veil, _ptr(veil), _ptr(out), _ptr(sums))
         if rc == 1:
             return None
         if rc:
@@ -177,13 +177,13 @@ def render_with(kern: Kernel, clean: torch.Tensor, range_m: torch.Tensor, params
     if stages.decode_srgb and not table_encode:
         encode_curve = kern.curve(linear_to_srgb)
     r = range_m.reshape(b, p).to(f32).contiguous()
-    t, kb = optics.transmission.to(f32).contiguous(), optics.backscatter_per_m.to(f32).contiguous()
+    t, b_per_m = optics.transmission.to(f32).contiguous(), optics.backscatter_per_m.to(f32).contiguous()
     k_veil = params.k_veil.to(f32)
     veil = (optics.b_inf.to(f32) * k_veil[:, None]).contiguous()
     nodes_per_m = (1.0 / optics.range_step_m.double()).tolist()
     out, means = torch.empty(b, 3, p, dtype=f32), torch.empty(b, 3, dtype=torch.float64)
     for i in range(b):
-        mean = kern.physics(clean[i], decode, r[i], t[i], kb[i], nodes_per_m[i], float(k_veil[i]), veil[i], out[i])
+        mean = kern.physics(clean[i], decode, r[i], t[i], b_per_m[i], nodes_per_m[i], float(k_veil[i]), veil[i], out[i])
         if mean is None:
             _check_range(range_m)  # raises, naming the problem
         means[i] = mean

@@ -84,16 +84,17 @@ static void tone_curve(int64_t n, const float *in, float *out, const float *rest
     }
 }
 
-/* Node-major table rows of one sample from its range tables t and kb (3, n) each, kb times k:
- * row j = [t(j) 0 k kb(j) 0 dt(j) 0 d(k kb)(j) 0], the slopes to node j + 1 (0 at the last);
- * k kb is rounded once, as torch's range_slopes(k * kb). */
-static void table_rows(int64_t n, const float *restrict t, const float *restrict kb, float k, float *restrict rows)
+/* Node-major table rows of one sample from its range tables t (transmission) and b_per_m
+ * (B / r, 1/m), (3, n) each, b_per_m times k (k_veil): row j = [t(j) 0 kb(j) 0 dt(j) 0 dkb(j) 0]
+ * with kb = k b_per_m, the slopes to node j + 1 (0 at the last); kb is rounded once, as
+ * torch's range_slopes(k * b_per_m). */
+static void table_rows(int64_t n, const float *restrict t, const float *restrict b_per_m, float k, float *restrict rows)
 {
     for (int64_t j = 0; j < n; j++) {
         float *row = rows + 16 * j;
         for (int c = 0; c < 3; c++) {
             row[c] = t[c * n + j];
-            row[4 + c] = kb[c * n + j] * k;
+            row[4 + c] = b_per_m[c * n + j] * k;
         }
         row[3] = row[7] = row[11] = row[15] = 0.0f;
     }
@@ -110,20 +111,20 @@ static void table_rows(int64_t n, const float *restrict t, const float *restrict
 /* The physics pass over one image of P pixels. Clean image: uint8 levels (u8 != NULL;
  * channel c of pixel p at u8[c * channel_stride + p * pixel_stride]) decoded through
  * decode[256], or floats lin[c * P + p], through decode_curve where it is given.
- * range_m (P,) metres; t, kb (3, n) the range tables of T and B / r (before k_veil), node j
+ * range_m (P,) metres; t, b_per_m (3, n) the range tables of T and B / r (1/m, before k_veil), node j
  * at range j / nodes_per_m; veil (3,) k_veil b_inf. out (3, P); sums (3,).
  * Returns 0, 1 where a range is NaN, Inf or negative, 2 where the table could not be
  * allocated. In chunks of 256 pixels: the node positions (and float decodes) in loops that
  * the compiler vectorises, then the lookups and the physics per pixel. */
 int ruig_render_physics(int64_t P, const uint8_t *restrict u8, int64_t channel_stride, int64_t pixel_stride,
                         const float *restrict decode, const float *restrict lin, const float *restrict decode_curve,
-                        const float *restrict range_m, const float *restrict t, const float *restrict kb,
+                        const float *restrict range_m, const float *restrict t, const float *restrict b_per_m,
                         int64_t n_nodes, float nodes_per_m, float k_veil, const float *restrict veil,
                         float *restrict out, double *restrict sums)
 {
     float *rows = malloc((size_t)(16 * n_nodes) * sizeof(float));
     if (!rows) return 2;
-    table_rows(n_nodes, t, kb, k_veil, rows);
+    table_rows(n_nodes, t, b_per_m, k_veil, rows);
     const float last = (float)(n_nodes - 1);
     const v4f veil4 = {veil[0], veil[1], veil[2], 0.0f};
     v4d acc = {0.0, 0.0, 0.0, 0.0};
@@ -150,7 +151,7 @@ int ruig_render_physics(int64_t P, const uint8_t *restrict u8, int64_t channel_s
             const float *row = rows + 16 * (int64_t)node[k];
             const float f = frac[k], r = rc[k];
             const v4f tv = load4(row) + f * load4(row + 8);
-            const v4f kbv = load4(row + 4) + f * load4(row + 12);
+            const v4f kb = load4(row + 4) + f * load4(row + 12); /* k_veil B / r, 1/m */
             v4f c;
             if (u8) {
                 const uint8_t *q = u8 + p * pixel_stride;
@@ -160,7 +161,7 @@ int ruig_render_physics(int64_t P, const uint8_t *restrict u8, int64_t channel_s
             } else {
                 c = (v4f){lin[p], lin[P + p], lin[2 * P + p], 0.0f};
             }
-            const v4f x = vmin(kbv * r, veil4) + c * tv;
+            const v4f x = vmin(kb * r, veil4) + c * tv;
             out[p] = x[0];
             out[P + p] = x[1];
             out[2 * P + p] = x[2];
