@@ -17,7 +17,10 @@ $(PY):
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install --quiet --upgrade pip
 
-$(STAMP): $(PY) pyproject.toml
+# The C kernels are compiled by the install (setup.py): an edited source is rebuilt here.
+KERNEL_SOURCES := setup.py ruig/render/render_kernel.c ruig/metrics/metric_kernel.c
+
+$(STAMP): $(PY) pyproject.toml $(KERNEL_SOURCES)
 	$(PIP) install --quiet $(TORCH_PIN)
 	$(PIP) install --quiet -e ".[dev]"
 	@touch $(STAMP)
@@ -51,4 +54,4 @@ wheel-check: $(STAMP)
 	$(PY) scripts/check_wheel_install.py
 
 clean:
-	rm -rf $(VENV) build dist *.egg-info demo_out outputs multirun
+	rm -rf $(VENV) build dist *.egg-info demo_out outputs multirun ruig/render/_*.so ruig/metrics/_*.so

@@ -9,7 +9,7 @@ reference's convention (§1.1, ``funiegan``) the way the reference does it (Pyth
 10x10 blocks), and its value is checked against ``ruig.metrics.uiqm``. On a quiet machine it
 takes the 0.84 s (1280x720) and 0.055 s (256x256) that the project's metrics issue gives for
 the reference; the ratio to that stated constant is printed too.
-The torch code (what runs without a C compiler) is timed too.
+The torch code (what runs where the kernel was not built) is timed too.
 (b) batched throughput at 256x256, images/s per metric. The process keeps freed memory for
 reuse, as the command-line programs do (``ruig.memory``).
 (c) the same ratio as (a) over a varied set of 1280x720 images (photographs, a smooth
@@ -132,10 +132,9 @@ def kernel_build() -> dict:
     k = kernel()
     if k is None:
         return {"built": False}
-    from ruig.native import find_compiler, vector_extensions
+    from ruig.native import x86_level
 
-    flags = getattr(k, "build_flags", ())
-    return {"built": True, "flags": " ".join(flags), "vector_extensions": vector_extensions(find_compiler(), flags)}
+    return {"built": True, "library": k.path.name, "level": k.level, "cpu_level": x86_level()}
 
 
 def main() -> None:

@@ -10,9 +10,10 @@
 (d) baseline: uint8 -> float32 plus one fused multiply-add (the memory-traffic floor).
 Ratios are of images/s measured in this run, interleaved (median of 10 rounds of short
 bursts per method). ``render(backend="auto")`` uses the C kernel of ``ruig.render.kernel``
-where it builds (``"kernel_flags"`` in the output: its build); ``--torch`` adds (a), (b) and
-(e) with ``backend="torch"``; ``--builds`` adds (b) with the build without ``-march`` (what a
-machine of another kind, or a wheel, gets). The CPU is named in the output.
+where it was built (``"kernel_level"`` in the output: the x86-64 level of the build this CPU runs); ``--torch`` adds
+(a), (b) and (e) with ``backend="torch"``; ``--builds`` adds (b) with the default-target build
+(no AVX: what a CPU without AVX runs). The
+CPU is named in the output.
 Usage: python scripts/bench_render.py [--seconds 3] [--torch] [--builds]
 """
 
@@ -59,7 +60,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=3.0)
     ap.add_argument("--torch", action="store_true", help="also measure backend='torch'")
-    ap.add_argument("--builds", action="store_true", help="also measure the kernel built without -march")
+    ap.add_argument("--builds", action="store_true", help="also measure the baseline build (no AVX)")
     args = ap.parse_args()
     worker_init_fn(0)  # as in a DataLoader worker: one thread, freed memory kept for reuse
     frames = list(RGBDFolder(SHARED_RGBD)) if SHARED_RGBD.is_dir() else [EmbeddedScenes(5)[i] for i in range(1, 5)]
@@ -115,7 +116,9 @@ def main() -> None:
         fns.update(train_torch=train_path("torch"), full_torch=full("torch"), render_one_torch=one("torch"))
     portable = None
     if args.builds:
-        portable = kernel.load_kernel(Path(tempfile.mkdtemp(prefix="ruig-bench-")), flags=[native.flag_sets()[-1]])
+        lib = native.compile_library(native.source_path("ruig.render", kernel.NAME),
+                                     Path(tempfile.mkdtemp(prefix="ruig-bench-")) / "baseline.so")
+        portable = kernel.load_kernel(lib) if lib is not None else None
         if portable is not None:
             run_full = full()
 
@@ -133,7 +136,7 @@ def main() -> None:
     built = kernel.kernel()
     out = {
         "cpu": native.cpu_name(), "threads": torch.get_num_threads(), "frames": len(frames), "resolution": "640x480",
-        "kernel_flags": " ".join(built.build_flags) if built is not None else None,
+        "kernel_level": built.level if built is not None else None,  # the x86-64 level of the build loaded
         "a_train_path_img_s": round(rates["train"], 2), "b_full_frame_img_s": round(full_rate, 2),
         "e_render_one_float_img_s": round(rates["render_one"], 2), "f_full_frame_float_img_s": round(rates["full_float"], 2),
         "c_constant_coeff_numpy_img_s": round(crude_rate, 2), "d_memory_floor_img_s": round(floor_rate, 2),
@@ -147,7 +150,7 @@ def main() -> None:
         out["torch"]["kernel_over_torch"] = {k: round(rates[k] / rates[f"{k}_torch"], 2)
                                              for k in ("train", "full", "render_one")}
     if "full_portable" in rates:
-        out["portable_build"] = {"flags": " ".join(portable.build_flags), "b_full_frame_img_s": round(rates["full_portable"], 2),
+        out["baseline_build"] = {"b_full_frame_img_s": round(rates["full_portable"], 2),
                                  "b_over_c": round(rates["full_portable"] / crude_rate, 3)}
     print(json.dumps(out, indent=1))
 

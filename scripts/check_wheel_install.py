@@ -1,9 +1,9 @@
 """Build RUIG's wheel, install it (no editable links) into a throwaway folder and run
-``ruig-optics`` from there, to prove the Hydra configs (and the C sources of the render and
-metric kernels) ship inside the package.
+``ruig-optics`` from there, to prove the Hydra configs, the C sources of the render and
+metric kernels and their libraries (built with the wheel) ship inside the package.
 
 Prints JSON: {"wheel": ..., "package_dir": ..., "configs_found": true, "rc": 0,
-"kernel_source_found": true, "weights_found": true}. Exit status is non-zero if anything fails. Dependencies come
+"kernels_load": true, "weights_found": true}. Exit status is non-zero if anything fails. Dependencies come
 from the running interpreter's environment.
 """
 
@@ -34,11 +34,11 @@ def main() -> int:
         run = subprocess.run([sys.executable, "-m", "ruig.cli.optics", "water_types=I", f"output_dir={tmp / 'out'}"],
                              cwd=tmp, env=env, capture_output=True, text=True)
         ok = run.returncode == 0 and (tmp / "out" / "wideband.csv").is_file() and where.startswith(str(site))
-        # the C kernels' sources ship as package data (they are compiled on first use)
-        kernel = subprocess.run([sys.executable, "-c", "from ruig.render.kernel import kernel_source as a; "
-                                 "from ruig.metrics.kernel import kernel_source as b; print(min(len(a()), len(b())))"],
+        # the C kernels' sources and the libraries built from them ship in the wheel, and load from there
+        kernel = subprocess.run([sys.executable, "-W", "error", "-c", "from ruig.render.kernel import kernel as a; "
+                                 "from ruig.metrics.kernel import kernel as b; print(a().path); print(b().path)"],
                                 cwd=tmp, env=env, capture_output=True, text=True)
-        kernel_ok = kernel.returncode == 0 and int(kernel.stdout.strip() or 0) > 1000
+        kernel_ok = kernel.returncode == 0 and all(line.startswith(str(site)) for line in kernel.stdout.split())
         # the shipped restorer's weights and model card are package data too
         weights = subprocess.run([sys.executable, "-c", "from ruig.lit.checkpoint import shipped_weights as w; p = w(); "
                                   "print(p.stat().st_size, (p.parent / 'MODEL_CARD.md').is_file())"],
@@ -46,7 +46,7 @@ def main() -> int:
         weights_ok = weights.returncode == 0 and weights.stdout.split()[1:] == ["True"] \
             and int(weights.stdout.split()[0]) > 1_000_000
         print(json.dumps({"wheel": wheel.name, "package_dir": where, "configs_found": ok, "rc": run.returncode,
-                          "kernel_source_found": kernel_ok, "weights_found": weights_ok,
+                          "kernels_load": kernel_ok, "weights_found": weights_ok,
                           "stderr": (run.stderr + kernel.stderr + weights.stderr)[-500:]}))
         return 0 if ok and kernel_ok and weights_ok else 1
 

@@ -23,7 +23,7 @@ def metric_path(request, monkeypatch):
     """Runs a test through the C kernel (the default conventions' CPU path) and again through
     the torch code, so that both meet the references."""
     if request.param == "kernel" and metric_kernel() is None:
-        pytest.fail("no C compiler on this machine: the metric kernel cannot be checked")
+        pytest.fail("the metric kernel was not built at install time: it cannot be checked")
     here = sys.modules[__name__]
     backend = "auto" if request.param == "kernel" else "torch"  # auto: the kernel where it serves
     for name, fn in (("uiqm", uiqm), ("uciqe", uciqe), ("ccf", ccf), ("UIQM", UIQM), ("UCIQE", UCIQE), ("CCF", CCF)):

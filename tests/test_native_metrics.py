@@ -12,15 +12,16 @@ import pytest
 import torch
 from PIL import Image
 
+from ruig import native
 from ruig.errors import InvalidParameterError
 from ruig.metrics import ccf, threads, uciqe, uiqm
 from ruig.metrics import kernel as mk
 from ruig.metrics.common import kernel_levels
 
-HAVE_CC = mk.find_compiler() is not None
+BUILT = native.library_path("ruig.metrics", "metric_kernel") is not None
 MODULES = {name: importlib.import_module(f"ruig.metrics.{name}") for name in ("uiqm", "uciqe", "ccf")}
 METRICS = {"uiqm": uiqm, "uciqe": uciqe, "ccf": ccf}
-needs_cc = pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+needs_cc = pytest.mark.skipif(not BUILT, reason="the metric kernel was not built at install time (no C compiler)")
 
 
 def _torch_path(monkeypatch, metric, *args, **kw):
@@ -57,11 +58,13 @@ def photos(shared_dir):
     return [torch.from_numpy(np.array(Image.open(p).convert("RGB"))).permute(2, 0, 1)[None] for p in files]
 
 
-def test_kernel_builds_here():
-    if not HAVE_CC:
-        pytest.fail("no C compiler on this machine: the metric kernel cannot be checked")
+def test_kernel_was_built_here():
+    if not BUILT:
+        pytest.fail("the metric kernel was not built at install time: it cannot be checked")
     k = mk.kernel()
-    assert k is not None and k.path.is_file()
+    assert k is not None and k.path.is_file() and k.path.parent == native.source_path("ruig.metrics", "x").parent
+    if native.x86_level() in native.X86_LEVELS:  # the build for this CPU's level, not the default one
+        assert k.level == native.x86_level() and native.x86_level().replace("-", "_") in k.path.name
 
 
 @needs_cc
@@ -195,33 +198,28 @@ def test_threads_and_batches_give_the_same_values(monkeypatch, photos):
 
 @needs_cc
 def test_fade_scratch_is_reused_between_images():
-    kern = mk.MetricKernel(mk.kernel().path)  # a fresh instance: nothing kept yet
+    kern = mk.load_kernel(mk.kernel().path)  # a fresh instance: nothing kept yet
     first = kern._scratch(1000)
     assert kern._scratch(900) is first and kern._scratch(2000) is not first
     assert kern._scratch(mk.SCRATCH_KEPT_BYTES // 8 + 1) is not kern._scratch(mk.SCRATCH_KEPT_BYTES // 8 + 1)  # not kept
 
 
-def test_no_compiler_falls_back_with_a_warning(tmp_path, monkeypatch):
-    import ruig.native
-
-    monkeypatch.setattr(mk, "find_compiler", lambda: None)
-    monkeypatch.setattr(ruig.native, "find_compiler", lambda: None)
-    monkeypatch.setenv("RUIG_CACHE_DIR", str(tmp_path))
+def test_a_kernel_not_built_falls_back_with_a_warning(monkeypatch):
+    monkeypatch.setattr(native, "library_path", lambda package, name: None)
     mk.kernel.cache_clear()
     try:
-        with pytest.warns(RuntimeWarning, match="the metric kernel is not available \\(no C compiler was found\\)"):
+        with pytest.warns(RuntimeWarning, match="the metric kernel is not available \\(it was not built when RUIG "
+                                                "was installed.*; UIQM, UCIQE and CCF use the slower torch code"):
             assert mk.kernel() is None
         x = torch.rand(1, 3, 64, 64, generator=torch.Generator().manual_seed(6))
         assert math.isfinite(float(uiqm(x))) and math.isfinite(float(uciqe(x)))
+        with pytest.raises(InvalidParameterError, match="not available"):
+            uiqm(x, backend="kernel")
     finally:
         mk.kernel.cache_clear()
 
 
-def test_switch_off_and_refusing_compiler(tmp_path, monkeypatch):
-    import shutil
-
-    assert mk.load_kernel(tmp_path, cc=shutil.which("false")) is None
-    assert not list(tmp_path.glob("*.so"))
+def test_switch_off(monkeypatch):
     monkeypatch.setenv("RUIG_NATIVE", "0")
     mk.kernel.cache_clear()
     try:
@@ -232,11 +230,14 @@ def test_switch_off_and_refusing_compiler(tmp_path, monkeypatch):
 
 
 @needs_cc
-def test_portable_build_gives_the_same_values(tmp_path, monkeypatch, photos):
-    from ruig.native import flag_sets
-
-    k = mk.load_kernel(tmp_path, flags=[flag_sets()[-1]])
-    assert k is not None and k.path.parent == tmp_path
+def test_baseline_build_gives_the_same_values(tmp_path, monkeypatch, photos):
+    """The default-target build (what a CPU without AVX runs) gives the metrics of the build
+    for this machine's level."""
+    lib = native.compile_library(native.source_path("ruig.metrics", "metric_kernel"), tmp_path / "baseline.so",
+                                 mk.EXTRA_FLAGS)
+    assert lib is not None
+    k = mk.load_kernel(lib)
+    assert k.level == "default"
     x = photos[0][..., :300, :400]
     ref = [f(x) for f in (uiqm, uciqe, ccf)]
     with monkeypatch.context() as m:
@@ -244,7 +245,6 @@ def test_portable_build_gives_the_same_values(tmp_path, monkeypatch, photos):
         got = [f(x) for f in (uiqm, uciqe, ccf)]
     for a, b in zip(got, ref):
         torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-13)
-    assert mk.load_kernel(tmp_path, flags=[flag_sets()[-1]]).path == k.path  # built once, reused
 
 
 def test_torch_single_threaded_restores_the_thread_count_and_keeps_the_parts():

@@ -16,5 +16,5 @@ def test_wheel_install_finds_configs():
     assert res.returncode == 0, res.stdout + res.stderr
     report = json.loads(res.stdout.strip().splitlines()[-1])
     assert report["configs_found"] and "/site/ruig/" in report["package_dir"]
-    assert report["kernel_source_found"]
+    assert report["kernels_load"]
     assert report["weights_found"]  # ruig/weights/restorer.safetensors and its model card

@@ -4,7 +4,6 @@ binding, its build and its fallback."""
 from __future__ import annotations
 
 import dataclasses
-import shutil
 
 import pytest
 import torch
@@ -16,8 +15,8 @@ from ruig.data import ParameterSampler
 from ruig.errors import InvalidParameterError, UnknownNameError
 from ruig.render import RenderParams, Stages, kernel as kernel_module, render
 
-HAVE_CC = native.find_compiler() is not None
-needs_cc = pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+BUILT = native.library_path("ruig.render", "render_kernel") is not None
+needs_cc = pytest.mark.skipif(not BUILT, reason="the render kernel was not built at install time (no C compiler)")
 
 
 def _case(b=3, h=37, w=53, seed=3, smooth=False):
@@ -37,9 +36,9 @@ def _case(b=3, h=37, w=53, seed=3, smooth=False):
     return clean, range_m, RenderParams.collate(items)
 
 
-def test_kernel_builds_here():
-    if not HAVE_CC:
-        pytest.fail("no C compiler on this machine: the render kernel cannot be checked")
+def test_kernel_was_built_here():
+    if not BUILT:
+        pytest.fail("the render kernel was not built at install time: it cannot be checked")
     k = kernel_module.kernel()
     assert k is not None and k.path.is_file()
 
@@ -228,10 +227,12 @@ def test_bindings_come_from_the_c_prototypes(module):
 
 
 @needs_cc
-def test_portable_build_equals_the_torch_stages(tmp_path):
-    """The build without -march (as a machine of another kind gets) gives the same images."""
-    k = kernel_module.load_kernel(tmp_path, flags=[native.flag_sets()[-1]])
-    assert k is not None
+def test_baseline_build_equals_the_torch_stages(tmp_path):
+    """The default-target build (what a CPU without AVX runs) gives the same images."""
+    lib = native.compile_library(native.source_path("ruig.render", "render_kernel"), tmp_path / "baseline.so")
+    assert lib is not None
+    k = kernel_module.load_kernel(lib)
+    assert k.level == "default"
     saved = kernel_module.kernel
     kernel_module.kernel = lambda: k
     try:
@@ -240,17 +241,13 @@ def test_portable_build_equals_the_torch_stages(tmp_path):
             assert not stage_mismatches(clean, range_m, params)
     finally:
         kernel_module.kernel = saved
-    assert len(list(tmp_path.glob("render_kernel-*.so"))) == 1
-    assert kernel_module.load_kernel(tmp_path, flags=[native.flag_sets()[-1]]).path == k.path  # built once, reused
 
 
-def test_no_compiler_falls_back_with_a_warning(tmp_path, monkeypatch):
-    monkeypatch.setattr(native, "find_compiler", lambda: None)
-    monkeypatch.setattr(kernel_module, "find_compiler", lambda: None)
-    monkeypatch.setenv("RUIG_CACHE_DIR", str(tmp_path))
+def test_a_kernel_not_built_falls_back_with_a_warning(monkeypatch):
+    monkeypatch.setattr(native, "library_path", lambda package, name: None)
     kernel_module.kernel.cache_clear()
     try:
-        with pytest.warns(RuntimeWarning, match="not available \\(no C compiler was found\\)"):
+        with pytest.warns(RuntimeWarning, match="the render's fast path is not available \\(it was not built"):
             assert kernel_module.kernel() is None
         clean, range_m, params = _case(b=1)
         assert render(clean, range_m, params).shape == clean.shape  # the torch stages
@@ -260,12 +257,7 @@ def test_no_compiler_falls_back_with_a_warning(tmp_path, monkeypatch):
         kernel_module.kernel.cache_clear()
 
 
-def test_refusing_compiler_and_switch_off(tmp_path, monkeypatch):
-    false = shutil.which("false")
-    assert kernel_module.build_kernel(false, native.flag_sets()[-1], tmp_path) is None
-    with pytest.warns(RuntimeWarning, match="render_kernel did not compile"):
-        assert kernel_module.load_kernel(tmp_path, cc=false) is None
-    assert not list(tmp_path.glob("*.so"))
+def test_switch_off(monkeypatch):
     monkeypatch.setenv(native.ENV_SWITCH, "0")
     kernel_module.kernel.cache_clear()
     try:

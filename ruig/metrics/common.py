@@ -61,7 +61,7 @@ def kernel_levels(x: torch.Tensor, backend: str = "auto", convention: str | None
     elif x.dtype not in (torch.uint8, torch.float32, torch.float64):
         why = f"it reads uint8, float32 or float64 images, not {x.dtype}"
     elif (k := kernel()) is None:
-        why = "it is not available (no C compiler, or it did not build: see the warning)"
+        why = "it is not available (not built when RUIG was installed, or stale: see the warning)"
     elif x.dtype == torch.uint8:
         q = x
     elif x.dtype == torch.float32:

@@ -6,8 +6,9 @@ Octave's Canny) on CPU tensors: each entry point reduces one 8-bit image to what
 code in :mod:`ruig.metrics` needs to finish the metric, so both paths share every formula
 after the pixels. On a 1280x720 photograph the three metrics together measured 7-8x faster
 than the torch code (``scripts/bench_metrics.py`` prints both). Work is split over torch's
-intra-op thread count (:mod:`ruig.metrics.threads`). Build and cache as :mod:`ruig.native`;
-without a compiler the metrics' ``backend="auto"`` uses the torch code, with one warning.
+intra-op thread count (:mod:`ruig.metrics.threads`). Compiled when RUIG is installed and
+loaded by :mod:`ruig.native`; where it was not built, the metrics' ``backend="auto"`` uses the
+torch code, with one warning.
 """
 
 from __future__ import annotations
@@ -15,22 +16,22 @@ from __future__ import annotations
 import ctypes
 import threading
 from functools import lru_cache
-from importlib import resources
 from pathlib import Path
 
 import torch
 
 from ruig.metrics.threads import in_parallel, parallel_parts, spans
-from ruig.native import bind, find_compiler, load_library, load_or_warn
+from ruig import native
 
-#: The conventions' Canny and FADE sums are ordered (docs/metrics.md §A): no fused multiply-adds.
+#: The conventions' Canny and FADE sums are ordered (docs/metrics.md §A): no fused multiply-adds
+#: (setup.py builds the kernel with this flag too).
 EXTRA_FLAGS = ("-ffp-contract=off",)
 #: Working memory kept per thread between images (FADE needs 9 float64 planes: 66 MB at 1280x720).
 SCRATCH_KEPT_BYTES = 256 << 20
 
 
 def kernel_source() -> str:
-    return resources.files("ruig.metrics").joinpath("metric_kernel.c").read_text()
+    return native.kernel_source("ruig.metrics", "metric_kernel")
 
 
 def _ptr(t: torch.Tensor | None):
@@ -45,9 +46,11 @@ def _ok(status: int, what: str) -> None:
 class MetricKernel:
     """The loaded library; every method takes one image's 8-bit planes (3, H, W) uint8, contiguous."""
 
-    def __init__(self, path: Path):
-        lib = bind(ctypes.CDLL(str(path)), kernel_source())  # argument types from the C prototypes
-        self.path = path
+    def __init__(self, lib: ctypes.CDLL):
+        """``lib``: the library opened by :func:`ruig.native.open_library` (entry points typed
+        from the C prototypes)."""
+        self.path = Path(lib._name)
+        self.level = native.level_of(self.path)  # the x86-64 level it was built for
         self._lib = lib
         self._local = threading.local()
 
@@ -149,14 +152,14 @@ class MetricKernel:
         return buf
 
 
-def load_kernel(out_dir: Path | None = None, cc: str | None = None,
-                flags: list[tuple[str, ...]] | None = None) -> MetricKernel | None:
-    """Build (or find) and load the kernel; None where no compiler or flag set works."""
-    return load_library("metric_kernel", kernel_source(), MetricKernel, find_compiler() if cc is None else cc,
-                        out_dir, flags, EXTRA_FLAGS)
+def load_kernel(path: Path) -> MetricKernel:
+    """The kernel in the library at ``path`` (another build, e.g. from
+    :func:`ruig.native.compile_library` with :data:`EXTRA_FLAGS`)."""
+    return MetricKernel(native.open_library(path, kernel_source()))
 
 
 @lru_cache(maxsize=None)
 def kernel() -> MetricKernel | None:
-    """The process's kernel, built on first use; None when switched off or unavailable."""
-    return load_or_warn(load_kernel, "the metric kernel", "UIQM, UCIQE and CCF use the slower torch code")
+    """The installed kernel; None, after one warning, where it was not built or is stale."""
+    return native.load_kernel("ruig.metrics", "metric_kernel", MetricKernel, "the metric kernel",
+                              "UIQM, UCIQE and CCF use the slower torch code")

@@ -14,6 +14,12 @@
 #include <stdlib.h>
 #include <string.h>
 
+#ifndef RUIG_SOURCE_SHA256
+#define RUIG_SOURCE_SHA256 ""
+#endif
+/* The SHA-256 of this file as it was built (setup.py): ruig.native refuses a stale library. */
+const char ruig_source_sha256[] = RUIG_SOURCE_SHA256;
+
 /* float sRGB in [0, 1] -> 8-bit levels, clip(round_half_even(255 x)) (§0); returns the
  * number of values that are not finite (their level is 0; the caller rejects them). */
 int64_t ruig_levels_f32(int64_t n, const float *restrict x, uint8_t *restrict out) {
@@ -264,8 +270,8 @@ int64_t ruig_ccf_ci(int64_t h, int64_t w, const uint8_t *restrict r, const uint8
 }
 
 /* The loops below are plain C over contiguous doubles, which the compiler vectorises at the
- * width of the machine it builds for (-march=native: 4 doubles with AVX2, 8 with AVX-512).
- * Explicit 8-double vector types were lowered through the stack on AVX2-only machines
+ * width of the level it builds for (setup.py builds one library per x86-64 level: 4 doubles
+ * with AVX2, 8 with AVX-512). Explicit 8-double vector types were lowered through the stack on AVX2-only machines
  * (measured 3x slower there). */
 
 /* The sum of 8 lanes, pairwise in a fixed order. */

@@ -11,10 +11,10 @@ reference is the torch composition of the stage functions;
 ``tests/test_render_kernel.py`` fails, naming the stage, where the two disagree.
 
 On 640x480 frames it renders about 4x faster than the torch stages on one core
-(``scripts/bench_render.py``). The library is compiled once per machine by
-:mod:`ruig.native` (the C compiler found as ``$CC``, ``cc``, ``gcc`` or ``clang``) into a
-private cache folder. Without a compiler, ``render(backend="auto")`` uses the torch stages
-with one warning: the same images except for rare values one 8-bit level apart.
+(``scripts/bench_render.py``). The library is compiled when RUIG is installed and loaded by
+:mod:`ruig.native`. Where it was not built (no C compiler at install time),
+``render(backend="auto")`` uses the torch stages with one warning: the same images except
+for rare values one 8-bit level apart.
 """
 
 from __future__ import annotations
@@ -22,13 +22,12 @@ from __future__ import annotations
 import ctypes
 from dataclasses import fields
 from functools import lru_cache
-from importlib import resources
 from pathlib import Path
 from typing import Callable
 
 import torch
 
-from ruig.native import bind, build_library, find_compiler, load_library, load_or_warn
+from ruig import native
 from ruig.optics.lut import RangeTables
 from ruig.render import functional
 from ruig.render.functional import (ENCODE_TABLE_SIZE, RenderParams, Stages, _check_range, _decode_table, _encode_table,
@@ -59,13 +58,7 @@ def curve_table(fn: Callable[[torch.Tensor], torch.Tensor], bits: int, octaves: 
 
 
 def kernel_source() -> str:
-    return resources.files("ruig.render").joinpath(f"{NAME}.c").read_text()
-
-
-def build_kernel(cc: str, flags: tuple[str, ...], out_dir: Path, source: str | None = None) -> Path | None:
-    """Compile the kernel with ``cc flags`` into ``out_dir`` (reused when already there);
-    returns the library's path, or None when the compiler refused."""
-    return build_library(cc, flags, out_dir, NAME, kernel_source() if source is None else source)
+    return native.kernel_source("ruig.render", NAME)
 
 
 def _ptr(t: torch.Tensor | None):
@@ -76,14 +69,16 @@ class Kernel:
     """The loaded library with typed entry points (their ctypes read from the C source by
     :func:`ruig.native.bind`)."""
 
-    def __init__(self, path: Path):
-        lib = bind(ctypes.CDLL(str(path)), kernel_source())  # argument types from the C prototypes
+    def __init__(self, lib: ctypes.CDLL):
+        """``lib``: the library opened by :func:`ruig.native.open_library` (entry points typed
+        from the C prototypes)."""
         bits, octaves = ctypes.c_int32(), ctypes.c_int32()
         lib.ruig_render_curve_layout(ctypes.byref(bits), ctypes.byref(octaves))
         #: the tone curves' cells: 2^bits per octave, octaves 2^-octaves .. 2^0
         self.curve_layout = (bits.value, octaves.value)
         self._curves: dict = {}
-        self.path = path
+        self.path = Path(lib._name)
+        self.level = native.level_of(self.path)  # the x86-64 level it was built for
         self._physics = lib.ruig_render_physics
         self._camera = lib.ruig_render_camera
 
@@ -206,13 +201,13 @@ def render_with(kern: Kernel, clean: torch.Tensor, range_m: torch.Tensor, params
     return out
 
 
-def load_kernel(out_dir: Path | None = None, cc: str | None = None,
-                flags: list[tuple[str, ...]] | None = None) -> Kernel | None:
-    """Build (or find) and load the kernel; None where no compiler or flag set works."""
-    return load_library(NAME, kernel_source(), Kernel, find_compiler() if cc is None else cc, out_dir, flags)
+def load_kernel(path: Path) -> Kernel:
+    """The kernel in the library at ``path`` (another build, e.g. from
+    :func:`ruig.native.compile_library`)."""
+    return Kernel(native.open_library(path, kernel_source()))
 
 
 @lru_cache(maxsize=None)
 def kernel() -> Kernel | None:
-    """The process's kernel, built on first use; None where no compiler could build it."""
-    return load_or_warn(load_kernel, "the render's fast path", "rendering uses the torch stages")
+    """The installed kernel; None, after one warning, where it was not built or is stale."""
+    return native.load_kernel("ruig.render", NAME, Kernel, "the render's fast path", "rendering uses the torch stages")

@@ -35,7 +35,7 @@ def _kernel_for(clean: torch.Tensor, params: RenderParams, stages: Stages, backe
         kern = kernel_module.kernel()
         if kern is not None:
             return kern
-        why = "it is not available (no C compiler, or it did not build: see the warning)"
+        why = "it is not available (not built when RUIG was installed, or stale: see the warning)"
     if backend == "kernel":
         raise InvalidParameterError(f"render(backend='kernel') cannot run: {why}; use backend='auto' or 'torch'")
     extra = kernel_module.extra_params(params)

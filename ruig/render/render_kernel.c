@@ -1,5 +1,5 @@
-/* CPU fast path of RUIG's render for grey reflectors in uniform water (ruig/render/kernel.py
- * builds, loads and checks it; the reference is the composition of the stage functions in
+/* CPU fast path of RUIG's render for grey reflectors in uniform water (setup.py builds it,
+ * ruig/render/kernel.py loads and checks it; the reference is the composition of the stage functions in
  * functional.py, and tests/test_render_kernel.py fails naming the stage where the two differ).
  *
  * Written by hand because neither torch nor torch.compile has it: per pixel the render looks
@@ -25,6 +25,12 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+
+#ifndef RUIG_SOURCE_SHA256
+#define RUIG_SOURCE_SHA256 ""
+#endif
+/* The SHA-256 of this file as it was built (setup.py): ruig.native refuses a stale library. */
+const char ruig_source_sha256[] = RUIG_SOURCE_SHA256;
 
 typedef float v4f __attribute__((vector_size(16)));
 typedef int32_t v4i __attribute__((vector_size(16)));
