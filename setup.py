@@ -22,8 +22,10 @@ from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
 
 HERE = Path(__file__).resolve().parent
-# -fno-math-errno / -fno-trapping-math let sqrt and the comparisons vectorise
-BASE = ["-O3", "-fno-math-errno", "-fno-trapping-math"]
+# -fno-math-errno / -fno-trapping-math let sqrt and the comparisons vectorise; -fno-wrapv undoes
+# Python's own -fwrapv (signed overflow defined), which kept loops from being optimised
+# (FADE 1.2x slower on flat images); -g0: no debug information in the libraries.
+BASE = ["-O3", "-fno-math-errno", "-fno-trapping-math", "-fno-wrapv", "-g0"]
 # GCC's tuning for recent Intel CPUs emulates vector gathers; the hardware ones are faster for
 # the render's encode table (measured 0.65 against 2.1 ms per frame).
 GCC_X86_GATHER = ["-mtune-ctrl=use_gather_2parts,use_gather_4parts,use_gather"]

@@ -470,27 +470,23 @@ void ruig_coni_octave(int64_t h, int64_t w, const uint8_t *restrict gray, const 
 /* ------------------------------------------------------------------------------- FADE */
 enum { FADE_TILE = 256 };
 
-/* The convention's chain (docs/metrics.md §A.4) at every pixel j < n of a row: the 7x7
+/* The convention's chain (docs/metrics.md §A.4) at pixels l < n <= 16 of a row: the 7x7
  * weighted sums of the values and of their squares, column 6 to 0, row 6 to 0 within, each
- * product rounded before it is added; ``pad``: the 7 rows of the window, ``stride`` apart,
- * replicate-padded by 3 columns. The same operations as the per-pixel chain in
- * ruig_fade_features, vectorised across the row. */
-static void chain_row(int64_t n, const double *restrict pad, int64_t stride, const double *restrict w49,
-                      double *restrict e_out, double *restrict e2_out) {
-    enum { L = 16 };  /* pixels at once: 4 vectors of independent sums, so the adds' latency overlaps */
-    for (int64_t j0 = 0; j0 < n; j0 += L) {
-        const int64_t m = n - j0 < L ? n - j0 : L;
-        double e[L] = {0}, e2[L] = {0};
-        for (int c = 6; c >= 0; c--)
-            for (int k = 6; k >= 0; k--) {
-                const double wt = w49[k * 7 + c], *v = pad + k * stride + j0 + c;
-                for (int l = 0; l < L; l++) {  /* past m: padding read, results dropped */
-                    e[l] = e[l] + v[l] * wt;
-                    e2[l] = e2[l] + (v[l] * v[l]) * wt;
-                }
+ * product rounded before it is added. ``win``: the window's top-left value (row -3, column
+ * -3), its rows ``stride`` apart; 22 values of each are read (past n, the results are
+ * dropped). 16 pixels at once: 4 vectors of independent sums, so the adds' latency overlaps. */
+static void chain16(int64_t n, const double *restrict win, int64_t stride, const double *restrict w49,
+                    double *restrict e_out, double *restrict e2_out) {
+    double e[16] = {0}, e2[16] = {0};
+    for (int c = 6; c >= 0; c--)
+        for (int k = 6; k >= 0; k--) {
+            const double wt = w49[k * 7 + c], *v = win + k * stride + c;
+            for (int l = 0; l < 16; l++) {
+                e[l] = e[l] + v[l] * wt;
+                e2[l] = e2[l] + (v[l] * v[l]) * wt;
             }
-        for (int l = 0; l < m; l++) e_out[j0 + l] = e[l], e2_out[j0 + l] = e2[l];
-    }
+        }
+    for (int l = 0; l < n; l++) e_out[l] = e[l], e2_out[l] = e2[l];
 }
 
 /* The scratch ``ruig_fade_features`` needs for an h x w crop, in doubles. */
@@ -546,41 +542,29 @@ void ruig_fade_features(int64_t h, int64_t w, int64_t ld, const uint8_t *restric
             const double *x = ig + i * w + jt;
             int64_t ties = 0;  /* the row's tie pixels, counted in a loop that vectorises */
             for (int64_t j = 0; j < jn; j++) ties += fabs(x[j] - mu[j]) < tie;
-            if (ties >= 16) {  /* many (flat regions): the chain for the whole row, vectorised, kept at the ties */
+            if (ties) {  /* the convention's chain at the ties, for each group of 16 pixels holding one */
+                /* the window's 7 rows, columns jt - 3 .. jt + jn + 2, replicated past the image's edges
+                 * (a copy: the image's rows, read in place, measured 1.4x slower on flat images) */
                 for (int k = 0; k < 7; k++) {
                     int64_t ii = i + k - 3;
                     ii = ii < 0 ? 0 : ii >= h ? h - 1 : ii;
                     double *pk = pad + k * (TILE + 6);
                     const double *src = ig + ii * w;
-                    /* columns jt - 3 .. jt + jn + 2, replicated past the image's edges */
                     const int64_t lo = jt >= 3 ? 0 : 3 - jt, hi = jt + jn + 3 <= w ? jn + 6 : w - jt + 3;
                     for (int64_t t = 0; t < lo; t++) pk[t] = src[0];
                     memcpy(pk + lo, src + jt - 3 + lo, (size_t)(hi - lo) * sizeof(double));
-                    for (int64_t t = hi; t < jn + 6; t++) pk[t] = src[w - 1];
-                    for (int64_t t = jn + 6; t < TILE + 6; t++) pk[t] = 0.0;  /* read past n by chain_row */
+                    for (int64_t t = hi; t < TILE + 6; t++) pk[t] = src[w - 1];
                 }
-                chain_row(jn, pad, TILE + 6, w49, chain, chain2);
-                for (int64_t j = 0; j < jn; j++) {
-                    const int at = fabs(x[j] - mu[j]) < tie;
-                    mu[j] = at ? chain[j] : mu[j], ms[j] = at ? chain2[j] : ms[j];
-                }
-                ties = 0;
-            }
-            for (int64_t j = 0; ties && j < jn; j++) {
-                if (fabs(x[j] - mu[j]) < tie) {  /* the convention's chain (docs/metrics.md §A.4): column 6 to 0, row 6 to 0 within */
-                    double e = 0.0, e2 = 0.0;
-                    for (int c = 6; c >= 0; c--) {
-                        int64_t jj = jt + j + c - 3;
-                        jj = jj < 0 ? 0 : jj >= w ? w - 1 : jj;
-                        for (int k = 6; k >= 0; k--) {
-                            int64_t ii = i + k - 3;
-                            ii = ii < 0 ? 0 : ii >= h ? h - 1 : ii;
-                            double v = ig[ii * w + jj];
-                            e = e + v * w49[k * 7 + c];
-                            e2 = e2 + (v * v) * w49[k * 7 + c];
-                        }
+                for (int64_t j0 = 0; j0 < jn; j0 += 16) {
+                    const int64_t m = jn - j0 < 16 ? jn - j0 : 16;
+                    int any = 0;
+                    for (int64_t l = 0; l < m; l++) any |= fabs(x[j0 + l] - mu[j0 + l]) < tie;
+                    if (!any) continue;
+                    chain16(m, pad + j0, TILE + 6, w49, chain, chain2);
+                    for (int64_t l = 0; l < m; l++) {
+                        const int is_tie = fabs(x[j0 + l] - mu[j0 + l]) < tie;
+                        mu[j0 + l] = is_tie ? chain[l] : mu[j0 + l], ms[j0 + l] = is_tie ? chain2[l] : ms[j0 + l];
                     }
-                    mu[j] = e, ms[j] = e2;
                 }
             }
             double *s = sig + i * w + jt, *m = mscn + i * w + jt, *q = cv + i * w + jt;
