@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F
 
 from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, kernel_levels, to_8bit_levels
-from ruig.metrics.threads import per_image, torch_single_threaded
+from ruig.metrics.threads import in_parallel, per_image, torch_single_threaded
 
 CCF_CONVENTIONS = ("matlab",)
 CANNY_VARIANTS = ("octave", "matlab")
@@ -485,9 +485,9 @@ def _ccf_parts_native(kern, q8: torch.Tensor):
         with_fade = 8 * (h // 8) >= 10 and 8 * (w // 8) >= 10
 
         def one(img, parts):
-            # One image's passes run one after another: FADE's (most of the time) and CONI's
-            # run side by side on two threads took 1.4x longer than in sequence on a 2-core AMD
-            # EPYC (AVX2), FADE being bound by memory traffic; threads go to a batch's images.
+            # With two threads for the image, CI and CONI run beside FADE, which takes as long
+            # alone (1280x720 on a 2-core AMD EPYC: CCF 1.3-1.4x faster than in sequence);
+            # in a batch the threads go to the images.
             gray = kern.octave_gray(img, tabs["gray"], parts)
 
             def ci_coni():
@@ -498,6 +498,9 @@ def _ccf_parts_native(kern, q8: torch.Tensor):
             def feats():
                 return kern.fade_features(img, gray, tabs, _TIE_LEVELS) if with_fade else None
 
+            if parts > 1:
+                fade_feats, ci_and_coni = in_parallel([feats, ci_coni])  # this thread takes FADE
+                return [ci_and_coni, fade_feats]
             return [ci_coni(), feats()]
 
         results = per_image(one, q8)
