@@ -91,7 +91,7 @@ def open_library(path: Path, source: str) -> ctypes.CDLL:
     built_from = _string(lib, "ruig_source_sha256")
     if built_from != hashlib.sha256(source.encode()).hexdigest():
         raise KernelUnavailable(f"{path} was built from another version of its source; rebuild it with "
-                                "`pip install -e .` (or reinstall RUIG)")
+                                "`pip install -e .` or a reinstall")
     return bind(lib, source)
 
 
@@ -104,8 +104,9 @@ def load_kernel(package: str, name: str, loader: Callable[[ctypes.CDLL], T], wha
     path = library_path(package, name)
     try:
         if path is None:
-            raise KernelUnavailable("it was not built when RUIG was installed (no C compiler?); install a C "
-                                    "compiler and run `pip install -e .` (or reinstall RUIG)")
+            raise KernelUnavailable("it was not built when RUIG was installed, for want of a C compiler or "
+                                    "because it did not compile; with a compiler, `pip install -e .` or a "
+                                    "reinstall builds it")
         return loader(open_library(path, kernel_source(package, name)))
     except OSError as err:
         warnings.warn(f"ruig: {what} is not available ({err}); {fallback} (set {ENV_SWITCH}=0 to silence this)",
