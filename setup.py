@@ -53,7 +53,7 @@ class BuildKernels(build_ext):
     where the compiler takes it."""
 
     def build_extension(self, ext):
-        source = (HERE / ext.sources[0]).read_bytes()
+        source = (HERE / ext.sources[0]).read_text().encode()  # as ruig.native hashes it (newlines read alike)
         ext.define_macros = [("RUIG_SOURCE_SHA256", '"' + hashlib.sha256(source).hexdigest() + '"')]
         if ON_X86_64 and self._accepts(GCC_X86_GATHER):
             ext.extra_compile_args = ext.extra_compile_args + GCC_X86_GATHER

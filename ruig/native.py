@@ -150,7 +150,7 @@ def compile_library(source: Path, out: Path, flags: tuple[str, ...] = ()) -> Pat
     cc = next((shutil.which(c) for c in (os.environ.get("CC"), "cc", "gcc", "clang") if c and shutil.which(c)), None)
     if cc is None:
         return None
-    sha = hashlib.sha256(source.read_bytes()).hexdigest()
+    sha = hashlib.sha256(source.read_text().encode()).hexdigest()
     run = subprocess.run([cc, *BASE_FLAGS, *flags, f'-DRUIG_SOURCE_SHA256="{sha}"', "-o", str(out),
                           str(source)], capture_output=True, text=True, timeout=300)
     return out if run.returncode == 0 and out.is_file() else None
