@@ -44,9 +44,9 @@ KNOWN_PARAMS = frozenset({"water", "camera", "depth_m", "k_veil", "exposure_targ
 def curve_table(fn: Callable[[torch.Tensor], torch.Tensor], bits: int, octaves: int) -> torch.Tensor:
     """The kernel's table (float32) of a tone curve ``fn`` (a torch function of (1, 3, 1, N)
     float64 images, as :func:`ruig.render.srgb_to_linear`) over cells of ``2^bits`` per
-    octave, octaves ``2^-octaves .. 2^0`` (``tone_curve`` in the C source): its values at
-    the cells' starts, the slopes to the next cell's, and the slope of the line through 0
-    that it follows up to the end of the first cell."""
+    octave, octaves ``2^-octaves .. 2^0`` (``tone_curve`` in the C source): per cell, its
+    value at the cell's start and the slope to the next cell's, side by side; then the slope
+    of the line through 0 that it follows up to the end of the first cell."""
     cells = (octaves + 1) << bits
     index = torch.arange(cells + 1, dtype=torch.int64)
     mantissa = 1 + (index % (1 << bits)).double() / (1 << bits)
@@ -54,7 +54,7 @@ def curve_table(fn: Callable[[torch.Tensor], torch.Tensor], bits: int, octaves: 
     x[-1] = 2.0  # the end of the last cell
     y = fn(x.reshape(1, 1, 1, -1).expand(1, 3, 1, -1))[0, 0, 0]
     slope0 = y[:1] / x[:1]
-    return torch.cat([y[:-1], y[1:] - y[:-1], slope0]).to(torch.float32)
+    return torch.cat([torch.stack([y[:-1], y[1:] - y[:-1]], 1).reshape(-1), slope0]).to(torch.float32)
 
 
 def kernel_source() -> str:

@@ -48,9 +48,11 @@ static inline v4f vmin(v4f a, v4f b) {
  * where the curve bends and the interpolation is within 3e-7 of f in float64
  * (tests/test_render_kernel.py); a table, not a formula, so that the curve is written once, in torch, and no libm call keeps
  * the loops from vectorising (kornia's pow-based conversion costs 16 ms per 640x480 frame).
- * curve = [value of each cell (CURVE_CELLS), slope to the next cell's (CURVE_CELLS),
- * f(2^-CURVE_OCTAVES) / 2^-CURVE_OCTAVES]: below the end of the first cell (and for negative x),
- * f is the line through 0 with that slope, which the sRGB curves are there. */
+ * curve = [(value, slope to the next cell's value) of each cell (2 x CURVE_CELLS), then
+ * f(2^-CURVE_OCTAVES) / 2^-CURVE_OCTAVES]: the pairs make one 64-bit gather per value, where
+ * two tables made two 32-bit ones (float input measured 5-9 % faster on an AVX2 AMD EPYC).
+ * Below the end of the first cell (and for negative x), f is the line through 0 with that
+ * slope, which the sRGB curves are there. */
 #define CURVE_BITS 10
 #define CURVE_OCTAVES 16
 #define CURVE_CELLS ((CURVE_OCTAVES + 1) << CURVE_BITS)
@@ -85,7 +87,10 @@ static void tone_curve(int64_t n, const float *in, float *out, const float *rest
         cell = cell > 0 ? cell : 0;
         cell = cell < CURVE_CELLS - 1 ? cell : CURVE_CELLS - 1;
         const float frac = (float)(bits & ((1 << (23 - CURVE_BITS)) - 1)) * (1.0f / (1 << (23 - CURVE_BITS)));
-        const float y = curve[cell] + frac * curve[CURVE_CELLS + cell];
+        uint64_t pair; /* the cell's value and slope, side by side: one 64-bit gather per value */
+        memcpy(&pair, curve + 2 * cell, sizeof pair);
+        union { uint32_t u; float f; } y0 = {(uint32_t)pair}, dy = {(uint32_t)(pair >> 32)};
+        const float y = y0.f + frac * dy.f;
         out[k] = cell == 0 ? line[k] : y; /* the first cell lies on the line too */
     }
 }
