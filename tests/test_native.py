@@ -57,7 +57,7 @@ def test_switched_off_loads_nothing_and_warns_nothing(monkeypatch, recwarn):
     assert not recwarn.list
 
 
-def test_x86_level_names_a_clone(monkeypatch, tmp_path):
+def test_x86_level_reads_the_cpu_flags(monkeypatch, tmp_path):
     cpuinfo = tmp_path / "cpuinfo"
     monkeypatch.setattr(native.platform, "machine", lambda: "x86_64")
     real_path = native.Path

@@ -304,3 +304,14 @@ def test_a_forked_child_scores_with_threads_of_its_own():
 def _score_with_two_threads(x):
     torch.set_num_threads(2)
     return float(ccf(x))
+
+
+@pytest.mark.parametrize("cls", ["UIQM", "UCIQE", "CCF"])
+def test_metric_class_refuses_an_unknown_backend_when_made(cls):
+    """A misspelt backend fails where the metric is made, not at its first update."""
+    import ruig.metrics as metrics
+    from ruig.errors import UnknownNameError
+
+    with pytest.raises(UnknownNameError, match="unknown metric backend 'gpu'; valid choices: auto, kernel, torch"):
+        getattr(metrics, cls)(backend="gpu")
+    assert getattr(metrics, cls)(backend="torch").backend == "torch"

@@ -320,3 +320,14 @@ def test_a_long_caption_fits_across_its_tile():
     assert float(band.max()) > 0.6  # text was drawn
     assert float(band[:, :, -3:].max()) == 0.0  # and none of it in the last columns
     torch.testing.assert_close(out[:, 20:], tile[:, 20:], rtol=0, atol=1 / 255)  # the image below is kept
+
+
+@pytest.mark.parametrize("shape", [(5, 5), (4,), (2, 4, 4), (4, 5)])
+def test_render_one_names_a_range_of_the_wrong_shape(shape):
+    """A depth map that does not match the image is one line naming both shapes, not a
+    reshape traceback; (H, W) and (1, H, W) are accepted."""
+    img = torch.full((3, 4, 4), 0.5)
+    with pytest.raises(InvalidParameterError, match=r"range_m must be \(H, W\) = \(4, 4\) as clean \(3, 4, 4\)"):
+        render_one(img, torch.zeros(shape), water="I", depth_m=1.0)
+    for ok in ((4, 4), (1, 4, 4)):
+        assert render_one(img, torch.zeros(ok), water="I", depth_m=1.0).shape == (3, 4, 4)

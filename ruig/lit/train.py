@@ -35,7 +35,7 @@ def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trai
     sampler = sampler_config(cfg.physics)
     stages = Stages(**OmegaConf.to_container(cfg.physics.stages))
     d = cfg.data
-    for key, low in (("batch_size", 1), ("num_workers", 0), ("crop_size", 1)):
+    for key, low in (("batch_size", 1), ("num_workers", 0)):  # crop_size: checked by Augment
         if not isinstance(d[key], int) or d[key] < low:
             raise InvalidParameterError(f"data.{key} must be an integer >= {low}, got {d[key]!r}")
     # the data group's keys from the config; objects built here are passed to the partial (Hydra

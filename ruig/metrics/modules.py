@@ -5,7 +5,9 @@ from __future__ import annotations
 import torch
 from torchmetrics import Metric
 
+from ruig.errors import UnknownNameError
 from ruig.metrics.ccf import ccf
+from ruig.metrics.common import BACKENDS
 from ruig.metrics.uciqe import uciqe
 from ruig.metrics.uiqm import uiqm
 
@@ -17,6 +19,8 @@ class _MeanOfImages(Metric):
 
     def __init__(self, convention: str, backend: str = "auto", **kwargs):
         super().__init__(**kwargs)
+        if backend not in BACKENDS:  # a typo fails here, not at the first update
+            raise UnknownNameError("metric backend", backend, BACKENDS)
         self.convention, self.backend = convention, backend
         self.add_state("total", torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("count", torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")

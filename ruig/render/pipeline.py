@@ -41,7 +41,8 @@ def _kernel_for(clean: torch.Tensor, params: RenderParams, stages: Stages, backe
     extra = kernel_module.extra_params(params)
     if extra and extra not in _WARNED_UNKNOWN:  # a stage grew a parameter: say once that this is slower
         _WARNED_UNKNOWN.add(extra)
-        warnings.warn(f"ruig: the render kernel cannot render this batch: {why}; rendering with the torch stages", RuntimeWarning, stacklevel=3)
+        warnings.warn(f"ruig: the render kernel cannot render this batch: {why}; rendering with the torch stages",
+                      RuntimeWarning, stacklevel=3)
     return None
 
 
@@ -55,8 +56,8 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
 
     ``backend`` (:data:`BACKENDS`): the torch stages, composed below, are the reference and
     the gradient and accelerator path. On the CPU, "auto" renders grey reflectors with the
-    C kernel of :mod:`ruig.render.kernel` (about 4x faster; built once per machine), which
-    gives the same images except for rare values one 8-bit level apart.
+    C kernel of :mod:`ruig.render.kernel` (about 4x faster; compiled when RUIG is installed),
+    which gives the same images except for rare values one 8-bit level apart.
     """
     if clean.dim() != 4 or clean.shape[1] != 3:
         raise InvalidParameterError(f"clean must be (B, 3, H, W), got {tuple(clean.shape)}")
@@ -99,6 +100,9 @@ def render_one(clean: torch.Tensor, range_m: torch.Tensor, *, water: str, depth_
     """
     if clean.dim() != 3 or clean.shape[0] != 3:
         raise InvalidParameterError(f"clean must be (3, H, W), got {tuple(clean.shape)}")
+    if tuple(range_m.shape) not in (tuple(clean.shape[1:]), (1, *clean.shape[1:])):
+        raise InvalidParameterError(f"range_m must be (H, W) = {tuple(clean.shape[1:])} as clean "
+                                    f"{tuple(clean.shape)}, or (1, H, W); got {tuple(range_m.shape)}")
     r = range_m.reshape(1, *clean.shape[1:])
     params = RenderParams.plain([water], [float(depth_m)], camera)
     if params.depth_m.lt(0).any() or not torch.isfinite(params.depth_m).all():
