@@ -26,7 +26,7 @@ from ruig import native
 #: The conventions' Canny and FADE sums are ordered (docs/metrics.md §A): no fused multiply-adds
 #: (setup.py builds the kernel with this flag too).
 EXTRA_FLAGS = ("-ffp-contract=off",)
-#: Working memory kept per thread between images (FADE needs 9 float64 planes: 66 MB at 1280x720).
+#: Working memory kept per thread between images (FADE needs 7 float64 planes: 52 MB at 1280x720).
 SCRATCH_KEPT_BYTES = 256 << 20
 
 
