@@ -131,25 +131,31 @@ def test_tone_curve_tables_follow_the_torch_curves(curve):
     else:  # the physics pass with T = 1 and no backscatter: the decoded input itself
         got = torch.empty_like(planes)
         ones, zeros = torch.ones(3, 2), torch.zeros(3, 2)
-        kern.physics(planes, kern.curve(f), torch.zeros(x.numel()), ones, zeros, 1.0, 1.0, torch.zeros(3), got)
+        kern.physics(planes[:, None], kern.curve(f), torch.zeros(x.numel()), ones, zeros, 1.0, 1.0, torch.zeros(3), got)
     err = (got[0].double() - ref).abs()
     assert float(err.max()) <= 3e-7, f"{curve}: {float(err.max()):.3g} at x = {float(x[err.argmax()])}"
     assert float(got[0, 0]) == 0.0 and abs(float(got[0, -1]) - 1.0) <= 1e-7
 
 
 @needs_cc
-def test_kernel_reads_strided_and_float_inputs():
+@pytest.mark.parametrize("dtype", [torch.uint8, torch.float32])
+@pytest.mark.parametrize("stages", [Stages(quantize=False), Stages(**_LINEAR)], ids=["srgb", "linear"])
+def test_kernel_reads_strided_inputs_in_place(dtype, stages):
+    """Channels-last, 4-channel and cropped images give the planar image's render exactly:
+    the kernel reads them through their strides (float input included, no copy)."""
     clean, range_m, params = _case(b=2)
-    unq = Stages(quantize=False)
-    ref = render(clean, range_m, params, unq)
-    hwc = clean.permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)  # channels-last, as images are read
-    torch.testing.assert_close(render(hwc, range_m, params, unq), ref, rtol=0, atol=0)
-    alpha = torch.full_like(clean[:, :1], 255)
-    rgba = torch.cat([clean, alpha], 1).permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)[:, :3]  # 4-byte pixels
-    torch.testing.assert_close(render(rgba, range_m, params, unq), ref, rtol=0, atol=0)
-    cropped = torch.randint(0, 256, (2, 3, 37, 60), dtype=torch.uint8)
-    cropped[..., :53] = clean
-    torch.testing.assert_close(render(cropped[..., :53], range_m, params, unq), ref, rtol=0, atol=0)
+    planar = clean if dtype == torch.uint8 else clean.float() / 255
+    ref = render(planar, range_m, params, stages, backend="kernel")
+    torch.testing.assert_close(ref, render(planar, range_m, params, stages, backend="torch"), rtol=1e-5, atol=2e-6)
+    hwc = planar.permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)  # channels-last, as images are read
+    assert hwc.stride(1) == 1
+    torch.testing.assert_close(render(hwc, range_m, params, stages), ref, rtol=0, atol=0)
+    alpha = torch.ones_like(planar[:, :1])
+    rgba = torch.cat([planar, alpha], 1).permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)[:, :3]  # 4-value pixels
+    torch.testing.assert_close(render(rgba, range_m, params, stages), ref, rtol=0, atol=0)
+    wide = torch.zeros(2, 3, 37, 60, dtype=dtype)
+    wide[..., :53] = planar
+    torch.testing.assert_close(render(wide[..., :53], range_m, params, stages), ref, rtol=0, atol=0)  # rows apart
 
 
 def test_gradients_and_float64_render_with_the_torch_stages():

@@ -95,15 +95,16 @@ class Kernel:
         contiguous; returns its channel means (3,) float64, or None where a range is NaN,
         Inf or negative.
 
-        ``clean``: uint8 levels (3, H, W) whose H and W collapse to one stride, with
-        ``decode`` their 256-entry table; or float32 (3, P) contiguous, through the tone
-        curve ``decode`` (:func:`curve_table`) where it is given. ``range_m`` (P,), ``t`` and ``b_per_m`` (3, n), ``veil`` (3,) float32
-        contiguous: the range tables of T and B / r (before k_veil) and k_veil b_inf.
+        ``clean`` (3, H, W), its H and W collapsing to one pixel stride (planar or
+        interleaved, read in place): uint8 levels with ``decode`` their 256-entry table, or
+        float32, through the tone curve ``decode`` (:func:`curve_table`) where it is given.
+        ``range_m`` (P,), ``t`` and ``b_per_m`` (3, n), ``veil`` (3,) float32 contiguous:
+        the range tables of T and B / r (before k_veil) and k_veil b_inf.
         """
         p = range_m.shape[0]
         sums = torch.empty(3, dtype=torch.float64)
         u8 = clean.dtype == torch.uint8
-        rc = self._physics(p, _ptr(clean) if u8 else None, clean.stride(0) if u8 else 0, clean.stride(2) if u8 else 0,
+        rc = self._physics(p, _ptr(clean) if u8 else None, clean.stride(0), clean.stride(2),
                            _ptr(decode) if u8 else None, None if u8 else _ptr(clean), None if u8 else _ptr(decode),
                            _ptr(range_m), _ptr(t),
                            _ptr(b_per_m), t.shape[-1], nodes_per_m, k_veil, _ptr(veil), _ptr(out), _ptr(sums))
@@ -164,11 +165,10 @@ def render_with(kern: Kernel, clean: torch.Tensor, range_m: torch.Tensor, params
     decode = encode_curve = None
     if clean.dtype == torch.uint8:
         decode = _decode_table(clean.device, f32) if stages.decode_srgb else torch.arange(256, dtype=f32) / 255
-        if h > 1 and clean.stride(2) != w * clean.stride(3):
-            clean = clean.contiguous()  # H and W must collapse to one pixel stride
     else:
-        clean = clean.reshape(b, 3, p).contiguous()
         decode = kern.curve(srgb_to_linear) if stages.decode_srgb else None
+    if h > 1 and clean.stride(2) != w * clean.stride(3):
+        clean = clean.contiguous()  # H and W must collapse to one pixel stride (planar and HWC images do)
     if stages.decode_srgb and not table_encode:
         encode_curve = kern.curve(linear_to_srgb)
     r = range_m.reshape(b, p).to(f32).contiguous()

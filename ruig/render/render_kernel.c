@@ -62,17 +62,17 @@ void ruig_render_curve_layout(int32_t *bits, int32_t *octaves) { *bits = CURVE_B
 
 #define CHUNK 256
 
-/* tone_curve of n <= CHUNK values ``in`` (clipped to [0, 1] first where ``clip``) into ``out``
- * (which may be ``in``). The float's bits are read from a union, and the line's value is
- * kept in its own array: a loop that reads one memory as two types does not vectorise
- * (GCC 12), this one does (measured 1.1 against 1.7-3.2 ns per value). */
-static void tone_curve(int64_t n, const float *in, float *out, const float *restrict curve, int clip)
+/* tone_curve of n <= CHUNK values in[k * stride] (clipped to [0, 1] first where ``clip``)
+ * into out[k] (which may be ``in`` where stride is 1). The float's bits are read from a union,
+ * and the line's value is kept in its own array: a loop that reads one memory as two types
+ * does not vectorise (GCC 12), this one does (measured 1.1 against 1.7-3.2 ns per value). */
+static void tone_curve(int64_t n, const float *in, int64_t stride, float *out, const float *restrict curve, int clip)
 {
     union { float f[CHUNK]; int32_t i[CHUNK]; } x;
     float line[CHUNK];
     const float slope0 = curve[2 * CURVE_CELLS];
     for (int64_t k = 0; k < n; k++) {
-        float v = in[k];
+        float v = in[k * stride];
         if (clip) {
             v = v > 0.0f ? v : 0.0f; /* NaN -> 0 */
             v = v < 1.0f ? v : 1.0f;
@@ -119,9 +119,10 @@ static void table_rows(int64_t n, const float *restrict t, const float *restrict
     }
 }
 
-/* The physics pass over one image of P pixels. Clean image: uint8 levels (u8 != NULL;
- * channel c of pixel p at u8[c * channel_stride + p * pixel_stride]) decoded through
- * decode[256], or floats lin[c * P + p], through decode_curve where it is given.
+/* The physics pass over one image of P pixels. Clean image: channel c of pixel p at
+ * [c * channel_stride + p * pixel_stride] (planar or interleaved, read in place) of uint8
+ * levels u8, decoded through decode[256], or (u8 NULL) of floats lin, through decode_curve
+ * where it is given.
  * range_m (P,) metres; t, b_per_m (3, n) the range tables of T and B / r (1/m, before k_veil), node j
  * at range j / nodes_per_m; veil (3,) k_veil b_inf. out (3, P); sums (3,).
  * Returns 0, 1 where a range is NaN, Inf or negative, 2 where the table could not be
@@ -155,7 +156,8 @@ int ruig_render_physics(int64_t P, const uint8_t *restrict u8, int64_t channel_s
             frac[k] = pos - (float)node[k];
         }
         if (!u8 && decode_curve)
-            for (int c = 0; c < 3; c++) tone_curve(n, lin + c * P + p0, dec[c], decode_curve, 0);
+            for (int c = 0; c < 3; c++)
+                tone_curve(n, lin + c * channel_stride + p0 * pixel_stride, pixel_stride, dec[c], decode_curve, 0);
         v4f block = {0.0f, 0.0f, 0.0f, 0.0f};
         for (int64_t k = 0; k < n; k++) {
             const int64_t p = p0 + k;
@@ -170,7 +172,8 @@ int ruig_render_physics(int64_t P, const uint8_t *restrict u8, int64_t channel_s
             } else if (decode_curve) {
                 c = (v4f){dec[0][k], dec[1][k], dec[2][k], 0.0f};
             } else {
-                c = (v4f){lin[p], lin[P + p], lin[2 * P + p], 0.0f};
+                const float *q = lin + p * pixel_stride;
+                c = (v4f){q[0], q[channel_stride], q[2 * channel_stride], 0.0f};
             }
             const v4f x = vmin(kb * r, veil4) + c * tv;
             out[p] = x[0];
@@ -212,7 +215,7 @@ void ruig_render_camera(int64_t P, float *x, float gain, float gain_shot, float 
             for (int64_t k = 0; k < n; k++) xc[k] *= gain;
         }
         if (encode_curve) {
-            tone_curve(n, xc, xc, encode_curve, 1);
+            tone_curve(n, xc, 1, xc, encode_curve, 1);
         } else if (enc) {
             for (int64_t k = 0; k < n; k++) {
                 float y = xc[k];
