@@ -273,3 +273,30 @@ def test_regression_losses_are_the_named_terms():
     _, same = model._regression_loss(y, y)
     assert float(same["loss_lab"]) == 0.0
     assert "loss_lab" not in RestorationGAN(generator="affine", width=8, work_size=32, lambda_gan=0.0)._regression_loss(fake, y)[1]
+
+
+def test_lab_statistics_known_colours_and_the_stats_loss():
+    from ruig.lit.module import RestorationGAN, lab_statistics
+
+    red = torch.zeros(1, 3, 8, 8)
+    red[:, 0] = 1.0
+    grey = torch.full((1, 3, 8, 8), 0.5)
+    halves = torch.zeros(1, 3, 8, 8)
+    halves[..., 4:] = 1.0  # black and white halves: L* 0 and 100
+    stats = lab_statistics(torch.cat([red, grey, halves]))
+    # sRGB red in CIELab (D65): L* 53.24, a* 80.09, b* 67.20, so C*ab 104.55
+    assert float(stats[0, 0]) == pytest.approx(math.hypot(80.09, 67.20), abs=0.05)
+    assert float(stats[1, 0]) < 0.01 and float(stats[0, 1]) < 1e-3 and float(stats[1, 1]) < 1e-3
+    assert float(stats[2, 1]) == pytest.approx(50 * math.sqrt(64 / 63), rel=1e-4)  # unbiased std of 32 x 0, 32 x 100
+    # the loss: zero for the target itself, and the per-image difference for a flattened copy
+    y = torch.rand(2, 3, 32, 32, generator=torch.Generator().manual_seed(5))
+    flat = 0.5 + 0.5 * (y - 0.5)  # half the contrast and chroma
+    model = RestorationGAN(generator="affine", width=8, work_size=32, lambda_gan=0.0, lambda_l1=1.0, lambda_stats=3.0)
+    loss, parts = model._regression_loss(flat.requires_grad_(), y)
+    want = (lab_statistics(flat) - lab_statistics(y)).abs().mean() / 100
+    torch.testing.assert_close(parts["loss_stats"], want)
+    assert float(parts["loss_stats"].detach()) > 0.05
+    torch.testing.assert_close(loss, parts["loss_l1"] + 3.0 * want)
+    loss.backward()
+    assert torch.isfinite(flat.grad).all() and float(flat.grad.abs().sum()) > 0
+    assert float(model._regression_loss(y, y)[1]["loss_stats"]) == 0.0

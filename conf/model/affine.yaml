@@ -10,6 +10,7 @@ lambda_gan: 0.0      # > 0 adds pix2pix's PatchGAN loss with this weight
 lambda_l1: 1.0
 lambda_ssim: 0.5     # kornia.losses.ssim_loss, 11 px window
 lambda_lab: 0.0      # mean |CIELab difference| / 100 (kornia)
+lambda_stats: 0.0    # |per-image mean chroma C* and std of L* differences| / 100 (against grey, flat outputs)
 lr: 0.0005
 beta1: 0.9
 beta2: 0.999

@@ -42,6 +42,15 @@ def build_generator(hp) -> torch.nn.Module:
                                       get("dropout", 0.5)))
 
 
+
+def lab_statistics(img: torch.Tensor) -> torch.Tensor:
+    """Per image of sRGB ``img`` (B, 3, H, W) in [0, 1]: its mean CIELab chroma C*ab and the
+    standard deviation of its lightness L* (kornia, D65), (B, 2), differentiable."""
+    lab = kornia.color.rgb_to_lab(img.clamp(0, 1))
+    chroma = (lab[:, 1].square() + lab[:, 2].square() + 1e-6).sqrt()  # eps: a gradient at grey
+    return torch.stack([chroma.flatten(1).mean(1), lab[:, 0].flatten(1).std(1)], 1)
+
+
 class PerWaterTypeMean(Metric):
     """Mean of per-image scores for each water type; DDP-safe (fixed-size sum/count states,
     so every rank takes part in the same reductions whatever types it saw)."""
@@ -91,7 +100,7 @@ class RestorationGAN(L.LightningModule):
                  beta1: float = 0.5, beta2: float = 0.999, epochs_constant: int = 100, epochs_decay: int = 100,
                  grad_clip: float | None = None, sample_grid: int = 4, generator: str = "unet",
                  width: int = 32, work_size: int = 128, lambda_gan: float = 1.0, lambda_ssim: float = 0.0,
-                 lambda_lab: float = 0.0):
+                 lambda_lab: float = 0.0, lambda_stats: float = 0.0):
         super().__init__()
         if gan_mode not in GAN_MODES:
             raise UnknownNameError("gan_mode", gan_mode, GAN_MODES)
@@ -158,6 +167,11 @@ class RestorationGAN(L.LightningModule):
             lab_fake, lab_y = (kornia.color.rgb_to_lab(v.clamp(0, 1)) for v in (fake, y))
             parts["loss_lab"] = F.l1_loss(lab_fake, lab_y) / 100.0
             loss = loss + hp.lambda_lab * parts["loss_lab"]
+        if hp.get("lambda_stats", 0.0) > 0:
+            # Per-image colourfulness and contrast: a per-pixel loss lets a restorer that is
+            # unsure of the cast hedge towards grey and flat; this one does not.
+            parts["loss_stats"] = (lab_statistics(fake) - lab_statistics(y)).abs().mean() / 100.0
+            loss = loss + hp.lambda_stats * parts["loss_stats"]
         return loss, parts
 
     def training_step(self, batch: dict, batch_idx: int) -> None:
