@@ -276,6 +276,8 @@ def test_regression_losses_are_the_named_terms():
 
 
 def test_lab_statistics_known_colours_and_the_stats_loss():
+    import kornia
+
     from ruig.lit.module import RestorationGAN, lab_statistics
 
     red = torch.zeros(1, 3, 8, 8)
@@ -283,7 +285,7 @@ def test_lab_statistics_known_colours_and_the_stats_loss():
     grey = torch.full((1, 3, 8, 8), 0.5)
     halves = torch.zeros(1, 3, 8, 8)
     halves[..., 4:] = 1.0  # black and white halves: L* 0 and 100
-    stats = lab_statistics(torch.cat([red, grey, halves]))
+    stats = lab_statistics(kornia.color.rgb_to_lab(torch.cat([red, grey, halves])))
     # sRGB red in CIELab (D65): L* 53.24, a* 80.09, b* 67.20, so C*ab 104.55
     assert float(stats[0, 0]) == pytest.approx(math.hypot(80.09, 67.20), abs=0.05)
     assert float(stats[1, 0]) < 0.01 and float(stats[0, 1]) < 1e-3 and float(stats[1, 1]) < 1e-3
@@ -293,10 +295,14 @@ def test_lab_statistics_known_colours_and_the_stats_loss():
     flat = 0.5 + 0.5 * (y - 0.5)  # half the contrast and chroma
     model = RestorationGAN(generator="affine", width=8, work_size=32, lambda_gan=0.0, lambda_l1=1.0, lambda_stats=3.0)
     loss, parts = model._regression_loss(flat.requires_grad_(), y)
-    want = (lab_statistics(flat) - lab_statistics(y)).abs().mean() / 100
+    want = (lab_statistics(kornia.color.rgb_to_lab(flat)) - lab_statistics(kornia.color.rgb_to_lab(y))).abs().mean() / 100
     torch.testing.assert_close(parts["loss_stats"], want)
     assert float(parts["loss_stats"].detach()) > 0.05
     torch.testing.assert_close(loss, parts["loss_l1"] + 3.0 * want)
     loss.backward()
     assert torch.isfinite(flat.grad).all() and float(flat.grad.abs().sum()) > 0
     assert float(model._regression_loss(y, y)[1]["loss_stats"]) == 0.0
+    both = RestorationGAN(generator="affine", width=8, work_size=32, lambda_gan=0.0, lambda_l1=1.0, lambda_lab=2.0,
+                          lambda_stats=3.0)._regression_loss(flat.detach(), y)
+    lab_l1 = (kornia.color.rgb_to_lab(flat.detach()) - kornia.color.rgb_to_lab(y)).abs().mean() / 100
+    torch.testing.assert_close(both[0], both[1]["loss_l1"] + 2.0 * lab_l1 + 3.0 * want.detach())

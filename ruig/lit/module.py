@@ -42,11 +42,10 @@ def build_generator(hp) -> torch.nn.Module:
                                       get("dropout", 0.5)))
 
 
-
-def lab_statistics(img: torch.Tensor) -> torch.Tensor:
-    """Per image of sRGB ``img`` (B, 3, H, W) in [0, 1]: its mean CIELab chroma C*ab and the
-    standard deviation of its lightness L* (kornia, D65), (B, 2), differentiable."""
-    lab = kornia.color.rgb_to_lab(img.clamp(0, 1))
+def lab_statistics(lab: torch.Tensor) -> torch.Tensor:
+    """Per image of CIELab ``lab`` (B, 3, H, W), as ``kornia.color.rgb_to_lab`` gives: its
+    mean chroma C*ab and the standard deviation of its lightness L*, both in CIELab units
+    (0-100 for L*), (B, 2), differentiable."""
     chroma = (lab[:, 1].square() + lab[:, 2].square() + 1e-6).sqrt()  # eps: a gradient at grey
     return torch.stack([chroma.flatten(1).mean(1), lab[:, 0].flatten(1).std(1)], 1)
 
@@ -161,16 +160,17 @@ class RestorationGAN(L.LightningModule):
         if hp.get("lambda_ssim", 0.0) > 0:
             parts["loss_ssim"] = kornia.losses.ssim_loss(fake, y, window_size=11)
             loss = loss + hp.lambda_ssim * parts["loss_ssim"]
+        if hp.get("lambda_lab", 0.0) > 0 or hp.get("lambda_stats", 0.0) > 0:
+            lab_fake, lab_y = (kornia.color.rgb_to_lab(v.clamp(0, 1)) for v in (fake, y))  # D65
         if hp.get("lambda_lab", 0.0) > 0:
-            # Mean absolute CIELab difference (kornia, D65) over 100: colour errors weighted as
-            # the eye (and CIEDE2000) weighs them, where sRGB L1 underweights casts in dark areas.
-            lab_fake, lab_y = (kornia.color.rgb_to_lab(v.clamp(0, 1)) for v in (fake, y))
+            # Mean absolute CIELab difference over 100: colour errors weighted as the eye (and
+            # CIEDE2000) weighs them, where sRGB L1 underweights casts in dark areas.
             parts["loss_lab"] = F.l1_loss(lab_fake, lab_y) / 100.0
             loss = loss + hp.lambda_lab * parts["loss_lab"]
         if hp.get("lambda_stats", 0.0) > 0:
             # Per-image colourfulness and contrast: a per-pixel loss lets a restorer that is
             # unsure of the cast hedge towards grey and flat; this one does not.
-            parts["loss_stats"] = (lab_statistics(fake) - lab_statistics(y)).abs().mean() / 100.0
+            parts["loss_stats"] = (lab_statistics(lab_fake) - lab_statistics(lab_y)).abs().mean() / 100.0
             loss = loss + hp.lambda_stats * parts["loss_stats"]
         return loss, parts
 
