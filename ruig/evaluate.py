@@ -29,7 +29,7 @@ from ruig.errors import InputFileError, RUIGError
 from ruig.io import PHOTO_SUFFIXES, atomic_output, label_tile, read_photo, write_image, write_text_atomic
 from ruig.metrics import ccf, uciqe, uiqm
 from ruig.metrics.ccf import CANNY_VARIANTS
-from ruig.metrics.common import check_convention, quantize_for_metrics
+from ruig.metrics.common import check_convention, lab_statistics, quantize_for_metrics
 from ruig.optics import batch_optics
 from ruig.render import RenderParams, Stages
 
@@ -203,6 +203,11 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
                 values["PSNR"] = float(peak_signal_noise_ratio(o8, r8, data_range=1.0))
                 values["SSIM"] = float(structural_similarity_index_measure(o8, r8, data_range=1.0))
                 values["CIEDE2000"] = ciede2000(o8[0], r8[0])
+                # how colourful and contrasty against the reference (1: alike; a restorer
+                # that hedges towards grey and flat scores below 1)
+                own, ref = (lab_statistics(kornia.color.rgb_to_lab(v))[0] for v in (o8, r8))
+                ratio = torch.where(ref > 1e-3, own / ref, torch.nan)  # NaN for a grey or flat reference
+                values["chroma_vs_reference"], values["contrast_vs_reference"] = float(ratio[0]), float(ratio[1])
             row["methods"][m] = values
         rows.append(row)
         if cfg.get("grids") is not None and reference is not None:

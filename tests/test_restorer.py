@@ -226,6 +226,18 @@ def test_real_pairs_report_full_reference_metrics_scenes_and_grid(tmp_path):
     # Gray world removes a pure channel-gain cast (almost) exactly: far better than the input.
     assert mean["gray_world"]["CIEDE2000"] < mean["input"]["CIEDE2000"] - 5
     assert mean["gray_world"]["PSNR"] > mean["input"]["PSNR"] + 3
+    # Chroma and L* spread of the input against its reference (lab_statistics is checked on
+    # known colours in its own test): the mean of the per-pair ratios, output over reference.
+    import kornia
+
+    from ruig.metrics.common import lab_statistics
+
+    def stats(path):
+        return lab_statistics(kornia.color.rgb_to_lab(torch.from_numpy(np.array(Image.open(path))).permute(2, 0, 1)[None] / 255))[0]
+
+    want = torch.stack([stats(pairs / f"x_{i}_input.png") / stats(pairs / f"x_{i}_reference.png") for i in range(3)]).mean(0)
+    got = (mean["input"]["chroma_vs_reference"], mean["input"]["contrast_vs_reference"])
+    assert got == pytest.approx(want.tolist(), rel=1e-5) and got[0] < 0.95  # the cast input is less colourful
     assert len(results["images"]) == 4
     assert set(results["scenes"]["per_scene"]) == {"clipA", "x_2"}  # scenes of photographs with references
     assert results["scenes"]["per_scene"]["clipA"]["n"] == 2
@@ -278,7 +290,8 @@ def test_regression_losses_are_the_named_terms():
 def test_lab_statistics_known_colours_and_the_stats_loss():
     import kornia
 
-    from ruig.lit.module import RestorationGAN, lab_statistics
+    from ruig.lit.module import RestorationGAN
+    from ruig.metrics.common import lab_statistics
 
     red = torch.zeros(1, 3, 8, 8)
     red[:, 0] = 1.0

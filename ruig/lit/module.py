@@ -21,6 +21,7 @@ from torchmetrics.functional.image import peak_signal_noise_ratio, structural_si
 from torchmetrics.image import PeakSignalNoiseRatio, StructuralSimilarityIndexMeasure
 
 from ruig.errors import UnknownNameError
+from ruig.metrics.common import lab_statistics
 from ruig.nn import AffineRestorer, PatchDiscriminator, UNetGenerator, init_weights
 from ruig.optics.spectra import WATER_TYPES
 
@@ -40,14 +41,6 @@ def build_generator(hp) -> torch.nn.Module:
         return AffineRestorer(get("width", 32), get("work_size", 128))
     return init_weights(UNetGenerator(3, 3, get("num_downs", 8), get("ngf", 64), get("norm", "batch"),
                                       get("dropout", 0.5)))
-
-
-def lab_statistics(lab: torch.Tensor) -> torch.Tensor:
-    """Per image of CIELab ``lab`` (B, 3, H, W), as ``kornia.color.rgb_to_lab`` gives: its
-    mean chroma C*ab and the standard deviation of its lightness L*, both in CIELab units
-    (0-100 for L*), (B, 2), differentiable."""
-    chroma = (lab[:, 1].square() + lab[:, 2].square() + 1e-6).sqrt()  # eps: a gradient at grey
-    return torch.stack([chroma.flatten(1).mean(1), lab[:, 0].flatten(1).std(1)], 1)
 
 
 class PerWaterTypeMean(Metric):

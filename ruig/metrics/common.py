@@ -80,6 +80,14 @@ def kernel_levels(x: torch.Tensor, backend: str = "auto", convention: str | None
     return k, q.contiguous()
 
 
+def lab_statistics(lab: torch.Tensor) -> torch.Tensor:
+    """Per image of CIELab ``lab`` (B, 3, H, W), as ``kornia.color.rgb_to_lab`` gives: its
+    mean chroma C*ab and the standard deviation of its lightness L*, both in CIELab units
+    (0-100 for L*), (B, 2), differentiable."""
+    chroma = (lab[:, 1].square() + lab[:, 2].square() + 1e-6).sqrt()  # eps: a gradient at grey
+    return torch.stack([chroma.flatten(1).mean(1), lab[:, 0].flatten(1).std(1)], 1)
+
+
 def check_convention(metric: str, convention: str, choices: tuple[str, ...]) -> None:
     if convention not in choices:
         raise UnknownNameError(f"{metric} convention", convention, choices)
