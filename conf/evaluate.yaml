@@ -5,7 +5,7 @@ defaults:
   - _self_
   - override hydra/job_logging: stdout   # no evaluate.log left in the working folder
 
-ckpt_path: null            # the model to evaluate; null = input and baselines only
+ckpt_path: null            # the model to evaluate; null = the shipped restorer (as ruig-restore); none = no model, input and baselines only
 output_dir: evaluation     # report.md, results.json and figures go here
 seed: 0
 baselines: [gray_world, clahe, udcp]

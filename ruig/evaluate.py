@@ -293,7 +293,8 @@ def write_real_grids(keep, rows, cfg: dict, out_dir: Path) -> list[str]:
 
 
 def write_report(results: dict, out_dir: Path) -> None:
-    lines = ["# RUIG evaluation report", "", f"Checkpoint: `{results['ckpt_path']}`; seed {results['seed']}.", ""]
+    lines = ["# RUIG evaluation report", "", (f"Model: `{results['ckpt_path']}`" if results["ckpt_path"] else "Model: none (ckpt_path=none): input and baselines only")
+             + f"; seed {results['seed']}.", ""]
     syn = results.get("synthetic")
     if syn:
         methods = list(next(iter(syn.values())))
@@ -341,16 +342,31 @@ def write_report(results: dict, out_dir: Path) -> None:
     write_text_atomic(out_dir / "results.json", json.dumps(results, indent=1))
 
 
+#: ``ckpt_path`` that scores no model, only the input and the baselines.
+NO_MODEL = "none"
+
+
+def model_to_score(ckpt_path: str | None):
+    """(model, what the report names): the shipped restorer for ``None`` (as ``ruig-restore``),
+    no model for ``"none"``, else the checkpoint or weights file named."""
+    from ruig.lit.checkpoint import load_restorer, shipped_weights
+
+    if ckpt_path is None:
+        return load_restorer(None), f"shipped restorer ({shipped_weights()})"
+    if str(ckpt_path).strip().lower() == NO_MODEL:
+        return None, None
+    return load_restorer(ckpt_path), str(ckpt_path)
+
+
 def evaluate(cfg: dict) -> dict:
-    from ruig.lit.checkpoint import load_restorer
     from ruig.optics.report import parse_water_types
 
     nr_metrics(cfg["real"].get("canny", "octave"))  # a bad variant fails before any work
     torch.manual_seed(cfg["seed"])
-    model = load_restorer(cfg["ckpt_path"]) if cfg["ckpt_path"] else None
+    model, ckpt = model_to_score(cfg["ckpt_path"])
     out_dir = Path(cfg["output_dir"])
     out_dir.mkdir(parents=True, exist_ok=True)
-    results = {"ckpt_path": cfg["ckpt_path"], "seed": cfg["seed"]}
+    results = {"ckpt_path": ckpt, "seed": cfg["seed"]}
     syn = dict(cfg["synthetic"])
     if syn["enabled"]:
         syn["water_types"] = list(parse_water_types(syn["water_types"]))

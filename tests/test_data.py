@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 
+import kornia
 import numpy as np
 import pytest
 import torch
@@ -11,7 +12,7 @@ from PIL import Image
 from torch.utils.data import DataLoader, DistributedSampler
 
 from ruig.data import Augment, EmbeddedScenes, NYUDepthV2, ParameterSampler, RGBDFolder, SamplerConfig, UnderwaterDataset, read_rgb
-from ruig.data.dataset import collate, render_batch, worker_init_fn
+from ruig.data.dataset import collate, frame_grey_gains, prepare_clean, render_batch, worker_init_fn
 from ruig.data.embedded import motorcycle, procedural
 from ruig.data.sampling import c_at_550
 from ruig.errors import InputFileError, InvalidParameterError, UnknownNameError
@@ -354,3 +355,24 @@ def test_sampler_config_from_a_physics_group_checks_every_value():
 def test_augment_refuses_bad_values_in_one_line(kw, message):
     with pytest.raises(InvalidParameterError, match=re.escape(message)):
         Augment(**kw)
+
+
+def test_frame_scope_grey_balance_keeps_a_red_subject_red():
+    # A photograph: a red coral (linear 0.6, 0.08, 0.05) in its middle third, grey-blue reef
+    # and water (0.12, 0.2, 0.3) beside it. The centre crop holds the coral alone: balanced by
+    # its own mean (scope "crop") it turns grey; balanced by the whole frame's gains (scope
+    # "frame") it stays red, and those gains are the frame's gray-world gains.
+    lin = np.empty((64, 192, 3))
+    lin[:] = [0.12, 0.2, 0.3]
+    lin[:, 64:128] = [0.6, 0.08, 0.05]
+    rgb = (np.asarray(linear_to_srgb(torch.from_numpy(lin).permute(2, 0, 1)[None]))[0].transpose(1, 2, 0) * 255).round()
+    frame = RGBD(rgb.astype(np.uint8), np.full((64, 192), 2.0, np.float32), (150.0, 150.0, 95.5, 31.5), "coral")
+    gains = frame_grey_gains(torch.from_numpy(frame.rgb).permute(2, 0, 1)[None])[0, :, 0, 0]
+    means = lin.reshape(-1, 3).mean(0)
+    assert torch.allclose(gains.double(), torch.from_numpy(means.mean() / means), rtol=0.02)
+    for scope, red in (("crop", False), ("frame", True)):
+        clean, _ = prepare_clean(frame, Augment(None, 64, False, grey_balance=(1.0, 1.0), grey_balance_scope=scope), None)
+        a_star = float(kornia.color.rgb_to_lab(clean[None].float() / 255.0)[0, 1].mean())
+        assert (a_star > 30) == red, (scope, a_star)
+    with pytest.raises(InvalidParameterError, match="grey_balance_scope must be one of crop, frame"):
+        Augment(grey_balance_scope="photo")

@@ -1,7 +1,10 @@
 # @package _global_
-# make demo: a small restorer trained on the embedded data for a few minutes on 2 CPU cores.
+# make demo: a small restorer of the kind that ships (ruig.nn.AffineRestorer, L1 + SSIM,
+# physics=realistic renders), trained on the embedded scenes for a few minutes on 2 CPU cores.
+# The shipped one (experiment=restorer) is the same network, wider, on real scenes.
 defaults:
-  - override /model: tiny
+  - override /model: affine
+  - override /physics: realistic
   - override /trainer: cpu
 data:
   source_kwargs:
@@ -12,19 +15,15 @@ data:
     scene_width: 320
   load_size: 160
   crop_size: 128
-  batch_size: 4
+  batch_size: 8
   num_workers: 1
+  train_length: 320    # samples per epoch (40 batches)
 model:
-  num_downs: 7
-  ngf: 16
-  ndf: 16
-  n_layers_d: 3
-  lr: 0.0005
-  epochs_constant: 20
-  epochs_decay: 20
-  lambda_l1: 100.0
-train_steps: 320
+  width: 16
+  epochs_constant: 4
+  epochs_decay: 3
+train_steps: 240
 trainer:
   max_epochs: 1000
   log_every_n_steps: 10
-  check_val_every_n_epoch: 10
+  check_val_every_n_epoch: 2

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 
@@ -112,17 +113,19 @@ class UnderwaterDataModule(L.LightningDataModule):
 
     The arguments are the keys of the ``data`` config group (``conf/data/embedded.yaml``,
     instantiated through its ``_target_``) plus ``sampler``, ``stages`` and ``seed``;
-    ``load_size``, ``crop_size``, ``flip`` and ``grey_balance`` make the :class:`Augment`.
+    ``load_size``, ``crop_size``, ``flip``, ``grey_balance`` and ``grey_balance_scope`` make the
+    :class:`Augment`.
     """
 
     def __init__(self, source: str = "embedded", source_kwargs: dict | None = None,
                  sampler: SamplerConfig = SamplerConfig(), stages: Stages = Stages(), *, load_size: int | None = 286,
-                 crop_size: int = 256, flip: bool = True, grey_balance=(0.0, 0.0), batch_size: int = 4,
+                 crop_size: int = 256, flip: bool = True, grey_balance=(0.0, 0.0), grey_balance_scope: str = "crop",
+                 batch_size: int = 4,
                  num_workers: int = 0, seed: int = 0, train_length: int | None = None, render_on: str = "cpu",
                  render_backend: str = "auto"):
         super().__init__()
         self.kind, self.source_kwargs = source, dict(source_kwargs or {})
-        self.augment = Augment(load_size, crop_size, flip, grey_balance)
+        self.augment = Augment(load_size, crop_size, flip, grey_balance, grey_balance_scope)
         self.sampler, self.stages = ParameterSampler(sampler), stages
         self.batch_size, self.num_workers, self.seed = batch_size, num_workers, seed
         self.train_length = train_length
@@ -136,8 +139,7 @@ class UnderwaterDataModule(L.LightningDataModule):
         if self.train_set is not None:
             return
         train, val, test = make_sources(self.kind, **self.source_kwargs)
-        centre = Augment(self.augment.load_size, self.augment.crop_size, flip=False,
-                         grey_balance=self.augment.grey_balance)
+        centre = dataclasses.replace(self.augment, flip=False)
         kw = dict(stages=self.stages, render_now=self.render_on == "cpu", backend=self.render_backend)
         self.train_set = UnderwaterDataset(train, self.sampler, seed=self.seed, augment=self.augment,
                                            length=self.train_length, **kw)

@@ -20,8 +20,12 @@ from ruig.data.sampling import ParameterSampler, generator_for
 from ruig.data.sources import RGBD, scale_intrinsics
 from ruig.errors import InvalidParameterError
 from ruig.memory import retain_freed_memory
-from ruig.render.functional import RenderParams, Stages, depth_to_range
+from ruig.render.functional import RenderParams, Stages, depth_to_range, linear_to_srgb, srgb_to_linear
 from ruig.render.pipeline import render
+
+
+#: Where :class:`Augment`'s grey balance takes its gains from.
+GREY_BALANCE_SCOPES = ("crop", "frame")
 
 
 @dataclass(frozen=True)
@@ -36,12 +40,18 @@ class Augment:
     photographs are warmer on average (mean CIELab b* about +13 for the mix) than the
     references of real underwater pairs. ``(0, 0)``, the default, leaves the photographs
     as they are.
+
+    ``grey_balance_scope``: ``"crop"`` computes the balance's gains from the crop itself (a
+    crop filled by a red coral is forced to a grey mean); ``"frame"`` computes them from the
+    whole (resized) frame and applies them to the crop, so a crop keeps its colour relative
+    to the rest of its photograph (a red coral on a reef stays red).
     """
 
     load_size: int | None = 286
     crop_size: int = 256
     flip: bool = True
     grey_balance: tuple[float, float] = (0.0, 0.0)
+    grey_balance_scope: str = "crop"
 
     def __post_init__(self):
         if isinstance(self.crop_size, bool) or not isinstance(self.crop_size, int) or self.crop_size < 1:
@@ -60,11 +70,23 @@ class Augment:
             raise InvalidParameterError(
                 f"data.grey_balance must be [low, high] with 0 <= low <= high <= 1, got {self.grey_balance!r}")
         object.__setattr__(self, "grey_balance", (low, high))
+        if self.grey_balance_scope not in GREY_BALANCE_SCOPES:
+            raise InvalidParameterError(f"data.grey_balance_scope must be one of {', '.join(GREY_BALANCE_SCOPES)}, "
+                                        f"got {self.grey_balance_scope!r}")
 
 
 def _to_tensor(rgb: np.ndarray) -> torch.Tensor:
     """(H, W, 3) uint8 -> (3, H, W) uint8 tensor (no copy beyond contiguity)."""
     return torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)
+
+
+def frame_grey_gains(levels: torch.Tensor) -> torch.Tensor:
+    """Gray-world gains (1, 3, 1, 1) of a whole frame of 8-bit levels (1, 3, H, W): each
+    channel's linear mean brought to the mean of the three (:func:`ruig.baselines.gray_world`'s
+    gains), from every 4th pixel of every 4th row (a mean needs no more)."""
+    lin = srgb_to_linear(levels[..., ::4, ::4].float() / 255.0)
+    means = lin.mean(dim=(-2, -1), keepdim=True).clamp_min(1e-6)
+    return means.mean(dim=1, keepdim=True) / means
 
 
 def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -87,6 +109,11 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
         fx, fy, cx, cy = scale_intrinsics((fx, fy, cx, cy), (h, w), size)
         h, w = size
     crop = augment.crop_size
+    low, high = augment.grey_balance
+    strength = None
+    if high > 0.0:
+        strength = (low + high) / 2 if gen is None else low + (high - low) * float(torch.rand((), generator=gen))
+    gains = frame_grey_gains(img) if strength is not None and augment.grey_balance_scope == "frame" else None
     if h < crop or w < crop:
         raise ValueError(f"frame {frame.name} is {w}x{h}, smaller than crop_size {crop}")
     if gen is None:
@@ -97,9 +124,10 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
         flip = augment.flip and bool(torch.rand((), generator=gen) < 0.5)
     img = img[..., top : top + crop, left : left + crop]
     depth = depth[..., top : top + crop, left : left + crop]
-    low, high = augment.grey_balance
-    if high > 0.0:
-        strength = (low + high) / 2 if gen is None else low + (high - low) * float(torch.rand((), generator=gen))
+    if gains is not None:
+        lin = srgb_to_linear(img.float() / 255.0) * gains.pow(strength)
+        img = (linear_to_srgb(lin.clamp_(0, 1)) * 255.0).round_().to(torch.uint8)
+    elif strength is not None:
         img = (gray_world(img, strength) * 255.0).round_().to(torch.uint8)  # uint8: decoded by table
     cx, cy = cx - left, cy - top
     if flip:

@@ -77,7 +77,7 @@ def prior_range(rng: np.random.Generator, shape: tuple[int, int], kind: str, ste
     return full.numpy(), (focal_px, focal_px, (W - 1) / 2, (H - 1) / 2)
 
 
-@lru_cache(maxsize=256)
+@lru_cache(maxsize=4096)  # every photograph of a few thousand, at most 512 px: under 2.5 GB
 def _photo(path: str, max_side: int) -> np.ndarray:
     rgb = read_rgb(Path(path))
     h, w = rgb.shape[:2]
