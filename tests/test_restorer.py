@@ -100,6 +100,37 @@ def test_mix_source_holds_out_every_tenth_frame(tmp_path):
     assert not held & {train[i].name.split("_")[0] for i in range(len(train))}
 
 
+def test_open_water_goes_to_the_far_range_of_underwater_photographs(tmp_path):
+    from ruig.data.datamodule import make_sources
+    from ruig.data.photos import PhotoScenes, open_water_mask
+
+    # Smooth blue water above, a textured reddish reef below.
+    rng = np.random.default_rng(4)
+    rgb = np.empty((96, 128, 3), np.uint8)
+    rgb[:48] = (20, 90, 170)
+    rgb[48:] = np.clip(rng.normal((150, 90, 60), 45, (48, 128, 3)), 0, 255).astype(np.uint8)
+    mask = open_water_mask(rgb)
+    assert mask.shape == (96, 128) and float(mask[:36].min()) > 0.9 and float(mask[60:].max()) < 0.1
+    # a smooth grey wall is no open water, nor is a smooth red one
+    assert float(open_water_mask(np.full((64, 64, 3), 128, np.uint8)).max()) < 0.1
+    assert float(open_water_mask(np.full((64, 64, 3), (180, 40, 30), np.uint8)).max()) < 0.1
+    folder = tmp_path / "uw"
+    folder.mkdir()
+    Image.fromarray(rgb).save(folder / "reef.png")
+    Image.fromarray(rgb[::-1].copy()).save(folder / "upside_down.png")  # held out for validation
+    plain = PhotoScenes(files=[folder / "reef.png"], variants=4, max_side=128)
+    water = PhotoScenes(files=[folder / "reef.png"], variants=4, max_side=128, open_water=True)
+    for i in range(4):
+        r0, r1 = plain[i].depth_m, water[i].depth_m
+        far = max(float(r0.max()), 3.0 * float(np.median(r0)))
+        np.testing.assert_allclose(r1[:30], far, rtol=0.02)  # the water: at the far range
+        np.testing.assert_allclose(r1[66:], r0[66:], rtol=0.02)  # the reef: the prior's range
+    train, val, _ = make_sources("mix", underwater_dirs=[str(folder)], val_every=10)
+    assert train.datasets[0].open_water and val.datasets[0].open_water
+    no_water, _, _ = make_sources("mix", underwater_dirs=[str(folder)], open_water=False)
+    assert not no_water.datasets[0].open_water
+
+
 def test_classic_model_has_one_coefficient_for_both_terms():
     from ruig.optics import batch_optics, wideband
 
@@ -319,3 +350,33 @@ def test_lab_statistics_known_colours_and_the_stats_loss():
                           lambda_stats=3.0)._regression_loss(flat.detach(), y)
     lab_l1 = (kornia.color.rgb_to_lab(flat.detach()) - kornia.color.rgb_to_lab(y)).abs().mean() / 100
     torch.testing.assert_close(both[0], both[1]["loss_l1"] + 2.0 * lab_l1 + 3.0 * want.detach())
+
+
+def test_veil_colour_is_the_open_water_of_the_render_and_an_auxiliary_target(tmp_path):
+    from ruig.data import ParameterSampler, SamplerConfig
+    from ruig.data.dataset import veil_of
+    from ruig.lit.module import RestorationGAN
+
+    # The right half of each frame is far beyond every table (open water): its pixels in the
+    # render, with exposure and white-balance errors but no noise, are the veil colour.
+    sampler = ParameterSampler(SamplerConfig(wb_log_sigma=0.3))
+    levels = (torch.rand(3, 3, 32, 32, generator=torch.Generator().manual_seed(2)) * 255).to(torch.uint8)
+    rng = torch.full((3, 32, 32), 2.0)
+    rng[:, :, 16:] = 5000.0
+    params = [sampler.sample(0, 0, i, 2.0) for i in range(3)]
+    stages = Stages(noise=False, quantize=False)
+    out = render(levels, rng, RenderParams.collate(params), stages, backend="torch")
+    veil = veil_of(levels, rng, params, stages)
+    torch.testing.assert_close(veil, out[..., 16:].mean(dim=(2, 3)), rtol=0, atol=1e-5)
+    # the auxiliary loss: L1 of the head's sigmoid against it, added with its weight; the head
+    # is not part of the exported weights
+    model = RestorationGAN(generator="affine", width=4, work_size=32, lambda_gan=0.0, lambda_ssim=0.0, lambda_veil=2.0)
+    assert model.wants_veil and not RestorationGAN(generator="affine", width=4, work_size=32, lambda_gan=0.0).wants_veil
+    coeffs, g = model.generator.coefficients(out, with_global=True)
+    assert g.shape == (3, 32) and torch.equal(coeffs, model.generator.coefficients(out))
+    want = torch.nn.functional.l1_loss(torch.sigmoid(model.veil_head(g)), veil)
+    assert float(want) > 0.01
+    save_weights(model, tmp_path / "w.safetensors")
+    assert not hasattr(load_restorer(tmp_path / "w.safetensors").generator, "veil_head")
+    with pytest.raises(InvalidParameterError, match="lambda_veil needs model.generator=affine"):
+        RestorationGAN(generator="unet", lambda_veil=1.0)

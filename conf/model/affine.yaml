@@ -11,6 +11,7 @@ lambda_l1: 1.0
 lambda_ssim: 0.5     # kornia.losses.ssim_loss, 11 px window
 lambda_lab: 0.0      # mean |CIELab difference| / 100 (kornia)
 lambda_stats: 0.0    # |per-image mean chroma C* and std of L* differences| / 100 (against grey, flat outputs)
+lambda_veil: 0.0     # |predicted - rendered open-water colour| (sRGB L1) from the global branch (auxiliary)
 lr: 0.0005
 beta1: 0.9
 beta2: 0.999

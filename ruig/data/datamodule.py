@@ -23,23 +23,30 @@ EMBEDDED_VAL_OFFSET, EMBEDDED_TEST_OFFSET = 100_000, 200_000
 
 
 def mix_sources(photo_dirs=(), rgbd_dirs=(), embedded: int = 0, variants: int = 4, max_side: int = 512,
-                val_every: int = 10, scene_height: int = 480, scene_width: int = 640, rgbd_intrinsics=None):
+                val_every: int = 10, scene_height: int = 480, scene_width: int = 640, rgbd_intrinsics=None,
+                underwater_dirs=(), open_water: bool = True):
     """(train, val, test) of a mix: photographs with depth priors (:mod:`ruig.data.photos`),
-    RGB-D folders and ``embedded`` procedural scenes. Every ``val_every``-th photograph and
-    RGB-D frame (in sorted order, starting at the last) is held out for validation and test.
+    RGB-D folders and ``embedded`` procedural scenes. ``underwater_dirs``: clean photographs
+    taken underwater, with the same priors and, with ``open_water``, their open water sent to
+    the far range (:func:`ruig.data.photos.open_water_mask`). Every ``val_every``-th
+    photograph of each kind and RGB-D frame (in sorted order, starting at the last) is held
+    out for validation and test.
     ``rgbd_intrinsics``: ``{file-name prefix: (fx, fy, cx, cy)}`` for RGB-D frames of other
     cameras than NYU's (:class:`RGBDFolder`)."""
     from ruig.data.photos import PhotoScenes, list_photos
 
-    if not photo_dirs and not rgbd_dirs and not embedded:
-        raise InvalidParameterError("data source 'mix' needs photo_dirs, rgbd_dirs or embedded > 0")
+    if not photo_dirs and not underwater_dirs and not rgbd_dirs and not embedded:
+        raise InvalidParameterError("data source 'mix' needs photo_dirs, underwater_dirs, rgbd_dirs or embedded > 0")
     train, val = [], []
-    if photo_dirs:
-        files = list_photos(photo_dirs)
+    for dirs, water in ((photo_dirs, False), (underwater_dirs, bool(open_water))):
+        if not dirs:
+            continue
+        files = list_photos(dirs)
         held = set(range(len(files) - 1, -1, -val_every))
         train.append(PhotoScenes(files=[f for i, f in enumerate(files) if i not in held], variants=variants,
-                                 max_side=max_side))
-        val.append(PhotoScenes(files=[files[i] for i in sorted(held)], variants=1, max_side=max_side, seed=1))
+                                 max_side=max_side, open_water=water))
+        val.append(PhotoScenes(files=[files[i] for i in sorted(held)], variants=1, max_side=max_side, seed=1,
+                               open_water=water))
     for d in rgbd_dirs:
         src = RGBDFolder(Path(d), by_prefix=rgbd_intrinsics)
         held = set(range(len(src) - 1, -1, -val_every)) if len(src) > 1 else set()
@@ -122,8 +129,9 @@ class UnderwaterDataModule(L.LightningDataModule):
                  crop_size: int = 256, flip: bool = True, grey_balance=(0.0, 0.0), grey_balance_scope: str = "crop",
                  batch_size: int = 4,
                  num_workers: int = 0, seed: int = 0, train_length: int | None = None, render_on: str = "cpu",
-                 render_backend: str = "auto"):
+                 render_backend: str = "auto", with_veil: bool = False):
         super().__init__()
+        self.with_veil = bool(with_veil)
         self.kind, self.source_kwargs = source, dict(source_kwargs or {})
         self.augment = Augment(load_size, crop_size, flip, grey_balance, grey_balance_scope)
         self.sampler, self.stages = ParameterSampler(sampler), stages
@@ -140,7 +148,8 @@ class UnderwaterDataModule(L.LightningDataModule):
             return
         train, val, test = make_sources(self.kind, **self.source_kwargs)
         centre = dataclasses.replace(self.augment, flip=False)
-        kw = dict(stages=self.stages, render_now=self.render_on == "cpu", backend=self.render_backend)
+        kw = dict(stages=self.stages, render_now=self.render_on == "cpu", backend=self.render_backend,
+                  with_veil=self.with_veil)
         self.train_set = UnderwaterDataset(train, self.sampler, seed=self.seed, augment=self.augment,
                                            length=self.train_length, **kw)
         self.val_set = UnderwaterDataset(val, self.sampler, seed=self.seed + 1, augment=centre, fixed_params=True, **kw)

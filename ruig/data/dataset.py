@@ -155,7 +155,8 @@ class UnderwaterDataset(Dataset):
 
     def __init__(self, source: Sequence[RGBD], sampler: ParameterSampler | None = None, *, seed: int = 0,
                  augment: Augment = Augment(), stages: Stages = Stages(), fixed_params: bool = False,
-                 render_now: bool = True, length: int | None = None, backend: str = "auto"):
+                 render_now: bool = True, length: int | None = None, backend: str = "auto", with_veil: bool = False):
+        self.with_veil = bool(with_veil)
         self.source, self.sampler = source, sampler or ParameterSampler()
         self.seed, self.augment, self.stages = int(seed), augment, stages
         self.fixed_params, self.render_now, self.backend = fixed_params, render_now, backend
@@ -185,6 +186,8 @@ class UnderwaterDataset(Dataset):
                 out = render(levels[None], range_m[None], RenderParams.collate([params]), self.stages,
                              backend=self.backend)
             item["degraded"] = out[0]
+        if self.with_veil:
+            item["veil"] = veil_of(levels[None], range_m[None], [params], self.stages)[0]
         return item
 
 
@@ -217,7 +220,7 @@ class EpochSampler(Sampler):
 
 def collate(items: list[dict]) -> dict:
     """Stack a list of samples; ``params`` stays a list of dicts (strings and floats)."""
-    out = {k: torch.stack([it[k] for it in items]) for k in ("clean", "range_m", "degraded") if k in items[0]}
+    out = {k: torch.stack([it[k] for it in items]) for k in ("clean", "range_m", "degraded", "veil") if k in items[0]}
     out["params"] = [it["params"] for it in items]
     out["name"] = [it["name"] for it in items]
     return out
@@ -229,6 +232,19 @@ def render_batch(batch: dict, stages: Stages = Stages(), backend: str = "auto") 
     levels = (batch["clean"] * 255.0).round().to(torch.uint8)
     with torch.no_grad():
         return render(levels, batch["range_m"], RenderParams.collate(batch["params"]), stages, backend=backend)
+
+
+def veil_of(levels: torch.Tensor, range_m: torch.Tensor, params: list[dict], stages: Stages = Stages()) -> torch.Tensor:
+    """The sRGB colour (B, 3) of open water in the renders of ``levels`` (B, 3, H, W) with
+    ``params`` (:func:`ruig.render.functional.veil_colour`): the water's colour as each
+    render records it, an auxiliary training target."""
+    from ruig.optics.lut import batch_optics
+    from ruig.render.functional import veil_colour
+
+    p = RenderParams.collate(params)
+    optics = batch_optics(p.water, p.camera, p.depth_m, with_mallett=stages.reflectance)
+    with torch.no_grad():
+        return veil_colour(levels, range_m, p, stages, optics)
 
 
 def worker_init_fn(worker_id: int) -> None:

@@ -77,6 +77,31 @@ def prior_range(rng: np.random.Generator, shape: tuple[int, int], kind: str, ste
     return full.numpy(), (focal_px, focal_px, (W - 1) / 2, (H - 1) / 2)
 
 
+def open_water_mask(rgb: np.ndarray, width: int = 64) -> np.ndarray:
+    """Where an underwater photograph (H, W, 3) uint8 shows open water: smooth (little
+    lightness texture) and blue or cyan (blue above red), as a soft mask (H, W) in [0, 1].
+
+    Open water has no surface behind it; a depth prior that put a surface there would make
+    the render tint it as a near object, so :class:`PhotoScenes` with ``open_water`` sends
+    these pixels to the prior's far range, where the render shows veiling light and the
+    target keeps the photograph's water colour. Written by hand (a heuristic): texture is
+    kornia's box-filtered lightness variance at a working width of ``width`` pixels."""
+    import kornia
+
+    H, W = rgb.shape[:2]
+    x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].float() / 255.0
+    h = max(4, round(H * width / W))
+    small = F.interpolate(x, (h, width), mode="area")
+    lum = kornia.color.rgb_to_grayscale(small)
+    mean = kornia.filters.box_blur(lum, (5, 5), border_type="replicate")
+    texture = (kornia.filters.box_blur(lum * lum, (5, 5), border_type="replicate") - mean * mean).clamp_min(0).sqrt()
+    blue = small[:, 2:3] - small[:, 0:1]
+    soft = torch.sigmoid((0.03 - texture) / 0.008) * torch.sigmoid((blue - 0.12) / 0.03)
+    soft = kornia.filters.gaussian_blur2d(soft, (7, 7), (1.5, 1.5), border_type="replicate")
+    soft = ((soft - 0.2) / 0.6).clamp(0, 1)  # 1 inside clear open water, 0 on any surface
+    return F.interpolate(soft, (H, W), mode="bilinear", align_corners=False)[0, 0].clamp(0, 1).numpy()
+
+
 @lru_cache(maxsize=4096)  # every photograph of a few thousand, at most 512 px: under 2.5 GB
 def _photo(path: str, max_side: int) -> np.ndarray:
     rgb = read_rgb(Path(path))
@@ -88,6 +113,11 @@ def _photo(path: str, max_side: int) -> np.ndarray:
         size = (max(1, round(w * scale)), max(1, round(h * scale)))
         rgb = np.array(Image.fromarray(rgb).resize(size, Image.BILINEAR, reducing_gap=2.0))
     return rgb
+
+
+@lru_cache(maxsize=4096)
+def _water_mask(path: str, max_side: int) -> np.ndarray:
+    return open_water_mask(_photo(path, max_side))
 
 
 def list_photos(roots: Sequence[str | Path]) -> list[Path]:
@@ -109,11 +139,13 @@ class PhotoScenes(Sequence):
 
     Frame ``i`` is photograph ``i // variants`` with prior draw ``(seed, i)``; photographs
     are downscaled to ``max_side`` (long side) when larger. ``files`` may be given instead
-    of ``roots`` (e.g. a split of them).
+    of ``roots`` (e.g. a split of them). ``open_water``: photographs taken underwater, whose
+    open water (:func:`open_water_mask`) is sent to the prior's far range.
     """
 
     def __init__(self, roots: Sequence[str | Path] = (), *, files: Sequence[Path] | None = None, variants: int = 4,
-                 max_side: int = 512, priors: Sequence[str] = PRIORS, seed: int = 0):
+                 max_side: int = 512, priors: Sequence[str] = PRIORS, seed: int = 0, open_water: bool = False):
+        self.open_water = bool(open_water)
         self.files = list(files) if files is not None else list_photos(roots)
         if not self.files:
             raise InputFileError(", ".join(map(str, roots)) or "photo source", "no photographs given")
@@ -133,4 +165,8 @@ class PhotoScenes(Sequence):
         rng = np.random.default_rng([0x9407, self.seed, i])
         kind = self.priors[int(rng.integers(len(self.priors)))]
         rng_m, intr = prior_range(rng, rgb.shape[:2], kind)
+        if self.open_water:  # underwater photographs: open water at the prior's far range
+            water = _water_mask(str(path), self.max_side)
+            far = max(float(rng_m.max()), 3.0 * float(np.median(rng_m)))
+            rng_m = np.exp((1 - water) * np.log(rng_m) + water * np.log(far)).astype(np.float32)
         return RGBD(rgb, rng_m, intr, f"{path.stem}_v{i % self.variants}", depth_is_range=True)

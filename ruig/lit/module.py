@@ -20,7 +20,7 @@ from torchmetrics import Metric, MetricCollection
 from torchmetrics.functional.image import peak_signal_noise_ratio, structural_similarity_index_measure
 from torchmetrics.image import PeakSignalNoiseRatio, StructuralSimilarityIndexMeasure
 
-from ruig.errors import UnknownNameError
+from ruig.errors import InvalidParameterError, UnknownNameError
 from ruig.metrics.common import lab_statistics
 from ruig.nn import AffineRestorer, PatchDiscriminator, UNetGenerator, init_weights
 from ruig.optics.spectra import WATER_TYPES
@@ -92,7 +92,7 @@ class RestorationGAN(L.LightningModule):
                  beta1: float = 0.5, beta2: float = 0.999, epochs_constant: int = 100, epochs_decay: int = 100,
                  grad_clip: float | None = None, sample_grid: int = 4, generator: str = "unet",
                  width: int = 32, work_size: int = 128, lambda_gan: float = 1.0, lambda_ssim: float = 0.0,
-                 lambda_lab: float = 0.0, lambda_stats: float = 0.0):
+                 lambda_lab: float = 0.0, lambda_stats: float = 0.0, lambda_veil: float = 0.0):
         super().__init__()
         if gan_mode not in GAN_MODES:
             raise UnknownNameError("gan_mode", gan_mode, GAN_MODES)
@@ -103,6 +103,12 @@ class RestorationGAN(L.LightningModule):
         self.generator = build_generator(self.hparams)
         # lambda_gan = 0: a plain regression restorer, trained without a discriminator.
         self.discriminator = init_weights(PatchDiscriminator(6, ndf, n_layers_d, norm)) if lambda_gan > 0 else None
+        # lambda_veil > 0: a head on the affine restorer's global features predicts the colour of
+        # open water in the input (the render knows it exactly: batch["veil"]); training only.
+        if lambda_veil > 0 and (generator != "affine" or lambda_gan > 0):
+            raise InvalidParameterError("model.lambda_veil needs model.generator=affine (its global branch) "
+                                        "and model.lambda_gan=0")
+        self.veil_head = torch.nn.Linear(8 * width, 3) if lambda_veil > 0 else None
         self.val_restored = _image_metrics()
         self.val_input = _image_metrics()
         self.val_type_psnr, self.val_type_ssim = PerWaterTypeMean(), PerWaterTypeMean()
@@ -133,12 +139,18 @@ class RestorationGAN(L.LightningModule):
 
     def configure_optimizers(self):
         hp = self.hparams
-        opt_g = torch.optim.Adam(self.generator.parameters(), lr=hp.lr, betas=(hp.beta1, hp.beta2))
+        g_params = list(self.generator.parameters()) + (list(self.veil_head.parameters()) if self.veil_head else [])
+        opt_g = torch.optim.Adam(g_params, lr=hp.lr, betas=(hp.beta1, hp.beta2))
         rule = constant_then_linear(hp.epochs_constant, hp.epochs_decay)
         if self.discriminator is None:
             return [opt_g], [torch.optim.lr_scheduler.LambdaLR(opt_g, rule)]
         opt_d = torch.optim.Adam(self.discriminator.parameters(), lr=hp.lr, betas=(hp.beta1, hp.beta2))
         return [opt_g, opt_d], [torch.optim.lr_scheduler.LambdaLR(opt_g, rule), torch.optim.lr_scheduler.LambdaLR(opt_d, rule)]
+
+    @property
+    def wants_veil(self) -> bool:
+        """True when training needs the batches' open-water colours (``batch["veil"]``)."""
+        return self.veil_head is not None
 
     @property
     def optimizers_per_batch(self) -> int:
@@ -171,7 +183,15 @@ class RestorationGAN(L.LightningModule):
         x, y = batch["degraded"], batch["clean"]
         if self.discriminator is None:
             opt_g = self.optimizers()
-            loss_g, parts = self._regression_loss(self(x), y)
+            if self.veil_head is not None:
+                coeffs, g = self.generator.coefficients(x, with_global=True)
+                loss_g, parts = self._regression_loss(self.generator.apply(x, coeffs), y)
+                # the water's colour as the input records it, in sRGB: an estimate of the cast that
+                # the global branch must carry (the render's exact value as the target)
+                parts["loss_veil"] = F.l1_loss(torch.sigmoid(self.veil_head(g)), batch["veil"])
+                loss_g = loss_g + self.hparams.lambda_veil * parts["loss_veil"]
+            else:
+                loss_g, parts = self._regression_loss(self(x), y)
             opt_g.zero_grad(set_to_none=True)
             self.manual_backward(loss_g)
             if self.hparams.grad_clip:

@@ -40,8 +40,9 @@ def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trai
             raise InvalidParameterError(f"data.{key} must be an integer >= {low}, got {d[key]!r}")
     # the data group's keys from the config; objects built here are passed to the partial (Hydra
     # would turn the dataclasses into configs)
-    dm = hydra.utils.instantiate(d, _partial_=True, _convert_="all")(sampler=sampler, stages=stages, seed=cfg.seed)
     model = hydra.utils.instantiate(cfg.model, _convert_="all")
+    dm = hydra.utils.instantiate(d, _partial_=True, _convert_="all")(sampler=sampler, stages=stages, seed=cfg.seed,
+                                                                     with_veil=model.wants_veil)
     if cfg.data.crop_size % model.downsample_factor:
         raise InvalidParameterError(
             f"data.crop_size {cfg.data.crop_size} is not a multiple of the generator's downsample_factor "

@@ -70,8 +70,9 @@ class AffineRestorer(nn.Module):
 
     downsample_factor = 1  # any input size (the working copy is resized internally)
 
-    def coefficients(self, x: torch.Tensor) -> torch.Tensor:
-        """The 3x4 transforms (B, 3, 4, h, w) on the quarter-resolution grid of the working copy."""
+    def coefficients(self, x: torch.Tensor, with_global: bool = False):
+        """The 3x4 transforms (B, 3, 4, h, w) on the quarter-resolution grid of the working copy;
+        ``with_global``: also the global branch's features (B, 8 * width), for auxiliary heads."""
         h, w = work_shape(*x.shape[-2:], self.work_size)
         small = F.interpolate(x, (h, w), mode="bilinear", antialias=True, align_corners=False)
         f = small * 2 - 1
@@ -79,7 +80,8 @@ class AffineRestorer(nn.Module):
         for level in self.enc:
             f = level(f)
             skips.append(f)
-        f = f + self.global_mlp(f.mean(dim=(-2, -1)))[..., None, None]
+        g = self.global_mlp(f.mean(dim=(-2, -1)))
+        f = f + g[..., None, None]
         f = F.interpolate(f, size=skips[2].shape[-2:], mode="bilinear", align_corners=False)
         f = self.dec3(torch.cat([f, skips[2]], 1))
         f = F.interpolate(f, size=skips[1].shape[-2:], mode="bilinear", align_corners=False)
@@ -89,7 +91,8 @@ class AffineRestorer(nn.Module):
         # Diagonal gains as exponentials (they span orders of magnitude in deep water), the
         # cross terms and offsets as they are; all zeros is the identity.
         diagonal = torch.eye(3, 4, dtype=torch.bool, device=x.device)[None, :, :, None, None]
-        return torch.where(diagonal, d.exp(), d)
+        coeffs = torch.where(diagonal, d.exp(), d)
+        return (coeffs, g) if with_global else coeffs
 
     #: Pixels per band when the transforms are applied at full resolution: memory stays
     #: bounded (12 upsampled coefficient planes per band) for photographs of any size.

@@ -394,6 +394,27 @@ class Stages:
         return cls(exposure=False, white_balance=False, noise=False, quantize=False)
 
 
+def veil_colour(clean, range_m, params: RenderParams, stages: Stages, optics: RangeTables) -> torch.Tensor:
+    """The sRGB colour (B, 3) that open water (infinite range: pure veiling light
+    ``k_veil b_inf``) has in the render of ``clean`` with ``params``: through the same
+    auto-exposure and white-balance gains (:func:`camera_gains`), without noise. The water's
+    colour as the photograph records it, an auxiliary target that a render knows exactly.
+    Uniform water only (the nonuniform medium and forward scattering are left out)."""
+    dev = clean.device
+    if clean.dtype == torch.uint8:
+        clean = clean.float() / 255.0
+    x = srgb_to_linear(clean) if stages.decode_srgb else clean
+    k = params.k_veil.to(dev, x.dtype)
+    if stages.classic:
+        x = constant_coefficient_model(x, range_m, optics, k)
+    else:
+        x = underwater_linear(x, range_m, optics, k, stages.reflectance)
+    gains = camera_gains(x.mean(dim=(2, 3)), params.exposure_target.to(dev) if stages.exposure else None,
+                         params.wb_gains.to(dev) if stages.white_balance else None)
+    veil = (k[:, None] * optics.b_inf.to(dev, x.dtype) * gains).clamp(0, 1)
+    return linear_to_srgb(veil[..., None, None])[..., 0, 0] if stages.decode_srgb else veil
+
+
 def render_stages(clean, range_m, params: RenderParams, stages: Stages, optics: RangeTables) -> torch.Tensor:
     """The reference: the composition of the stage functions above, on a checked (B, H, W)
     range (already scaled by the medium field where that stage is on); :func:`ruig.render.render`
