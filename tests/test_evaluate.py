@@ -77,3 +77,21 @@ def test_evaluate_reports_unreadable_photographs_and_missing_method_folders(tmp_
     missing = subprocess.run([*base, f"+real.methods.other={tmp_path / 'nowhere'}", f"output_dir={tmp_path / 'x'}"],
                              capture_output=True, text=True, timeout=120)
     assert missing.returncode == 2 and "real.methods.other must be a folder" in missing.stderr.strip().splitlines()[-1]
+
+
+def test_evaluate_scores_the_shipped_restorer_unless_told_none(tmp_path, shared_dir):
+    # As ruig-restore: no ckpt_path means the shipped restorer; ckpt_path=none scores no model.
+    base = [EXE, "synthetic.enabled=false", f"real.input={shared_dir / 'data' / 'real_underwater'}", "real.limit=1",
+            "real.eval_size=96", "baselines=[gray_world]", "real.no_reference_metrics=false"]
+    shipped = subprocess.run([*base, f"output_dir={tmp_path / 's'}"], capture_output=True, text=True, timeout=300)
+    assert shipped.returncode == 0, shipped.stderr[-2000:]
+    results = json.loads((tmp_path / "s" / "results.json").read_text())
+    assert results["ckpt_path"].startswith("shipped restorer (") and results["ckpt_path"].endswith("restorer.safetensors)")
+    assert "model" in results["real"]["mean"]
+    assert "Model: `shipped restorer" in (tmp_path / "s" / "report.md").read_text()
+    none = subprocess.run([*base, "ckpt_path=none", f"output_dir={tmp_path / 'n'}"], capture_output=True, text=True,
+                          timeout=300)
+    assert none.returncode == 0, none.stderr[-2000:]
+    results = json.loads((tmp_path / "n" / "results.json").read_text())
+    assert results["ckpt_path"] is None and set(results["real"]["mean"]) == {"input", "gray_world"}
+    assert "Model: none (ckpt_path=none)" in (tmp_path / "n" / "report.md").read_text()

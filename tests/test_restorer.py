@@ -125,9 +125,9 @@ def test_open_water_goes_to_the_far_range_of_underwater_photographs(tmp_path):
         far = max(float(r0.max()), 3.0 * float(np.median(r0)))
         np.testing.assert_allclose(r1[:30], far, rtol=0.02)  # the water: at the far range
         np.testing.assert_allclose(r1[66:], r0[66:], rtol=0.02)  # the reef: the prior's range
-    train, val, _ = make_sources("mix", underwater_dirs=[str(folder)], val_every=10)
+    train, val, _ = make_sources("mix", underwater_dirs=[str(folder)], open_water=True)
     assert train.datasets[0].open_water and val.datasets[0].open_water
-    no_water, _, _ = make_sources("mix", underwater_dirs=[str(folder)], open_water=False)
+    no_water, _, _ = make_sources("mix", underwater_dirs=[str(folder)])  # off by default
     assert not no_water.datasets[0].open_water
 
 

@@ -1,4 +1,4 @@
-# In-air photographs with depth priors + RGB-D folders (ruig.data.photos, mix_sources).
+# In-air and underwater photographs with depth priors + RGB-D folders (ruig.data.photos, mix_sources).
 # The default folders are the third-party sets beside the repository (RUIG_SHARED, default
 # ../shared); point them at your own: data.source_kwargs.photo_dirs=[/my/photos].
 defaults:
@@ -9,6 +9,9 @@ source_kwargs:
   photo_dirs:
     - ${oc.env:RUIG_SHARED,../shared}/data/inair_kodak
     - ${oc.env:RUIG_SHARED,../shared}/data/inair_bsds
+  underwater_dirs:      # clean photographs taken underwater (natural colours), same depth priors
+    - ${oc.env:RUIG_SHARED,../shared}/data/clean_underwater
+  open_water: false     # true: their open water (smooth, blue) at the prior's far range (ruig.data.photos.open_water_mask)
   rgbd_dirs:
     - ${oc.env:RUIG_SHARED,../shared}/data/rgbd
     - ${oc.env:RUIG_SHARED,../shared}/data/rgbd_slambook

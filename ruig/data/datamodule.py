@@ -24,7 +24,7 @@ EMBEDDED_VAL_OFFSET, EMBEDDED_TEST_OFFSET = 100_000, 200_000
 
 def mix_sources(photo_dirs=(), rgbd_dirs=(), embedded: int = 0, variants: int = 4, max_side: int = 512,
                 val_every: int = 10, scene_height: int = 480, scene_width: int = 640, rgbd_intrinsics=None,
-                underwater_dirs=(), open_water: bool = True):
+                underwater_dirs=(), open_water: bool = False):
     """(train, val, test) of a mix: photographs with depth priors (:mod:`ruig.data.photos`),
     RGB-D folders and ``embedded`` procedural scenes. ``underwater_dirs``: clean photographs
     taken underwater, with the same priors and, with ``open_water``, their open water sent to
