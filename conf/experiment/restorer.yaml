@@ -1,21 +1,20 @@
 # @package _global_
-# The shipped compact restorer (ruig/weights/MODEL_CARD.md): 700 batches of 16, about 10
+# The shipped compact restorer (ruig/weights/MODEL_CARD.md): 700 batches of 16, about 11
 # minutes on 2 CPU cores.
 #   ruig-train experiment=restorer
-# The clean crops are gray-world balanced (data.grey_balance) and the renders carry camera
-# white-balance errors as wide as real ones (physics=realistic): on the LSUI pairs that took
-# CIEDE2000 from 16.8 (neither) to 13.0 and PSNR from 18.2 to 19.5 dB.
-# With the first recipe (not re-measured since), longer was not better on real photographs:
-# 3500 batches (48 min) raised the synthetic validation PSNR from 18.3 to 19.1 dB but lowered
-# the real-pair PSNR (LSUI, 256 px) from 18.4 to 17.5 dB; the network learned to invert the
-# renders more fully than real photographs need (open water turned dark blue).
+# Scenes: in-air photographs, 670 clean underwater photographs (data=mix) and RGB-D frames.
+# Targets keep the scenes' colours: each clean crop takes the gray-world gains of its whole
+# frame (data.grey_balance_scope=frame), so a crop of red coral on a reef stays red, where a
+# balance of the crop alone (the previous recipe) turned it grey. On the LSUI pairs that took
+# chroma_vs_reference from 0.76 to 0.96 and the per-scene PSNR from 18.6 to 19.9 dB.
 defaults:
   - override /data: mix
   - override /model: affine
   - override /physics: realistic
   - override /trainer: cpu
 data:
-  grey_balance: [1.0, 1.0]   # clean crops gray-world balanced before rendering (ruig.data.dataset.Augment)
+  grey_balance: [1.0, 1.0]     # full gray-world gains (ruig.data.dataset.Augment) ...
+  grey_balance_scope: frame    # ... of the whole frame, applied to the crop
   load_size: 144
   crop_size: 128
   batch_size: 16
