@@ -95,3 +95,28 @@ def test_evaluate_scores_the_shipped_restorer_unless_told_none(tmp_path, shared_
     results = json.loads((tmp_path / "n" / "results.json").read_text())
     assert results["ckpt_path"] is None and set(results["real"]["mean"]) == {"input", "gray_world"}
     assert "Model: none (ckpt_path=none)" in (tmp_path / "n" / "report.md").read_text()
+
+
+def test_compare_real_pairs_leave_one_scene_out(tmp_path):
+    # Two runs over three scenes; b is better than a on two scenes and worse on one.
+    def results(psnr, de):
+        scenes = {s: {"n": 1, "methods": {"input": {"PSNR": 10.0, "CIEDE2000": 30.0},
+                                          "model": {"PSNR": p, "CIEDE2000": d}}}
+                  for s, p, d in zip("xyz", psnr, de)}
+        return {"real": {"mean": {"model": {"PSNR": sum(psnr) / 3, "CIEDE2000": sum(de) / 3}},
+                         "scenes": {"per_scene": scenes}}}
+
+    (tmp_path / "a.json").write_text(json.dumps(results([20.0, 20.0, 20.0], [10.0, 10.0, 10.0])))
+    (tmp_path / "b.json").write_text(json.dumps(results([23.0, 21.0, 9.0], [8.0, 9.0, 16.0])))
+    script = Path(__file__).resolve().parents[1] / "scripts" / "compare_real_pairs.py"
+    res = subprocess.run([sys.executable, str(script), f"a={tmp_path / 'a.json'}", f"b={tmp_path / 'b.json'}"],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    b = out["b"]
+    assert b["worst_scene_vs_input"] == {"scene": "z", "psnr_gain_db": pytest.approx(-1.0)}
+    # leaving out x: (21 + 9) / 2 = 15; y: 16; z: 22. CIEDE2000: 12.5, 12, 8.5
+    assert b["loso_range"]["PSNR"] == [pytest.approx(15.0), pytest.approx(22.0)]
+    assert b["loso_range"]["CIEDE2000"] == [pytest.approx(8.5), pytest.approx(12.5)]
+    assert b["loso_wins_vs_first"] == {"PSNR": 1, "CIEDE2000": 1, "splits": 3}
+    assert b["per_scene_mean"]["PSNR"] == pytest.approx(53 / 3) and "loso_wins_vs_first" not in out["a"]

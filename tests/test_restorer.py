@@ -273,7 +273,9 @@ def test_real_pairs_report_full_reference_metrics_scenes_and_grid(tmp_path):
     assert set(results["scenes"]["per_scene"]) == {"clipA", "x_2"}  # scenes of photographs with references
     assert results["scenes"]["per_scene"]["clipA"]["n"] == 2
     grid = Image.open(out / "real_pairs_grid.png")
-    assert grid.height == 3 * 256 and grid.width == 5 * round(64 * 256 / 48)  # input, 3 baselines, reference
+    # input, 3 baselines, the shipped restorer (no ckpt_path), reference
+    assert grid.height == 3 * 256 and grid.width == 6 * round(64 * 256 / 48)
+    assert "model" in mean
     scenes.write_text("x_0 clipA\n")
     res = subprocess.run([str(BIN / "ruig-evaluate"), "synthetic.enabled=false", f"real.input={pairs}",
                           f"real.scenes={scenes}", f"output_dir={out}"], capture_output=True, text=True, timeout=300)
