@@ -26,9 +26,15 @@ def gray_world(x: torch.Tensor, strength: float | torch.Tensor = 1.0) -> torch.T
     power: 0 leaves the image as it is, 1 is the full balance.
     """
     lin = srgb_to_linear(x)
-    means = lin.mean(dim=(-2, -1), keepdim=True).clamp_min(1e-6)
-    gains = means.mean(dim=1, keepdim=True) / means
+    gains = gray_world_gains(lin)
     return linear_to_srgb(lin * gains.pow(torch.as_tensor(strength, dtype=gains.dtype).reshape(-1, 1, 1, 1)))
+
+
+def gray_world_gains(linear: torch.Tensor) -> torch.Tensor:
+    """Per-image channel gains (B, 3, 1, 1) that bring each channel's mean of a linear RGB
+    image (B, 3, H, W) to the mean of the three."""
+    means = linear.mean(dim=(-2, -1), keepdim=True).clamp_min(1e-6)
+    return means.mean(dim=1, keepdim=True) / means
 
 
 def clahe(x: torch.Tensor, clip_limit: float = 2.0, grid: tuple[int, int] = (8, 8)) -> torch.Tensor:

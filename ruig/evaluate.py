@@ -293,8 +293,8 @@ def write_real_grids(keep, rows, cfg: dict, out_dir: Path) -> list[str]:
 
 
 def write_report(results: dict, out_dir: Path) -> None:
-    lines = ["# RUIG evaluation report", "", (f"Model: `{results['ckpt_path']}`" if results["ckpt_path"] else "Model: none (ckpt_path=none): input and baselines only")
-             + f"; seed {results['seed']}.", ""]
+    model = f"`{results['ckpt_path']}`" if results["ckpt_path"] else "none (ckpt_path=none): input and baselines only"
+    lines = ["# RUIG evaluation report", "", f"Model: {model}; seed {results['seed']}.", ""]
     syn = results.get("synthetic")
     if syn:
         methods = list(next(iter(syn.values())))

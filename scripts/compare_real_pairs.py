@@ -41,7 +41,11 @@ def main() -> None:
         name, _, path = item.partition("=")
         if not path:
             raise SystemExit(f"error: {item}: expected NAME=results.json")
-        runs[name] = summary(Path(path))
+        try:
+            runs[name] = summary(Path(path))
+        except (OSError, ValueError, KeyError, TypeError) as err:  # unreadable, not JSON, or no per-scene table
+            raise SystemExit(f"error: {path}: not a ruig-evaluate results.json with real.scenes "
+                             f"({err.__class__.__name__}: {err})") from None
     first = next(iter(runs.values()))
     out = {}
     for name, r in runs.items():

@@ -120,3 +120,7 @@ def test_compare_real_pairs_leave_one_scene_out(tmp_path):
     assert b["loso_range"]["CIEDE2000"] == [pytest.approx(8.5), pytest.approx(12.5)]
     assert b["loso_wins_vs_first"] == {"PSNR": 1, "CIEDE2000": 1, "splits": 3}
     assert b["per_scene_mean"]["PSNR"] == pytest.approx(53 / 3) and "loso_wins_vs_first" not in out["a"]
+    (tmp_path / "bad.json").write_text('{"real": {}}')
+    bad = subprocess.run([sys.executable, str(script), f"a={tmp_path / 'bad.json'}"], capture_output=True, text=True,
+                         timeout=60)
+    assert bad.returncode == 1 and "bad.json: not a ruig-evaluate results.json" in bad.stderr.strip().splitlines()[-1]

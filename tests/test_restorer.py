@@ -362,7 +362,10 @@ def test_veil_colour_is_the_open_water_of_the_render_and_an_auxiliary_target(tmp
     # The right half of each frame is far beyond every table (open water): its pixels in the
     # render, with exposure and white-balance errors but no noise, are the veil colour.
     sampler = ParameterSampler(SamplerConfig(wb_log_sigma=0.3))
-    levels = (torch.rand(3, 3, 32, 32, generator=torch.Generator().manual_seed(2)) * 255).to(torch.uint8)
+    # near half: one colour per frame, so the 4 x 4 subsample that veil_of takes the exposure's
+    # mean from is the frame's exact mean
+    colours = (torch.rand(3, 3, 1, 1, generator=torch.Generator().manual_seed(2)) * 255).to(torch.uint8)
+    levels = colours.expand(3, 3, 32, 32).contiguous()
     rng = torch.full((3, 32, 32), 2.0)
     rng[:, :, 16:] = 5000.0
     params = [sampler.sample(0, 0, i, 2.0) for i in range(3)]
@@ -379,6 +382,10 @@ def test_veil_colour_is_the_open_water_of_the_render_and_an_auxiliary_target(tmp
     want = torch.nn.functional.l1_loss(torch.sigmoid(model.veil_head(g)), veil)
     assert float(want) > 0.01
     save_weights(model, tmp_path / "w.safetensors")
-    assert not hasattr(load_restorer(tmp_path / "w.safetensors").generator, "veil_head")
+    from safetensors import safe_open
+
+    with safe_open(str(tmp_path / "w.safetensors"), "pt") as f:
+        assert not any("veil" in k for k in f.keys())
+    assert load_restorer(tmp_path / "w.safetensors").veil_head is None  # not rebuilt for inference
     with pytest.raises(InvalidParameterError, match="lambda_veil needs model.generator=affine"):
         RestorationGAN(generator="unet", lambda_veil=1.0)

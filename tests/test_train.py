@@ -166,9 +166,13 @@ def test_multirun_two_jobs_two_folders(tmp_path):
                                          ("physics.depth_m=abc", "physics.depth_m must be [lo, hi] with 0 <= lo <= hi"),
                                          ("physics.exposure_target=[0.3,0.1]", "physics.exposure_target must be [lo, hi]"),
                                          ("data.flip=maybe", "data.flip must be true or false"),
-                                         ("data.crop_size=72", "not a multiple of the generator's downsample_factor")])
+                                         ("data.crop_size=72", "not a multiple of the generator's downsample_factor"),
+                                         ("data.grey_balance_scope=photo", "data.grey_balance_scope must be one of crop"),
+                                         ("model.gan_mode=bad", "unknown gan_mode 'bad'"),
+                                         ("model=affine model.lambda_gan=1 model.lambda_veil=1",
+                                          "model.lambda_veil needs model.generator=affine")])
 def test_bad_config_value_one_line_error(tmp_path, arg, message):
-    res = subprocess.run([EXE, "experiment=smoke", arg, f"hydra.run.dir={tmp_path}"], capture_output=True, text=True,
+    res = subprocess.run([EXE, "experiment=smoke", *arg.split(), f"hydra.run.dir={tmp_path}"], capture_output=True, text=True,
                          timeout=120)
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, Sampler
 
-from ruig.baselines import gray_world
+from ruig.baselines import gray_world, gray_world_gains
 from ruig.data.sampling import ParameterSampler, generator_for
 from ruig.data.sources import RGBD, scale_intrinsics
 from ruig.errors import InvalidParameterError
@@ -81,12 +81,10 @@ def _to_tensor(rgb: np.ndarray) -> torch.Tensor:
 
 
 def frame_grey_gains(levels: torch.Tensor) -> torch.Tensor:
-    """Gray-world gains (1, 3, 1, 1) of a whole frame of 8-bit levels (1, 3, H, W): each
-    channel's linear mean brought to the mean of the three (:func:`ruig.baselines.gray_world`'s
-    gains), from every 4th pixel of every 4th row (a mean needs no more)."""
-    lin = srgb_to_linear(levels[..., ::4, ::4].float() / 255.0)
-    means = lin.mean(dim=(-2, -1), keepdim=True).clamp_min(1e-6)
-    return means.mean(dim=1, keepdim=True) / means
+    """Gray-world gains (1, 3, 1, 1) (:func:`ruig.baselines.gray_world_gains`) of a whole
+    frame of 8-bit levels (1, 3, H, W), from every 4th pixel of every 4th row (a mean needs
+    no more)."""
+    return gray_world_gains(srgb_to_linear(levels[..., ::4, ::4].float() / 255.0))
 
 
 def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -237,14 +235,15 @@ def render_batch(batch: dict, stages: Stages = Stages(), backend: str = "auto") 
 def veil_of(levels: torch.Tensor, range_m: torch.Tensor, params: list[dict], stages: Stages = Stages()) -> torch.Tensor:
     """The sRGB colour (B, 3) of open water in the renders of ``levels`` (B, 3, H, W) with
     ``params`` (:func:`ruig.render.functional.veil_colour`): the water's colour as each
-    render records it, an auxiliary training target."""
+    render records it, an auxiliary training target. The auto-exposure's mean is taken on a
+    4 x 4 subsample (1/16 of the physics pass that the render already did in full)."""
     from ruig.optics.lut import batch_optics
     from ruig.render.functional import veil_colour
 
     p = RenderParams.collate(params)
     optics = batch_optics(p.water, p.camera, p.depth_m, with_mallett=stages.reflectance)
-    with torch.no_grad():
-        return veil_colour(levels, range_m, p, stages, optics)
+    with torch.no_grad():  # the exposure needs only the frame's mean: every 4th pixel of every 4th row
+        return veil_colour(levels[..., ::4, ::4], range_m[..., ::4, ::4], p, stages, optics)
 
 
 def worker_init_fn(worker_id: int) -> None:

@@ -53,8 +53,9 @@ def save_weights(model, path: str | Path) -> Path:
 
     from ruig.io import atomic_output
 
-    hp = {k: v for k, v in dict(model.hparams).items() if k not in ("lambda_gan",)}
-    hp["lambda_gan"] = 0.0  # rebuilt without a discriminator
+    hp = dict(model.hparams)
+    hp["lambda_gan"] = 0.0  # rebuilt without a discriminator ...
+    hp["lambda_veil"] = 0.0  # ... and without the training-only open-water head
     state = {k: v.detach().cpu().contiguous() for k, v in model.generator.state_dict().items()}
     path = Path(path)
     with atomic_output(path) as tmp:

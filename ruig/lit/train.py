@@ -11,6 +11,7 @@ import os
 from pathlib import Path
 
 import hydra
+from hydra.errors import InstantiationException
 import lightning as L
 from lightning.pytorch.callbacks import LearningRateMonitor
 import torch
@@ -18,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ruig.data.datamodule import UnderwaterDataModule
 from ruig.data.sampling import SamplerConfig
-from ruig.errors import InputFileError, InvalidParameterError
+from ruig.errors import InputFileError, InvalidParameterError, RUIGError
 from ruig.io import write_text_atomic
 from ruig.lit.callbacks import DatasetEpoch
 from ruig.lit.module import RestorationGAN
@@ -40,7 +41,12 @@ def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trai
             raise InvalidParameterError(f"data.{key} must be an integer >= {low}, got {d[key]!r}")
     # the data group's keys from the config; objects built here are passed to the partial (Hydra
     # would turn the dataclasses into configs)
-    model = hydra.utils.instantiate(cfg.model, _convert_="all")
+    try:
+        model = hydra.utils.instantiate(cfg.model, _convert_="all")
+    except InstantiationException as err:  # Hydra wraps the constructor's own one-line error
+        if isinstance(err.__cause__, RUIGError):
+            raise err.__cause__ from None
+        raise
     dm = hydra.utils.instantiate(d, _partial_=True, _convert_="all")(sampler=sampler, stages=stages, seed=cfg.seed,
                                                                      with_veil=model.wants_veil)
     if cfg.data.crop_size % model.downsample_factor:
