@@ -12,7 +12,7 @@ from PIL import Image
 from torch.utils.data import DataLoader, DistributedSampler
 
 from ruig.data import Augment, EmbeddedScenes, NYUDepthV2, ParameterSampler, RGBDFolder, SamplerConfig, UnderwaterDataset, read_rgb
-from ruig.data.dataset import collate, frame_grey_gains, prepare_clean, render_batch, worker_init_fn
+from ruig.data.dataset import collate, frame_grey_gains, frame_levels, prepare_clean, render_batch, worker_init_fn
 from ruig.data.embedded import motorcycle, procedural
 from ruig.data.sampling import c_at_550
 from ruig.errors import InputFileError, InvalidParameterError, UnknownNameError
@@ -376,3 +376,35 @@ def test_frame_scope_grey_balance_keeps_a_red_subject_red():
         assert (a_star > 30) == red, (scope, a_star)
     with pytest.raises(InvalidParameterError, match="grey_balance_scope must be one of crop, frame"):
         Augment(grey_balance_scope="photo")
+
+
+def test_stretch_moves_the_frames_percentiles_to_black_and_white_and_keeps_hue():
+    # A hazy frame: a horizontal ramp of a brownish colour whose sRGB levels run from 0.3 to
+    # 0.7 of full scale (no black, no white). stretch=1 maps its 1st/99th luma percentiles
+    # to 0 and 1; stretch=0.5 halfway; the three channels share one linear map, so the
+    # channel differences scale together and the hue is kept.
+    t = np.linspace(0.0, 1.0, 200)
+    base = np.array([1.0, 0.8, 0.6])
+    rgb = (0.3 + 0.4 * t)[None, :, None] * base[None, None, :] + np.zeros((50, 1, 1))
+    frame = RGBD((rgb * 255).round().astype(np.uint8), np.full((50, 200), 2.0, np.float32), (100.0, 100.0, 99.5, 24.5), "ramp")
+    levels = torch.from_numpy(frame.rgb).permute(2, 0, 1)[None]
+    luma = (0.3 + 0.4 * t) * (0.299 * 1.0 + 0.587 * 0.8 + 0.114 * 0.6)
+    p1, p99 = np.quantile(luma, [0.01, 0.99])
+    lo, hi = frame_levels(levels, None, 1.0)
+    assert abs(lo - p1) < 0.01 and abs(hi - p99) < 0.01
+    assert np.allclose(frame_levels(levels, None, 0.5), (0.5 * lo, 1 - 0.5 * (1 - hi)), atol=1e-6)
+    same, _ = prepare_clean(frame, Augment(None, 50, False), None)
+    full, _ = prepare_clean(frame, Augment(None, 50, False, stretch=1.0), None)
+    x, y = same.float() / 255, full.float() / 255
+    assert torch.equal(same, levels[0, :, :, 75:125])  # stretch 0: untouched
+    assert torch.allclose(y, ((x - lo) / (hi - lo)).clamp(0, 1), atol=1 / 255 + 1e-6)
+    assert float(y.std()) > 1.5 * float(x.std())  # more contrast ...
+    def hue(v):
+        a, b = kornia.color.rgb_to_lab(v[None])[0, 1:].mean((1, 2))
+        return float(torch.atan2(b, a))
+    assert abs(hue(y) - hue(x)) < 0.15  # ... about the same hue (radians; 9 degrees)
+    flat = RGBD(np.full((50, 200, 3), 120, np.uint8), frame.depth_m, frame.intrinsics, "flat")
+    assert frame_levels(torch.from_numpy(flat.rgb).permute(2, 0, 1)[None], None, 1.0) == (0.0, 1.0)
+    for bad in (1.5, -0.1, "abc", True):
+        with pytest.raises(InvalidParameterError, match=re.escape("data.stretch must be a number in [0, 1]")):
+            Augment(stretch=bad)

@@ -168,6 +168,7 @@ def test_multirun_two_jobs_two_folders(tmp_path):
                                          ("data.flip=maybe", "data.flip must be true or false"),
                                          ("data.crop_size=72", "not a multiple of the generator's downsample_factor"),
                                          ("data.grey_balance_scope=photo", "data.grey_balance_scope must be one of crop"),
+                                         ("data.stretch=2", "data.stretch must be a number in [0, 1]"),
                                          ("model.gan_mode=bad", "unknown gan_mode 'bad'"),
                                          ("model=affine model.lambda_gan=1 model.lambda_veil=1",
                                           "model.lambda_veil needs model.generator=affine")])
@@ -202,3 +203,43 @@ def test_last_checkpoint_is_the_final_state_even_without_a_new_best(tmp_path):
     assert state["global_step"] == 12  # 6 batches, a D and a G step each
     best = [p for p in (tmp_path / "checkpoints").glob("epoch*.ckpt")]
     assert len(best) == 1 and torch.load(best[0], weights_only=True)["global_step"] < 12
+
+
+class _Payload:
+    """A pickle that, when unpickled, creates the file it names (what an attacker's would do)."""
+
+    def __init__(self, target):
+        self.target = str(target)
+
+    def __reduce__(self):
+        return (Path.touch, (Path(self.target),))
+
+
+@pytest.mark.parametrize("kind", ["payload", "truncated", "weights"])
+def test_resume_reads_the_checkpoint_weights_only_whatever_the_environment(tmp_path, smoke_ckpt, kind):
+    # A crafted checkpoint must not run code even with TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD=1;
+    # a truncated one or exported weights are refused in one line naming the file.
+    marker = tmp_path / "pwned"
+    bad = tmp_path / "run.ckpt"
+    if kind == "payload":
+        # (unpickled without weights_only, this dict creates ``marker``: checked by hand)
+        torch.save({"state_dict": {}, "optimizer_states": [], "loops": {}, "x": _Payload(marker)}, bad)
+    elif kind == "truncated":
+        bad.write_bytes(Path(smoke_ckpt).read_bytes()[:5000])
+    else:
+        torch.save({"state_dict": {}, "hyper_parameters": {}}, bad)  # not a training checkpoint
+    env = dict(os.environ, TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD="1")
+    res = subprocess.run([EXE, "experiment=smoke", f"ckpt_path={bad}", f"hydra.run.dir={tmp_path / 'out'}"],
+                         capture_output=True, text=True, timeout=120, env=env)
+    assert res.returncode == 2, res.stderr[-1500:]
+    assert not marker.exists()
+    last = res.stderr.strip().splitlines()[-1]
+    assert str(bad) in last and "Traceback" not in res.stderr
+
+
+def test_resume_refuses_a_corrupt_last_checkpoint_in_one_line(tmp_path):
+    (tmp_path / "checkpoints").mkdir()
+    (tmp_path / "checkpoints" / "last.ckpt").write_bytes(b"PK\x03\x04 not really a zip")
+    res = subprocess.run([EXE, "experiment=smoke", "ckpt_path=last", f"hydra.run.dir={tmp_path}"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "last.ckpt" in res.stderr.strip().splitlines()[-1] and "Traceback" not in res.stderr

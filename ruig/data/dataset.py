@@ -45,6 +45,13 @@ class Augment:
     crop filled by a red coral is forced to a grey mean); ``"frame"`` computes them from the
     whole (resized) frame and applies them to the crop, so a crop keeps its colour relative
     to the rest of its photograph (a red coral on a reef stays red).
+
+    ``stretch``: strength (0-1) of an auto-levels of the clean crop, before rendering: the
+    frame's 1st and 99th luma percentiles (after the grey balance) are moved that fraction
+    of the way to black and white, the same linear map for the three sRGB channels (hues
+    kept). The training targets then fill the display range as restored photographs do
+    (the clean scenes' darkest percentile sits at L* 7-11, the references of real pairs at
+    L* 2-3). 0, the default, leaves the levels as they are.
     """
 
     load_size: int | None = 286
@@ -52,6 +59,7 @@ class Augment:
     flip: bool = True
     grey_balance: tuple[float, float] = (0.0, 0.0)
     grey_balance_scope: str = "crop"
+    stretch: float = 0.0
 
     def __post_init__(self):
         if isinstance(self.crop_size, bool) or not isinstance(self.crop_size, int) or self.crop_size < 1:
@@ -73,6 +81,13 @@ class Augment:
         if self.grey_balance_scope not in GREY_BALANCE_SCOPES:
             raise InvalidParameterError(f"data.grey_balance_scope must be one of {', '.join(GREY_BALANCE_SCOPES)}, "
                                         f"got {self.grey_balance_scope!r}")
+        try:
+            stretch = float(self.stretch)
+        except (TypeError, ValueError):
+            stretch = -1.0  # not a number: refused below
+        if isinstance(self.stretch, bool) or not 0.0 <= stretch <= 1.0:
+            raise InvalidParameterError(f"data.stretch must be a number in [0, 1], got {self.stretch!r}")
+        object.__setattr__(self, "stretch", stretch)
 
 
 def _to_tensor(rgb: np.ndarray) -> torch.Tensor:
@@ -85,6 +100,22 @@ def frame_grey_gains(levels: torch.Tensor) -> torch.Tensor:
     frame of 8-bit levels (1, 3, H, W), from every 4th pixel of every 4th row (a mean needs
     no more)."""
     return gray_world_gains(srgb_to_linear(levels[..., ::4, ::4].float() / 255.0))
+
+
+def frame_levels(levels: torch.Tensor, gains: torch.Tensor | None, strength: float) -> tuple[float, float]:
+    """The sRGB black and white points (lo, hi) of :class:`Augment`'s ``stretch`` for a frame
+    of 8-bit levels (1, 3, H, W), from every 4th pixel of every 4th row, after the linear
+    ``gains`` (grey balance) if any: its 1st and 99th luma percentiles (Rec. 601 weights on
+    sRGB), moved ``strength`` of the way to 0 and 1. Written by hand: kornia's
+    ``normalize_min_max`` stretches min and max, which one specular pixel decides."""
+    x = levels[..., ::4, ::4].float() / 255.0
+    if gains is not None:
+        x = linear_to_srgb((srgb_to_linear(x) * gains).clamp_(0, 1))
+    luma = (0.299 * x[:, 0] + 0.587 * x[:, 1] + 0.114 * x[:, 2]).flatten()
+    p_lo, p_hi = (float(v) for v in torch.quantile(luma, torch.tensor([0.01, 0.99])))
+    if p_hi - p_lo < 0.05:  # a flat frame: stretching would only amplify its noise
+        return 0.0, 1.0
+    return strength * p_lo, 1.0 - strength * (1.0 - p_hi)
 
 
 def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -112,6 +143,9 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
     if high > 0.0:
         strength = (low + high) / 2 if gen is None else low + (high - low) * float(torch.rand((), generator=gen))
     gains = frame_grey_gains(img) if strength is not None and augment.grey_balance_scope == "frame" else None
+    black_white = None
+    if augment.stretch > 0.0:
+        black_white = frame_levels(img, None if gains is None else gains.pow(strength), augment.stretch)
     if h < crop or w < crop:
         raise ValueError(f"frame {frame.name} is {w}x{h}, smaller than crop_size {crop}")
     if gen is None:
@@ -127,6 +161,9 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
         img = (linear_to_srgb(lin.clamp_(0, 1)) * 255.0).round_().to(torch.uint8)
     elif strength is not None:
         img = (gray_world(img, strength) * 255.0).round_().to(torch.uint8)  # uint8: decoded by table
+    if black_white is not None and black_white != (0.0, 1.0):
+        lo, hi = black_white
+        img = ((img.float() / 255.0 - lo) / (hi - lo)).clamp_(0, 1).mul_(255.0).round_().to(torch.uint8)
     cx, cy = cx - left, cy - top
     if flip:
         img, depth, cx = img.flip(-1), depth.flip(-1), (crop - 1) - cx

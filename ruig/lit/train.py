@@ -22,6 +22,7 @@ from ruig.data.sampling import SamplerConfig
 from ruig.errors import InputFileError, InvalidParameterError, RUIGError
 from ruig.io import write_text_atomic
 from ruig.lit.callbacks import DatasetEpoch
+from ruig.lit.checkpoint import read_checkpoint
 from ruig.lit.module import RestorationGAN
 from ruig.render.functional import Stages
 
@@ -65,14 +66,35 @@ def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trai
     return dm, model, trainer
 
 
+def check_resume_checkpoint(cfg: DictConfig) -> None:
+    """Read the checkpoint that ``ckpt_path`` names (``last``: this run folder's last.ckpt,
+    where one exists) weights-only before anything is built: a corrupt, truncated or foreign
+    file, or one whose pickle would run code, is refused in one line naming it."""
+    path = cfg.ckpt_path
+    if path is None:
+        return
+    if path == "last":
+        path = Path(cfg.paths.output_dir) / "checkpoints" / "last.ckpt"
+        if not path.is_file():
+            return  # Lightning starts afresh, with its warning
+    ckpt = read_checkpoint(path)
+    missing = [k for k in ("state_dict", "optimizer_states", "loops") if k not in ckpt]
+    if missing:
+        raise InputFileError(path, f"not a training checkpoint to resume from (no {', '.join(missing)}; "
+                                   "exported weights are for ruig-restore and ruig-evaluate)")
+
+
 def train(cfg: DictConfig) -> float | None:
     """Fit the restoration GAN; returns ``cfg.monitor`` from the last validation."""
     if cfg.ckpt_path not in (None, "last") and not Path(cfg.ckpt_path).is_file():
         raise InputFileError(cfg.ckpt_path, "no such checkpoint to resume from (use a path or ckpt_path=last)")
+    check_resume_checkpoint(cfg)
     L.seed_everything(cfg.seed, workers=True)
     torch.set_num_threads(max(1, min(torch.get_num_threads(), os.cpu_count() or 1)))
     dm, model, trainer = build(cfg)
-    trainer.fit(model, datamodule=dm, ckpt_path=cfg.ckpt_path)
+    # weights_only=True explicitly: tensors and plain values only, whatever the environment
+    # says (TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD cannot turn an explicit True into unpickling).
+    trainer.fit(model, datamodule=dm, ckpt_path=cfg.ckpt_path, weights_only=True)
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if torch.as_tensor(v).numel() == 1}
     metrics["global_step"] = trainer.global_step
     metrics["batches_trained"] = trainer.global_step // model.optimizers_per_batch  # a GAN steps twice per batch
