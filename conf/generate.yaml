@@ -23,4 +23,7 @@ render_backend: auto      # auto | kernel | torch (ruig.render.render)
 format: png               # png | jpg
 seed: 0
 num_workers: 2
-output_dir: ${hydra:runtime.output_dir}
+output_dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}  # also holds the run's .hydra/ and log
+hydra:
+  run:
+    dir: ${output_dir}   # nothing is left in outputs/ when output_dir is set

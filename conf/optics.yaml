@@ -10,5 +10,8 @@ range_m: 5.0            # camera-object range along the line of sight (m)
 camera: nikon_d90       # nikon_d90 | canon_5d_mark_ii | nikon_d5100 | nikon_5100_npl
 kd_source: jerlov1976   # jerlov1976 | austin_petzold1986
 plot: false             # also write the Figure-3 style PNG
-output_dir: ${hydra:runtime.output_dir}
+output_dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}  # also holds the run's .hydra/ and log
+hydra:
+  run:
+    dir: ${output_dir}   # nothing is left in outputs/ when output_dir is set
 csv_name: wideband.csv

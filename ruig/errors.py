@@ -20,6 +20,9 @@ class UnknownNameError(RUIGError, KeyError):
         self.kind, self.name, self.choices = kind, name, tuple(choices)
         super().__init__(f"unknown {kind} {name!r}; valid choices: {', '.join(self.choices)}")
 
+    def __reduce__(self):
+        return (type(self), (self.kind, self.name, self.choices))
+
     def __str__(self) -> str:  # KeyError would quote the whole message
         return self.args[0]
 
@@ -34,3 +37,20 @@ class InputFileError(RUIGError, ValueError):
     def __init__(self, path: object, problem: str):
         self.path, self.problem = path, problem
         super().__init__(f"{path}: {problem}")
+
+    def __reduce__(self):  # picklable across worker processes (the default passes one argument)
+        return (type(self), (self.path, self.problem))
+
+
+class OutputFileError(RUIGError, OSError):
+    """An output that cannot be written: read-only or full filesystem, no permission."""
+
+    def __init__(self, path: object, problem: str):
+        self.path, self.problem = path, problem
+        super().__init__(f"{path}: {problem}")
+
+    def __reduce__(self):  # picklable across worker processes (the default passes one argument)
+        return (type(self), (self.path, self.problem))
+
+    def __str__(self) -> str:  # OSError would format its own (errno, strerror)
+        return f"{self.path}: {self.problem}"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import struct
 import zlib
@@ -12,23 +13,91 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
 
-from ruig.errors import InputFileError
+from ruig.errors import InputFileError, OutputFileError, RUIGError
 
 PHOTO_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return pid > 0  # someone else's process (or a number no process can have)
+    return True
+
+
+def remove_stale_temporaries(path: Path) -> None:
+    """Remove temporaries of ``path`` (``.{name}.{pid}.*.tmp`` beside it) whose writer is gone
+    (a ``kill -9`` mid-write); those of a running writer stay. Names are compared literally,
+    and a link is removed itself, never followed."""
+    prefix = f".{path.name}."
+    try:
+        entries = list(os.scandir(path.parent))
+    except OSError:
+        return
+    for entry in entries:
+        if not (entry.name.startswith(prefix) and entry.name.endswith(".tmp")):
+            continue
+        pid = entry.name[len(prefix):].split(".", 1)[0]
+        if pid.isdigit() and not _process_alive(int(pid)):
+            try:
+                os.unlink(entry.path)
+            except OSError:
+                pass
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 @contextmanager
 def atomic_output(path: Path) -> Iterator[Path]:
     """Yield a temporary name beside ``path``; rename it to ``path`` when the block succeeds,
-    delete it when the block fails, so no half-written file is ever left under ``path``."""
+    delete it when the block fails, so no half-written file is ever left under ``path``.
+
+    The temporary is created exclusively (``tempfile.mkstemp``: a new regular file, never an
+    existing name or a link planted there) and given the permissions a plain ``open`` would
+    give; temporaries of earlier writers that were killed are removed first. A failure to
+    remove the temporary never hides the error that made the block fail."""
+    import tempfile
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(path)
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
+    except OSError as err:
+        raise _output_error(path, err) from None
+    tmp = Path(name)
+    try:
+        try:
+            os.fchmod(fd, 0o666 & ~_umask())
+        finally:
+            os.close(fd)
         yield tmp
         os.replace(tmp, path)
+    except OSError as err:
+        if err.errno in _WRITE_ERRNOS and not isinstance(err, RUIGError):
+            raise _output_error(path, err) from None
+        raise
     finally:
-        tmp.unlink(missing_ok=True)
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+
+
+#: Errors of writing (not of the writer's own logic) that become one line naming the file.
+_WRITE_ERRNOS = (errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.EFBIG, errno.ENOTDIR,
+                 errno.EISDIR, errno.EEXIST, errno.ENAMETOOLONG)
+
+
+def _output_error(path: Path, err: OSError) -> OutputFileError:
+    return OutputFileError(path, f"cannot write ({err.strerror or err.__class__.__name__})")
 
 
 def write_text_atomic(path: Path, text: str) -> None:

@@ -23,8 +23,9 @@ def test_generate_resume_and_corrupt_source(tmp_path):
     out = tmp_path / "out"
     args = [EXE, "source=folder", f"source_path={src}", "limit=null", "water_types=[I,3C]", "depths_m=[2,8]",
             "num_workers=2", f"output_dir={out}"]
-    first = subprocess.run(args, capture_output=True, text=True, timeout=180)
+    first = subprocess.run(args, capture_output=True, text=True, timeout=180, cwd=tmp_path)
     assert first.returncode == 1, first.stderr
+    assert not (tmp_path / "outputs").exists()  # the run's .hydra/ and log are in output_dir
     assert "b_rgb.png: not a readable image" in first.stderr and "1 source(s) failed" in first.stderr
     rows = [json.loads(line) for line in (out / "manifest.jsonl").read_text().splitlines()]
     assert len(rows) == 2 * 2 * 2 and {r["water"] for r in rows} == {"I", "3C"}

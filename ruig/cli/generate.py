@@ -22,7 +22,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
 from ruig.cli.app import CONFIG_PATH, exit_if_failed, report_user_errors
-from ruig.errors import InvalidParameterError, RUIGError, UnknownNameError
+from ruig.errors import InvalidParameterError, OutputFileError, RUIGError, UnknownNameError
 
 
 @dataclass
@@ -69,6 +69,19 @@ def _init_worker(cfg: dict) -> None:
 
 def _process(index: int) -> dict:
     """Render every grid cell of one source frame; returns manifest rows or an error."""
+    cfg, source = _STATE["cfg"], _STATE["source"]
+    out = Path(cfg["output_dir"])
+    try:
+        frame = source[index]
+    except RUIGError as err:
+        return {"index": index, "error": str(err)}
+    try:
+        return _render_frame(cfg, out, index, frame)
+    except OutputFileError as err:  # a full or read-only disk: every later frame would fail too
+        return {"index": index, "fatal": str(err)}
+
+
+def _render_frame(cfg: dict, out: Path, index: int, frame) -> dict:
     import numpy as np
     import torch
 
@@ -76,12 +89,6 @@ def _process(index: int) -> dict:
     from ruig.io import write_image
     from ruig.render import RenderParams, Stages, depth_to_range, render
 
-    cfg, source = _STATE["cfg"], _STATE["source"]
-    out = Path(cfg["output_dir"])
-    try:
-        frame = source[index]
-    except RUIGError as err:
-        return {"index": index, "error": str(err)}
     name = frame.name
     clean_path = out / "clean" / f"{name}.png"
     if not clean_path.exists():
@@ -154,6 +161,8 @@ def run(cfg: GenerateConfig) -> int:
         task = progress.add_task("rendering", total=n, rate="")
         start = time.perf_counter()
         for res in pool.imap_unordered(_process, range(n)):
+            if "fatal" in res:
+                raise RUIGError(res["fatal"])  # the pool stops with the block
             if "error" in res:
                 failures.append(res["error"])
                 progress.console.print(f"[red]skipped[/red] {res['error']}")
