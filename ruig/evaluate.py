@@ -25,7 +25,7 @@ from ruig.baselines import apply_baseline, invert_revised_model
 from ruig.data.dataset import Augment, UnderwaterDataset
 from ruig.data.datamodule import make_sources
 from ruig.data.sampling import ParameterSampler, SamplerConfig
-from ruig.errors import InputFileError, RUIGError
+from ruig.errors import InputFileError, InvalidParameterError, RUIGError
 from ruig.io import PHOTO_SUFFIXES, atomic_output, label_tile, read_photo, write_image, write_text_atomic
 from ruig.metrics import ccf, uciqe, uiqm
 from ruig.metrics.ccf import CANNY_VARIANTS
@@ -159,8 +159,28 @@ def _scene_of(stem: str, scenes: dict[str, str]) -> str:
     return scenes.get(name, scenes.get(stem, name))
 
 
+#: Smallest side of a photograph that the metrics can score (SSIM's 11 px window, UIQM's blocks).
+MIN_SIDE = 16
+
+
+def _named(folder: Path, stem: str) -> Path | None:
+    """The photograph in ``folder`` whose stem is ``stem``, compared literally (a name such as
+    ``x[12]_input.png`` is no pattern); the first in sorted order if several suffixes exist."""
+    return next(iter(sorted(p for p in folder.iterdir() if p.stem == stem and p.suffix.lower() in PHOTO_SUFFIXES)),
+                None)
+
+
+def _check_real_settings(cfg: dict) -> None:
+    size, limit = cfg.get("eval_size"), cfg.get("limit")
+    if size is not None and (isinstance(size, bool) or not isinstance(size, int) or size < MIN_SIDE):
+        raise InvalidParameterError(f"real.eval_size must be null (native) or an integer >= {MIN_SIDE}, got {size!r}")
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 1):
+        raise InvalidParameterError(f"real.limit must be null (all) or an integer >= 1, got {limit!r}")
+
+
 def real_benchmark(model, cfg: dict, baselines) -> dict:
     root = Path(cfg["input"])
+    _check_real_settings(cfg)
     if not root.is_dir():
         raise InputFileError(root, "real.input must be a folder of photographs")
     files = sorted(p for p in root.iterdir() if p.suffix.lower() in PHOTO_SUFFIXES and "_reference" not in p.stem)
@@ -176,18 +196,33 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
         if not folder.is_dir():
             raise InputFileError(folder, f"real.methods.{name} must be a folder of that method's outputs")
 
-    def photo(path: Path) -> torch.Tensor:
-        return _resize(torch.from_numpy(read_photo(path)[0]).permute(2, 0, 1), cfg["eval_size"])
+    def native(path: Path) -> torch.Tensor:
+        x = torch.from_numpy(read_photo(path)[0]).permute(2, 0, 1)
+        if min(x.shape[-2:]) < MIN_SIDE and cfg["eval_size"] is None:
+            raise InputFileError(path, f"{x.shape[-1]}x{x.shape[-2]} is too small to score natively "
+                                       f"(at least {MIN_SIDE} px a side; or set real.eval_size)")
+        return x
+
+    def same_size(path: Path, y: torch.Tensor, x: torch.Tensor, what: str) -> torch.Tensor:
+        if y.shape[-2:] != x.shape[-2:]:
+            raise InputFileError(path, f"{what} is {y.shape[-1]}x{y.shape[-2]} but its photograph {f.name} is "
+                                       f"{x.shape[-1]}x{x.shape[-2]}: pairs must have the same size")
+        return _resize(y, cfg["eval_size"])
+
+    def other_output(path: Path, x: torch.Tensor, name: str) -> torch.Tensor:
+        y = native(path)  # another method's output: resized with the photograph, or the same size natively
+        return _resize(y, cfg["eval_size"]) if cfg["eval_size"] is not None else same_size(path, y, x, f"the {name} output")
 
     rows, failed, keep = [], [], []
     for f in files:
-        ref_path = next(iter(sorted(root.glob(f.stem.replace("_input", "_reference") + ".*"))), None) \
-            if "_input" in f.stem else None
+        stem, cut = f.stem, f.stem.rfind("_input")
+        ref_path = _named(root, stem[:cut] + "_reference" + stem[cut + len("_input"):]) if cut >= 0 else None
         try:  # the photograph, other methods' outputs for it and its reference: skipped together
-            x = photo(f)
-            others = {name: photo(match[0]) for name, folder in extra.items()
-                      if (match := sorted(folder.glob(f"{f.stem}.*")))}
-            reference = photo(ref_path) if ref_path else None
+            raw = native(f)
+            others = {name: other_output(match, raw, name)
+                      for name, folder in extra.items() if (match := _named(folder, stem)) is not None}
+            reference = same_size(ref_path, native(ref_path), raw, "the reference") if ref_path else None
+            x = _resize(raw, cfg["eval_size"])
         except RUIGError as err:
             failed.append(str(err))
             continue
@@ -206,7 +241,9 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
                 # how colourful and contrasty against the reference (1: alike; a restorer
                 # that hedges towards grey and flat scores below 1)
                 own, ref = (lab_statistics(kornia.color.rgb_to_lab(v))[0] for v in (o8, r8))
-                ratio = torch.where(ref > 1e-3, own / ref, torch.nan)  # NaN for a grey or flat reference
+                # undefined (NaN) for a grey or flat reference: mean chroma or L* spread under
+                # 0.5 CIELab units, below what the eye tells from none (a ratio to ~0 is noise)
+                ratio = torch.where(ref > 0.5, own / ref, torch.nan)
                 values["chroma_vs_reference"], values["contrast_vs_reference"] = float(ratio[0]), float(ratio[1])
             row["methods"][m] = values
         rows.append(row)
@@ -338,8 +375,33 @@ def write_report(results: dict, out_dir: Path) -> None:
             lines += ["", f"![real pairs]({rel})", "", "Rows: " + ", ".join(real["grids"][1:])]
         if real["failed"]:
             lines += ["", "Skipped: " + "; ".join(real["failed"])]
+    if _has_non_finite(results):
+        lines += ["", "`null` in results.json: a value that is undefined (NaN, or an infinity such as the PSNR of "
+                      "identical images); `-` in the tables above."]
     write_text_atomic(out_dir / "report.md", "\n".join(lines) + "\n")
-    write_text_atomic(out_dir / "results.json", json.dumps(results, indent=1))
+    write_text_atomic(out_dir / "results.json", json.dumps(strict_json(results), indent=1, allow_nan=False))
+
+
+def _has_non_finite(value) -> bool:
+    if isinstance(value, float):
+        return not math.isfinite(value)
+    if isinstance(value, dict):
+        return any(_has_non_finite(v) for v in value.values())
+    if isinstance(value, (list, tuple)):
+        return any(_has_non_finite(v) for v in value)
+    return False
+
+
+def strict_json(value):
+    """``value`` with every NaN and infinity replaced by ``None`` (JSON ``null``), so that
+    results.json is valid JSON for strict readers (which reject ``NaN`` and ``Infinity``)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    return value
 
 
 #: ``ckpt_path`` that scores no model, only the input and the baselines.

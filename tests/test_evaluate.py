@@ -124,3 +124,55 @@ def test_compare_real_pairs_leave_one_scene_out(tmp_path):
     bad = subprocess.run([sys.executable, str(script), f"a={tmp_path / 'bad.json'}"], capture_output=True, text=True,
                          timeout=60)
     assert bad.returncode == 1 and "bad.json: not a ruig-evaluate results.json" in bad.stderr.strip().splitlines()[-1]
+
+
+def _png(path, arr):
+    from PIL import Image
+
+    Image.fromarray(arr).save(path)
+
+
+def test_evaluate_matches_names_literally_refuses_odd_pairs_and_writes_strict_json(tmp_path):
+    # x[12]_input.png has its own reference (the input, slightly changed); a stem used as a
+    # glob pattern would match x1_reference.png (noise) instead. y's reference has another
+    # size: refused, naming both. z is 8 px: too small to score natively, skipped alone.
+    # A grey reference makes the chroma ratio undefined: null in strict JSON, not NaN.
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    x = rng.integers(40, 200, (40, 48, 3), dtype=np.uint8)
+    _png(photos / "x[12]_input.png", x)
+    _png(photos / "x[12]_reference.png", (x.astype(int) + rng.integers(-2, 3, x.shape)).astype(np.uint8))
+    _png(photos / "x1_reference.png", rng.integers(0, 255, x.shape, dtype=np.uint8))
+    _png(photos / "y_input.png", x)
+    _png(photos / "y_reference.png", x[:, :40])
+    _png(photos / "z_input.png", x[:8, :8])
+    _png(photos / "g_input.png", x)
+    _png(photos / "g_reference.png", np.full_like(x, 128))
+    out = tmp_path / "out"
+    res = subprocess.run([EXE, "ckpt_path=none", "synthetic.enabled=false", f"real.input={photos}", "real.eval_size=null",
+                          "baselines=[]", "real.no_reference_metrics=false", f"output_dir={out}"],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 1, res.stderr[-2000:]
+    text = (out / "results.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    real = json.loads(text, parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))["real"]
+    scores = {r["file"]: r["methods"]["input"] for r in real["images"]}
+    assert sorted(scores) == ["g_input.png", "x[12]_input.png"]
+    assert scores["x[12]_input.png"]["PSNR"] > 40  # its own reference, not x1_reference.png (about 10 dB)
+    assert scores["g_input.png"]["chroma_vs_reference"] is None and "`null` in results.json" in (out / "report.md").read_text()
+    failed = " ".join(real["failed"])
+    assert "y_reference.png: the reference is 40x40 but its photograph y_input.png is 48x40" in failed
+    assert "z_input.png: 8x8 is too small to score natively" in failed
+
+
+@pytest.mark.parametrize("arg,message", [("real.eval_size=0", "real.eval_size must be null (native) or an integer >= 16"),
+                                         ("real.eval_size=-5", "real.eval_size must be null (native) or an integer >= 16"),
+                                         ("real.limit=-5", "real.limit must be null (all) or an integer >= 1")])
+def test_evaluate_bad_real_settings_one_line(tmp_path, arg, message):
+    (tmp_path / "p").mkdir()
+    res = subprocess.run([EXE, "ckpt_path=none", "synthetic.enabled=false", f"real.input={tmp_path / 'p'}", arg,
+                          f"output_dir={tmp_path / 'out'}"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and message in res.stderr.strip().splitlines()[-1] and "Traceback" not in res.stderr
