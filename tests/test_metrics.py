@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
+import re
 import sys
 
 import numpy as np
@@ -12,7 +13,7 @@ import pytest
 import torch
 from PIL import Image
 
-from ruig.errors import UnknownNameError
+from ruig.errors import InvalidParameterError, UnknownNameError
 from ruig.metrics import CCF, UCIQE, UIQM, ccf, uciqe, uiqm
 from ruig.metrics.kernel import kernel as metric_kernel
 from ruig.metrics.uciqe import srgb_to_xyz_d50_matrix
@@ -257,3 +258,19 @@ def test_level_quantiles_equal_the_sorted_order_statistics():
         v[1] = 17.0  # a constant image
         got, ref = level_quantile_pair(v), sorted_quantile_pair(v)
         assert torch.equal(got[0], ref[0]) and torch.equal(got[1], ref[1]), n
+
+
+@pytest.mark.parametrize("metric", [uciqe, uiqm, ccf])
+def test_metrics_refuse_empty_integer_and_non_finite_images_in_one_line(metric):
+    x = torch.rand(1, 3, 64, 64, generator=torch.Generator().manual_seed(0))
+    nan = x.clone()
+    nan[0, 1, 5, 5] = float("nan")
+    cases = [(x[:0], "metrics take at least one image"), ((x * 255).round().long(), "got torch.int64"),
+             (nan, "holds NaN or infinite pixels"), (x.clone().fill_(float("inf")), "holds NaN or infinite pixels")]
+    if metric is not uiqm:  # UIQM names an image under its 8 px block as undefined first
+        cases.append((x[..., :0, :], "at least one pixel"))
+    for bad, message in cases:
+        with pytest.raises(InvalidParameterError, match=re.escape(message)):
+            metric(bad)
+    levels = (x * 255).round()
+    torch.testing.assert_close(metric(levels.to(torch.uint8)), metric(levels / 255))  # uint8 levels: the same image

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import kornia
 import pytest
@@ -331,3 +332,30 @@ def test_render_one_names_a_range_of_the_wrong_shape(shape):
         render_one(img, torch.zeros(shape), water="I", depth_m=1.0)
     for ok in ((4, 4), (1, 4, 4)):
         assert render_one(img, torch.zeros(ok), water="I", depth_m=1.0).shape == (3, 4, 4)
+
+
+@pytest.mark.parametrize("backend", ["auto", "torch"])
+def test_render_refuses_bad_pixels_and_parameters_alike_on_both_backends(backend):
+    # The kernel (auto) and the torch stages give the same one-line error: a NaN pixel, an
+    # empty batch, int64 levels (which would read as [0, 1], all white), a negative k_veil
+    # (it would subtract backscatter) or negative read noise.
+    x = torch.rand(2, 3, 8, 8, generator=torch.Generator().manual_seed(0))
+    r = torch.full((2, 8, 8), 3.0)
+    params = RenderParams.plain(["I", "3C"], [2.0, 5.0])
+    assert torch.isfinite(render(x, r, params, backend=backend)).all()
+    nan = x.clone()
+    nan[1, 0, 4, 4] = float("nan")
+    cases = [((nan, r, params), "clean holds NaN or infinite pixels"),
+             ((x[:0], r[:0], RenderParams.plain([], [])), "clean holds no pixels: shape (0, 3, 8, 8)"),
+             (((x * 255).long(), r, params), "clean must be float in [0, 1] or uint8 levels 0..255, got torch.int64")]
+    for field, value, message in (("k_veil", -0.5, "k_veil must be finite and >= 0"),
+                                  ("noise_read", -0.01, "noise_read must be finite and >= 0"),
+                                  ("k_veil", float("nan"), "k_veil must be finite and >= 0")):
+        bad = RenderParams.plain(["I", "3C"], [2.0, 5.0])
+        getattr(bad, field)[1] = value
+        cases.append(((x, r, bad), message))
+    for args, message in cases:
+        with pytest.raises(InvalidParameterError, match=re.escape(message)):
+            render(*args, backend=backend)
+    assert torch.equal(render((x * 255).round().to(torch.uint8), r, params, backend=backend).isfinite(),
+                       torch.ones(2, 3, 8, 8, dtype=torch.bool))  # uint8 levels stay accepted

@@ -139,14 +139,16 @@ def run(cfg: GenerateConfig) -> int:
         "source": cfg.source, "source_path": cfg.source_path, "splits_path": cfg.splits_path, "split": cfg.split,
         "limit": cfg.limit, "water_types": list(parse_water_types(cfg.water_types)),
         "depths_m": [float(check_nonnegative("depths_m", d)) for d in cfg.depths_m], "camera": check_camera(cfg.camera),
-        "k_veil": float(cfg.k_veil), "optical_depth": None if cfg.optical_depth is None else float(cfg.optical_depth),
-        "camera_stages": bool(cfg.camera_stages), "noise_shot": float(cfg.noise_shot),
-        "noise_read": float(cfg.noise_read), "render_backend": check_backend(cfg.render_backend), "format": cfg.format,
+        "k_veil": float(check_nonnegative("k_veil", cfg.k_veil, "a factor")), "optical_depth": None if cfg.optical_depth is None else float(cfg.optical_depth),
+        "camera_stages": bool(cfg.camera_stages), "noise_shot": float(check_nonnegative("noise_shot", cfg.noise_shot, "a factor")),
+        "noise_read": float(check_nonnegative("noise_read", cfg.noise_read, "linear units")), "render_backend": check_backend(cfg.render_backend), "format": cfg.format,
         "seed": int(cfg.seed),
         "output_dir": str(Path(cfg.output_dir).resolve()),
     }
     if not plain["depths_m"]:
         raise InvalidParameterError("depths_m must not be empty")
+    if cfg.limit is not None and (isinstance(cfg.limit, bool) or not isinstance(cfg.limit, int) or cfg.limit < 1):
+        raise InvalidParameterError(f"limit must be null (all) or an integer >= 1, got {cfg.limit!r}")
     n = len(_open_source(plain))
     if cfg.limit is not None:
         n = min(n, int(cfg.limit))

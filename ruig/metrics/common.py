@@ -11,26 +11,40 @@ from ruig.errors import InvalidParameterError, UnknownNameError
 NAN_POLICIES = ("raise", "nan")
 
 
-def to_8bit_levels(x: torch.Tensor) -> torch.Tensor:
-    """(B, 3, H, W) sRGB in [0, 1] -> float64 levels 0..255, ``clip(round_half_even(255 x))``."""
+def check_images(x: torch.Tensor) -> None:
+    """What every metric refuses in one line: another shape than (B, 3, H, W), no image or no
+    pixel, an integer type other than uint8 (int64 levels 0..255 would read as [0, 1] and
+    saturate), and, for floats, NaN or infinite pixels (no metric of them is defined)."""
     if x.dim() != 4 or x.shape[1] != 3:
         raise InvalidParameterError(f"metrics take (B, 3, H, W) sRGB images, got shape {tuple(x.shape)}")
+    if x.shape[0] == 0 or x.shape[2] == 0 or x.shape[3] == 0:
+        raise InvalidParameterError(f"metrics take at least one image of at least one pixel, got shape {tuple(x.shape)}")
+    if x.dtype != torch.uint8 and not x.is_floating_point():
+        raise InvalidParameterError(f"metrics take float sRGB in [0, 1] or uint8 levels, got {x.dtype} "
+                                    "(for 8-bit levels in another integer type: x.to(torch.uint8))")
+
+
+def to_8bit_levels(x: torch.Tensor) -> torch.Tensor:
+    """(B, 3, H, W) sRGB in [0, 1] -> float64 levels 0..255, ``clip(round_half_even(255 x))``."""
+    check_images(x)
     if x.dtype == torch.uint8:
         return x.double()
+    if not bool(torch.isfinite(x).all()):
+        raise InvalidParameterError("metrics take finite images: this one holds NaN or infinite pixels")
     return torch.round(x.double() * 255.0).clamp(0, 255)
 
 
 def quantize_for_metrics(x: torch.Tensor) -> torch.Tensor:
     """:func:`to_8bit_levels` as uint8, which every metric takes without quantising again (an
-    image scored by several metrics is quantised once); float64 levels where ``x`` holds a
-    value that is not finite, so that the metrics see it as they would have."""
+    image scored by several metrics is quantised once). Images the metrics refuse (NaN
+    pixels, int64 levels, no pixel) are refused here, in the same words."""
+    check_images(x)
     if x.dtype == torch.uint8:
         return x
     fast = kernel_levels(x)
     if fast is not None:
         return fast[1]
-    q = to_8bit_levels(x)
-    return q.to(torch.uint8) if bool(torch.isfinite(q).all()) else q
+    return to_8bit_levels(x).to(torch.uint8)
 
 
 #: ``backend=`` of the metrics: "auto" is the C kernel (:mod:`ruig.metrics.kernel`) where it
@@ -45,6 +59,7 @@ def kernel_levels(x: torch.Tensor, backend: str = "auto", convention: str | None
     not compute it (the kernel serves only the default conventions)."""
     if backend not in BACKENDS:
         raise UnknownNameError("metric backend", backend, BACKENDS)
+    check_images(x)
     if backend == "torch":
         return None
     from ruig.metrics.kernel import kernel
@@ -66,10 +81,9 @@ def kernel_levels(x: torch.Tensor, backend: str = "auto", convention: str | None
         q = x
     elif x.dtype == torch.float32:
         q = k.levels(x)
-    else:
-        q = to_8bit_levels(x)
-        q = q.to(torch.uint8) if bool(torch.isfinite(q).all()) else None
-    if why is None and q is None:  # the torch code decides what values that are not finite give
+    elif bool(torch.isfinite(x).all()):
+        q = to_8bit_levels(x).to(torch.uint8)
+    if why is None and q is None:  # the torch code refuses values that are not finite
         why = "the images hold values that are not finite"
     if why is not None:
         if backend == "kernel":

@@ -35,13 +35,17 @@ from ruig.optics.spectra import (
 )
 
 
-def check_nonnegative(name: str, value) -> np.ndarray:
-    """``value`` as a float64 array, or :class:`InvalidParameterError` if any is < 0 or not finite."""
-    arr = np.asarray(value, dtype=np.float64)
+def check_nonnegative(name: str, value, unit: str = "metres") -> np.ndarray:
+    """``value`` as a float64 array, or :class:`InvalidParameterError` if any is not a
+    number, not finite or < 0."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidParameterError(f"{name} must be numbers ({unit}), got {value!r}") from None
     if not np.all(np.isfinite(arr)):
         raise InvalidParameterError(f"{name} must be finite, got {value!r}")
     if np.any(arr < 0):
-        raise InvalidParameterError(f"{name} must be >= 0 (metres), got {value!r}")
+        raise InvalidParameterError(f"{name} must be >= 0 ({unit}), got {value!r}")
     return arr
 
 

@@ -46,6 +46,24 @@ def _kernel_for(clean: torch.Tensor, params: RenderParams, stages: Stages, backe
     return None
 
 
+#: Per-sample parameters that must be finite and >= 0 (> 0 for the last two), with their meaning.
+_NONNEGATIVE = (("k_veil", "a factor of the backscatter"), ("noise_shot", "a factor"), ("noise_read", "a linear std"))
+_POSITIVE = (("exposure_target", "a mean linear luminance"), ("wb_gains", "gains"))
+
+
+def check_params(params: RenderParams) -> None:
+    """Refuse per-sample parameters outside their domain in one line (a negative k_veil
+    would subtract backscatter and darken a channel to 0; negative noise has no meaning)."""
+    for names, positive in ((_NONNEGATIVE, False), (_POSITIVE, True)):
+        for name, what in names:
+            v = getattr(params, name)
+            bad = ~torch.isfinite(v) | ((v <= 0) if positive else (v < 0))
+            if bool(bad.any()):
+                first = v[bad].flatten()[0].item()
+                raise InvalidParameterError(f"{name} must be finite and {'>' if positive else '>='} 0 ({what}), "
+                                            f"got {first!r}")
+
+
 def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, stages: Stages = Stages(),
            optics: RangeTables | None = None, backend: str = "auto") -> torch.Tensor:
     """Render underwater versions of sRGB images ``clean`` (B, 3, H, W) at ``range_m``.
@@ -62,6 +80,14 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
     if clean.dim() != 4 or clean.shape[1] != 3:
         raise InvalidParameterError(f"clean must be (B, 3, H, W), got {tuple(clean.shape)}")
     b, _, h, w = clean.shape
+    if b == 0 or h == 0 or w == 0:
+        raise InvalidParameterError(f"clean holds no pixels: shape {tuple(clean.shape)}")
+    if clean.dtype != torch.uint8 and not clean.is_floating_point():
+        raise InvalidParameterError(f"clean must be float in [0, 1] or uint8 levels 0..255, got {clean.dtype} "
+                                    "(for 8-bit levels in another integer type: x.to(torch.uint8))")
+    if clean.is_floating_point() and not bool(torch.isfinite(clean).all()):
+        raise InvalidParameterError("clean holds NaN or infinite pixels")  # both backends: the same error
+    check_params(params)
     if tuple(range_m.shape) not in ((b, h, w), (b, 1, h, w)):
         raise InvalidParameterError(f"range_m must be (B, H, W) = {(b, h, w)} as clean {tuple(clean.shape)}, "
                                     f"got {tuple(range_m.shape)}")
