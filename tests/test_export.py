@@ -1,13 +1,16 @@
 """ONNX export of a real checkpoint, checked against PyTorch with onnxruntime."""
 
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
+import pytest
 import torch
 
+from ruig.errors import InputFileError, RUIGError
 from ruig.lit import load_restorer
 
 EXE = str(Path(sys.executable).parent / "ruig-export")
@@ -31,3 +34,61 @@ def test_export_bad_output_name(tmp_path, smoke_ckpt):
     res = subprocess.run([EXE, f"ckpt_path={smoke_ckpt}", f"output={tmp_path / 'model.pt'}"], capture_output=True,
                          text=True, timeout=180)
     assert res.returncode == 2 and "output must end in .onnx" in res.stderr
+
+
+def _unet_checkpoint(tmp_path, num_downs):
+    """A real Lightning checkpoint of a small U-Net with ``num_downs`` levels (untrained)."""
+    import lightning as L
+
+    from ruig.lit.module import RestorationGAN
+
+    model = RestorationGAN(num_downs=num_downs, ngf=4, ndf=4, lambda_gan=0.0)
+    trainer = L.Trainer(logger=False, enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False)
+    trainer.strategy.connect(model)
+    path = tmp_path / f"unet{num_downs}.ckpt"
+    trainer.save_checkpoint(path)
+    return path
+
+
+def test_export_of_a_deep_unet_checks_with_an_input_it_accepts_before_writing(tmp_path):
+    # num_downs=7 needs sides that are multiples of 128: the old check fed 64x96 after the
+    # file was written. Now the export succeeds; and a failing check leaves the old file.
+    ckpt = _unet_checkpoint(tmp_path, 7)
+    out = tmp_path / "w.safetensors"
+    res = subprocess.run([EXE, f"ckpt_path={ckpt}", f"output={out}"], capture_output=True, text=True, timeout=180)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert load_restorer(out).downsample_factor == 128
+    from ruig.cli import export as export_cli
+
+    out.write_bytes(b"previous")
+    export_cli.MAX_EXPORT_DIFF, keep = -1.0, export_cli.MAX_EXPORT_DIFF  # no difference passes: the check fails
+    try:
+        for target in (out, tmp_path / "w.onnx"):
+            if target.suffix == ".onnx":
+                target.write_bytes(b"previous")
+            with pytest.raises(RUIGError, match="differs from the checkpoint"):
+                (export_cli.export_safetensors(ckpt, target) if target.suffix == ".safetensors"
+                 else export_cli.export_onnx(ckpt, target))
+            assert target.read_bytes() == b"previous"
+    finally:
+        export_cli.MAX_EXPORT_DIFF = keep
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []  # no temporaries left
+
+
+def test_a_tiny_header_cannot_make_the_loader_build_a_huge_network(tmp_path):
+    # 200 bytes that claim ngf=2048 (an 8 GB U-Net) are refused before anything is built,
+    # and so are stored shapes that do not match the hyperparameters.
+    import json
+
+    from safetensors.torch import save_file
+
+    from ruig.lit.checkpoint import WEIGHTS_KIND
+
+    for hp, message in (({"ngf": 2048}, "ngf=2048 is outside [1, 1024]"),
+                        ({"generator": "affine", "width": 8, "work_size": 10 ** 9}, "work_size=1000000000 is outside"),
+                        ({"generator": "affine", "width": 512}, "weights do not fit the stored architecture")):
+        path = tmp_path / "bomb.safetensors"
+        save_file({"enc.0.0.weight": torch.zeros(8, 3, 3, 3)}, str(path),
+                  metadata={"ruig_kind": WEIGHTS_KIND, "hyper_parameters": json.dumps(hp)})
+        with pytest.raises(InputFileError, match=re.escape(message)):
+            load_restorer(path)

@@ -50,36 +50,65 @@ def export_onnx(ckpt_path: str | Path, output: str | Path, opset: int = 17, chec
     f = model.downsample_factor
     example = torch.rand(1, 3, f, 2 * f)
     dyn = {0: "batch", 2: "height", 3: "width"}
+    diff = None
+    # Exported and checked under the temporary name: a failed export or check leaves the file
+    # that was at ``output`` as it was.
     with warnings.catch_warnings(), atomic_output(out) as tmp:
         warnings.simplefilter("ignore", torch.jit.TracerWarning)  # the input-size check is traced as passed
         torch.onnx.export(model, (example,), str(tmp), input_names=["degraded"], output_names=["restored"],
                           dynamic_axes={"degraded": dyn, "restored": dyn}, opset_version=opset, dynamo=False)
-    diff = None
-    if check:
-        try:
-            import onnxruntime as ort
-        except ImportError:
-            return {"output": str(out), "max_abs_diff": None}
-        session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
-        x = torch.rand(2, 3, 2 * f, 3 * f, generator=torch.Generator().manual_seed(0))
-        with torch.no_grad():
-            ref = model(x).numpy()
-        diff = float(abs(session.run(None, {"degraded": x.numpy()})[0] - ref).max())
+        if check:
+            try:
+                import onnxruntime as ort
+            except ImportError:
+                ort = None
+            if ort is not None:
+                session = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
+                x = check_input(f, batch=2)
+                with torch.no_grad():
+                    ref = model(x).numpy()
+                diff = float(abs(session.run(None, {"degraded": x.numpy()})[0] - ref).max())
+                _refuse_if_different(out, diff)
     return {"output": str(out), "max_abs_diff": diff}
 
 
-def export_safetensors(ckpt_path: str | Path, output: str | Path) -> dict:
-    """Generator weights + hyperparameters as safetensors; returns {"output", "max_abs_diff"}."""
+#: Largest |difference| between the exported and the original model's outputs that passes.
+MAX_EXPORT_DIFF = 1e-3
+
+
+def check_input(factor: int, batch: int = 1):
+    """A fixed random input whose sides are multiples of the generator's ``factor`` (at least
+    64x96), which every restorer accepts."""
     import torch
 
-    from ruig.lit.checkpoint import load_restorer, save_weights
+    h, w = (max(n, k * factor) for n, k in ((64, 1), (96, 2)))
+    h, w = -(-h // factor) * factor, -(-w // factor) * factor
+    return torch.rand(batch, 3, h, w, generator=torch.Generator().manual_seed(0))
+
+
+def _refuse_if_different(out: Path, diff: float) -> None:
+    if not diff <= MAX_EXPORT_DIFF:
+        raise RUIGError(f"{out}: the exported model differs from the checkpoint by {diff:.2e} "
+                        f"(more than {MAX_EXPORT_DIFF:g}); nothing written")
+
+
+def export_safetensors(ckpt_path: str | Path, output: str | Path) -> dict:
+    """Generator weights + hyperparameters as safetensors, reloaded and checked before they
+    replace ``output``; returns {"output", "max_abs_diff", "bytes"}."""
+    import torch
+
+    from ruig.io import atomic_output
+    from ruig.lit.checkpoint import load_weights_file, load_restorer, save_weights
 
     model = load_restorer(ckpt_path).eval()
-    out = save_weights(model, output)
-    again = load_restorer(out)
-    x = torch.rand(1, 3, 64, 96, generator=torch.Generator().manual_seed(0))
-    with torch.no_grad():
-        diff = float((again(x) - model(x)).abs().max())
+    out = Path(output)
+    with atomic_output(out) as tmp:
+        save_weights(model, tmp)
+        again = load_weights_file(tmp)
+        x = check_input(model.downsample_factor)
+        with torch.no_grad():
+            diff = float((again(x) - model(x)).abs().max())
+        _refuse_if_different(out, diff)
     return {"output": str(out), "max_abs_diff": diff, "bytes": out.stat().st_size}
 
 

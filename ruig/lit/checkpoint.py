@@ -64,6 +64,11 @@ def save_weights(model, path: str | Path) -> Path:
     return path
 
 
+def load_weights_file(path: Path, map_location="cpu"):
+    """Exported safetensors weights at ``path``, whatever its name ends in (a temporary)."""
+    return _load_weights(Path(path), map_location)
+
+
 def _load_weights(path: Path, map_location):
     import json
 
@@ -78,7 +83,13 @@ def _load_weights(path: Path, map_location):
         raise InputFileError(path, f"corrupt or not a safetensors file ({str(err).splitlines()[0][:160]})") from None
     if meta.get("ruig_kind") != WEIGHTS_KIND or "hyper_parameters" not in meta:
         raise InputFileError(path, "not RUIG restorer weights (no ruig_kind / hyper_parameters metadata)")
-    model = _build(path, json.loads(meta["hyper_parameters"]), RestorationGAN)
+    try:
+        hp = json.loads(meta["hyper_parameters"])
+    except ValueError:
+        raise InputFileError(path, "corrupt hyperparameters in the weights' header (not JSON)") from None
+    if not isinstance(hp, dict):
+        raise InputFileError(path, "corrupt hyperparameters in the weights' header (not a mapping)")
+    model = _build(path, hp, RestorationGAN, state, "generator")
     try:
         model.generator.load_state_dict(state, strict=True)
     except RuntimeError as err:
@@ -86,11 +97,36 @@ def _load_weights(path: Path, map_location):
     return model.eval()
 
 
-def _build(path, hp: dict, cls):
+#: Bounds of the architecture's integer hyperparameters in a file being loaded: far beyond any
+#: trained restorer, and small enough that no header of a few bytes can make the loader build
+#: a network of gigabytes before the weights are compared.
+HP_BOUNDS = {"num_downs": (1, 12), "ngf": (1, 1024), "ndf": (1, 1024), "n_layers_d": (0, 8), "width": (1, 512),
+             "work_size": (16, 4096)}
+
+
+def _build(path, hp: dict, cls, state: dict | None = None, part: str | None = None):
+    """``cls(**hp)`` from a file's stored hyperparameters, after checking them: names this
+    version knows, integers within :data:`HP_BOUNDS`, and (``state`` given) parameter shapes
+    equal to the file's tensors, compared on a network built on the meta device (no memory);
+    ``part``: the submodule ``state`` belongs to (``generator`` for exported weights)."""
     accepted = set(inspect.signature(cls.__init__).parameters) - {"self"}
     unknown = sorted(set(hp) - accepted)
     if unknown:
         raise InputFileError(path, f"checkpoint hyperparameters not understood by this RUIG version: {unknown}")
+    for key, (low, high) in HP_BOUNDS.items():
+        if key in hp and (isinstance(hp[key], bool) or not isinstance(hp[key], int) or not low <= hp[key] <= high):
+            raise InputFileError(path, f"stored hyperparameter {key}={hp[key]!r} is outside [{low}, {high}]")
+    if state is not None:
+        with torch.device("meta"):
+            probe = cls(**hp)
+        probe = getattr(probe, part) if part else probe
+        want = {k: tuple(v.shape) for k, v in probe.state_dict().items()}
+        have = {k: tuple(v.shape) for k, v in state.items() if isinstance(v, torch.Tensor)}
+        if want != have:
+            diff = sorted(set(want) ^ set(have)) or sorted(k for k in want if want[k] != have[k])
+            k = diff[0]
+            raise InputFileError(path, f"weights do not fit the stored architecture ({k}: stored "
+                                       f"{have.get(k, 'absent')}, the hyperparameters give {want.get(k, 'absent')})")
     return cls(**hp)
 
 
@@ -106,7 +142,7 @@ def load_restorer(path: str | Path | None = None, map_location="cpu"):
     if ckpt.get("ruig_kind") != CHECKPOINT_KIND or "state_dict" not in ckpt:
         keys = ", ".join(sorted(map(str, ckpt))[:6])
         raise InputFileError(path, f"not a RUIG restoration checkpoint (keys: {keys})")
-    model = _build(path, dict(ckpt.get("hyper_parameters", {})), RestorationGAN)
+    model = _build(path, dict(ckpt.get("hyper_parameters", {})), RestorationGAN, ckpt["state_dict"])
     try:
         model.load_state_dict(ckpt["state_dict"], strict=True)
     except RuntimeError as err:
