@@ -170,6 +170,8 @@ def read_photo(path: Path) -> tuple[np.ndarray, int]:
             return np.asarray(im.convert("RGB"), dtype=np.float32) / 255.0, 8
     except FileNotFoundError:
         raise InputFileError(path, "no such file") from None
+    except Image.DecompressionBombError as err:  # a small file that decodes to billions of pixels
+        raise InputFileError(path, f"refused: too many pixels to decode safely ({err})") from None
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as err:
         raise InputFileError(path, f"not a readable image ({err.__class__.__name__}: {err})") from None
 

@@ -408,3 +408,31 @@ def test_stretch_moves_the_frames_percentiles_to_black_and_white_and_keeps_hue()
     for bad in (1.5, -0.1, "abc", True):
         with pytest.raises(InvalidParameterError, match=re.escape("data.stretch must be a number in [0, 1]")):
             Augment(stretch=bad)
+
+
+@pytest.mark.parametrize("extra,message", [("a.png", "a_rgb.png: RGB image of the same frame as a.png"),
+                                           ("a.npy", "a_depth_mm.png: depth map of the same frame as a.npy")])
+def test_folder_reports_two_files_for_one_frame(tmp_path, extra, message):
+    _pair(tmp_path, "a")
+    if extra.endswith(".png"):
+        Image.fromarray(np.zeros((20, 30, 3), np.uint8)).save(tmp_path / extra)
+    else:
+        np.save(tmp_path / extra, np.full((20, 30), 3.0, np.float32))
+    with pytest.raises(InputFileError, match=re.escape(message)):
+        RGBDFolder(tmp_path)
+
+
+def test_npy_depth_shapes_and_types(tmp_path):
+    # A 1x1 map is a map (not a scalar); (1, H, W) and (H, W, 1) are one channel; complex
+    # depth is refused (its imaginary part would be dropped with only a warning).
+    from ruig.data.sources import read_depth
+
+    for arr, shape in ((np.full((1, 1), 2.0), (1, 1)), (np.full((1, 4, 5), 2.0), (4, 5)), (np.full((4, 5, 1), 2.0), (4, 5))):
+        np.save(tmp_path / "d.npy", arr)
+        assert read_depth(tmp_path / "d.npy").shape == shape
+    np.save(tmp_path / "c.npy", np.full((4, 5), 2.0 + 1.0j))
+    with pytest.raises(InputFileError, match=re.escape("c.npy: depth .npy must hold real numbers (metres), got dtype complex128")):
+        read_depth(tmp_path / "c.npy")
+    np.save(tmp_path / "m.npy", np.full((2, 4, 5), 2.0))
+    with pytest.raises(InputFileError, match=re.escape("depth must be a single-channel (H, W) map, got shape (2, 4, 5)")):
+        read_depth(tmp_path / "m.npy")

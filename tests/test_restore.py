@@ -62,11 +62,13 @@ def test_folder_run_exif_modes_bad_files_and_resume(tmp_path, smoke_ckpt):
     im.save(src / "rotated.jpg", exif=exif)
     Image.fromarray(np.full((30, 20), 30000, np.uint16)).save(src / "sixteen.png")
     (src / "broken.jpg").write_bytes(b"\xff\xd8\xff\xe0 truncated")
+    (src / "bomb.png").write_bytes(_bomb_png(40000, 40000))  # 100 bytes that claim 1.6 gigapixels
     before = {p: p.read_bytes() for p in src.rglob("*") if p.is_file()}
 
     res = run(f"ckpt_path={smoke_ckpt}", f"input={src}", f"output={out}", "recursive=true")
     assert res.returncode == 1 and "broken.jpg: not a readable image" in res.stderr
-    assert "restored 6, kept 0 existing, failed 1 of 7" in res.stdout
+    assert "bomb.png: refused: too many pixels to decode safely" in res.stderr and "Traceback" not in res.stderr
+    assert "restored 6, kept 0 existing, failed 2 of 8" in res.stdout
     assert Image.open(out / "rotated.jpg").size == (40, 80)  # EXIF rotation applied: upright
     assert Image.open(out / "a.png").size == (71, 57) and (out / "sub" / "deep.jpg").is_file()
     assert Image.open(out / "sixteen.png").size == (20, 30)
@@ -79,8 +81,21 @@ def test_folder_run_exif_modes_bad_files_and_resume(tmp_path, smoke_ckpt):
     assert "restored 1, kept 5 existing" in res.stdout and (out / "a.png").read_bytes() == kept
 
 
+def _bomb_png(w: int, h: int) -> bytes:
+    """A valid PNG header claiming w x h pixels, with almost no data (a decompression bomb's
+    first bytes: Pillow refuses it at open)."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body) & 0xFFFFFFFF)
+
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(b"\x00" * 64)) + chunk(b"IEND", b""))
+
+
 @pytest.mark.parametrize("case", ["same_folder", "empty", "missing_ckpt", "corrupt_ckpt", "other_ckpt", "no_tiles",
-                                  "wide_overlap"])
+                                  "wide_overlap"] + ([] if torch.cuda.is_available() else ["no_cuda"]))
 def test_bad_input_one_line_errors(tmp_path, smoke_ckpt, case):
     src = tmp_path / "in"
     src.mkdir()
@@ -90,6 +105,8 @@ def test_bad_input_one_line_errors(tmp_path, smoke_ckpt, case):
         extra, message = ["tiles_per_batch=0"], "tiles_per_batch must be >= 1, got 0"
     elif case == "wide_overlap":
         extra, message = ["tile=64", "overlap=40"], "overlap must be in [0, tile/2), got 40 for tile 64"
+    elif case == "no_cuda":
+        extra, message = ["device=cuda"], "device=cuda but this PyTorch sees no CUDA device"
     elif case == "same_folder":
         out, message = src, "output folder equals the input folder"
     elif case == "empty":

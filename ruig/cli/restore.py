@@ -76,6 +76,8 @@ def run(cfg: RestoreConfig) -> int:
 
     if cfg.device not in ("auto", "cpu", "cuda"):
         raise InvalidParameterError(f"device must be auto, cpu or cuda, got {cfg.device!r}")
+    if cfg.device == "cuda" and not torch.cuda.is_available():
+        raise InvalidParameterError("device=cuda but this PyTorch sees no CUDA device; use device=auto or device=cpu")
     device = ("cuda" if torch.cuda.is_available() else "cpu") if cfg.device == "auto" else cfg.device
     pairs = plan(Path(cfg.input), Path(cfg.output), cfg.recursive)
     model = load_restorer(cfg.ckpt_path, map_location="cpu").to(device)

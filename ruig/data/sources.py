@@ -48,9 +48,11 @@ def read_depth(path: Path) -> np.ndarray:
             arr = np.load(path, allow_pickle=False)
         except (ValueError, OSError, EOFError) as err:
             raise InputFileError(path, f"not a readable .npy depth map ({err})") from None
-        if not np.issubdtype(arr.dtype, np.number):
-            raise InputFileError(path, f"depth .npy must be numeric, got dtype {arr.dtype}")
-        return clean_depth(np.squeeze(arr).astype(np.float32), path)
+        if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+            raise InputFileError(path, f"depth .npy must hold real numbers (metres), got dtype {arr.dtype}")
+        if arr.ndim == 3 and 1 in (arr.shape[0], arr.shape[-1]):  # (1, H, W) or (H, W, 1): one channel
+            arr = arr.reshape(arr.shape[1:] if arr.shape[0] == 1 else arr.shape[:-1])
+        return clean_depth(arr.astype(np.float32), path)
     try:
         with Image.open(path) as im:
             if im.mode not in ("I;16", "I;16B", "I;16L", "I"):
@@ -110,11 +112,16 @@ class RGBDFolder(Sequence):
             stem, suffix = p.stem, p.suffix.lower()
             tag = next((t for t in self.DEPTH_TAGS if stem.endswith(t)), None)
             if tag or suffix == ".npy":
-                key = stem[: -len(tag)] if tag else stem
-                depth[str(p.parent / key)] = p
+                kind, table, key = "depth map", depth, stem[: -len(tag)] if tag else stem
             elif suffix in IMAGE_SUFFIXES:
                 tag = next((t for t in self.RGB_TAGS if stem.endswith(t)), "")
-                rgb[str(p.parent / (stem[: -len(tag)] if tag else stem))] = p
+                kind, table, key = "RGB image", rgb, stem[: -len(tag)] if tag else stem
+            else:
+                continue
+            key = str(p.parent / key)
+            if key in table:  # a.png and a_rgb.png, a.npy and a_depth.npy: which one is meant?
+                raise InputFileError(p, f"{kind} of the same frame as {table[key].name}: keep one of the two")
+            table[key] = p
         for key in sorted(set(rgb) ^ set(depth)):
             lone = rgb.get(key) or depth.get(key)
             kind = "depth map" if key in rgb else "RGB image"
