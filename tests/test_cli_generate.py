@@ -38,3 +38,64 @@ def test_generate_resume_and_corrupt_source(tmp_path):
     second = subprocess.run(args, capture_output=True, text=True, timeout=180)
     assert "(1 rendered now, 7 already there)" in second.stdout
     assert all(f.stat().st_mtime_ns == stamps[f] for f in files[1:])
+
+
+def _pairs(src, stems, hw=(48, 64)):
+    src.mkdir(exist_ok=True)
+    for stem in stems:
+        Image.fromarray(np.random.default_rng(0).integers(0, 255, (*hw, 3), dtype=np.uint8)).save(src / f"{stem}_rgb.png")
+        Image.fromarray(np.full(hw, 1500, np.uint16)).save(src / f"{stem}_depth_mm.png")
+
+
+def _manifest(out):
+    return [json.loads(line) for line in (out / "manifest.jsonl").read_text().splitlines()]
+
+
+def test_rerun_with_other_settings_renders_anew_and_the_manifest_describes_the_disk(tmp_path):
+    src, out = tmp_path / "pairs", tmp_path / "out"
+    _pairs(src, ["a", "b"])
+    base = [EXE, "source=folder", f"source_path={src}", "limit=null", "depths_m=[2]", "num_workers=1",
+            f"output_dir={out}"]
+    assert subprocess.run([*base, "water_types=[I,3C]"], capture_output=True, timeout=180).returncode == 0
+    files = sorted((out / "underwater").rglob("*.png"))
+    before = {f: f.read_bytes() for f in files}
+    # another k_veil: every image is rendered anew (a stronger veil: other pixels), and listed so
+    res = subprocess.run([*base, "water_types=[I,3C]", "k_veil=2.0"], capture_output=True, text=True, timeout=180)
+    assert res.returncode == 0 and "(4 rendered now, 0 already there)" in res.stdout, res.stdout
+    assert all(f.read_bytes() != before[f] for f in files)
+    assert {r["k_veil"] for r in _manifest(out)} == {2.0}
+    # fewer water types: the 3C files stay on disk, so their rows stay in the manifest
+    res = subprocess.run([*base, "water_types=[I]", "k_veil=2.0"], capture_output=True, text=True, timeout=180)
+    assert "(0 rendered now, 2 already there)" in res.stdout, res.stdout
+    rows = _manifest(out)
+    assert sorted(r["file"] for r in rows) == sorted(str(f.relative_to(out)) for f in files)
+    # a file outside this run's grid that was deleted is no longer listed
+    (out / next(r["file"] for r in rows if r["water"] == "3C")).unlink()
+    subprocess.run([*base, "water_types=[I]", "k_veil=2.0"], capture_output=True, timeout=180)
+    assert len(_manifest(out)) == 3 and not (out / ".manifest.partial.jsonl").exists()
+
+
+def test_ctrl_c_writes_the_manifest_of_the_frames_done_and_the_rerun_goes_on(tmp_path):
+    import os
+    import signal
+    import time
+
+    src, out = tmp_path / "pairs", tmp_path / "out"
+    _pairs(src, [f"f{i:02d}" for i in range(40)], hw=(240, 320))
+    args = [EXE, "source=folder", f"source_path={src}", "limit=null", "water_types=[I,3C,9C]", "depths_m=[1,5,10]",
+            "num_workers=1", f"output_dir={out}"]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    journal = out / ".manifest.partial.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and (not journal.is_file() or journal.stat().st_size == 0):
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err[-2000:]
+    assert "interrupted:" in err.strip().splitlines()[-1] and "Traceback" not in err
+    rows = _manifest(out)
+    assert 9 <= len(rows) < 360 and all((out / r["file"]).is_file() for r in rows)
+    assert len(list((out / "underwater").rglob("*.png"))) >= len(rows)
+    res = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0 and f"{len(rows)} already there" in res.stdout, res.stdout
+    assert len(_manifest(out)) == 360

@@ -22,7 +22,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
 from ruig.cli.app import CONFIG_PATH, exit_if_failed, report_user_errors
-from ruig.errors import InvalidParameterError, OutputFileError, RUIGError, UnknownNameError
+from ruig.errors import InputFileError, InvalidParameterError, OutputFileError, RUIGError, UnknownNameError
 
 
 @dataclass
@@ -58,13 +58,23 @@ def _open_source(cfg: dict):
 
 
 _STATE: dict = {}
+#: Manifest rows of the files already in output_dir (their settings), by file: a file is kept
+#: only if this run would make it with the same settings, and rendered anew otherwise.
+_PREVIOUS: dict = {}
+
+MANIFEST, JOURNAL = "manifest.jsonl", ".manifest.partial.jsonl"
 
 
-def _init_worker(cfg: dict) -> None:
+def _init_worker(cfg: dict, previous: dict) -> None:
+    import signal
+
     import torch
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's to handle
     torch.set_num_threads(1)
     _STATE["cfg"], _STATE["source"] = cfg, _open_source(cfg)
+    _PREVIOUS.clear()
+    _PREVIOUS.update(previous)
 
 
 def _process(index: int) -> dict:
@@ -106,7 +116,9 @@ def _render_frame(cfg: dict, out: Path, index: int, frame) -> dict:
             row = {"file": str(path.relative_to(out)), "clean": str(clean_path.relative_to(out)), "source_index": index,
                    "water": water, "depth_m": float(depth), "camera": cfg["camera"], "k_veil": cfg["k_veil"],
                    "range_scale": scale, "camera_stages": cfg["camera_stages"], "seed": cfg["seed"]}
-            if path.exists():
+            if cfg["camera_stages"]:
+                row |= {"noise_shot": cfg["noise_shot"], "noise_read": cfg["noise_read"]}
+            if path.exists() and _PREVIOUS.get(row["file"]) == row:  # made with these very settings
                 rows.append(row)
                 continue
             params = RenderParams.plain([water], [float(depth)], cfg["camera"])
@@ -125,7 +137,6 @@ def _render_frame(cfg: dict, out: Path, index: int, frame) -> dict:
 def run(cfg: GenerateConfig) -> int:
     from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
 
-    from ruig.io import write_text_atomic
     from ruig.optics.report import parse_water_types
     from ruig.optics.spectra import check_camera
     from ruig.optics.wideband import check_nonnegative
@@ -154,31 +165,82 @@ def run(cfg: GenerateConfig) -> int:
         n = min(n, int(cfg.limit))
     out = Path(plain["output_dir"])
     out.mkdir(parents=True, exist_ok=True)
+    _PREVIOUS.clear()
+    _PREVIOUS.update(read_manifest(out))
     failures, rendered, rows = [], 0, []
+    journal = open(out / JOURNAL, "a")  # each finished frame's rows at once: a killed run loses none
     ctx = mp.get_context("spawn" if sys.platform == "darwin" else "fork")
     workers = max(1, int(cfg.num_workers))
     columns = (TextColumn("[progress.description]{task.description}"), BarColumn(), TaskProgressColumn(),
                TextColumn("{task.completed}/{task.total} frames"), TextColumn("{task.fields[rate]}"), TimeRemainingColumn())
-    with Progress(*columns, transient=False) as progress, ctx.Pool(workers, _init_worker, (plain,)) as pool:
+    with Progress(*columns, transient=False) as progress, ctx.Pool(workers, _init_worker, (plain, dict(_PREVIOUS))) as pool:
         task = progress.add_task("rendering", total=n, rate="")
         start = time.perf_counter()
-        for res in pool.imap_unordered(_process, range(n)):
-            if "fatal" in res:
-                raise RUIGError(res["fatal"])  # the pool stops with the block
-            if "error" in res:
-                failures.append(res["error"])
-                progress.console.print(f"[red]skipped[/red] {res['error']}")
-            else:
-                rows.extend(res["rows"])
-                rendered += res["rendered"]
-            elapsed = time.perf_counter() - start
-            progress.update(task, advance=1, rate=f"{rendered / max(elapsed, 1e-9):.1f} img/s")
-    rows.sort(key=lambda r: (r["source_index"], r["water"], r["depth_m"]))
-    write_text_atomic(out / "manifest.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
-    print(f"{len(rows)} images listed in {out / 'manifest.jsonl'} ({rendered} rendered now, "
+        try:
+            for res in pool.imap_unordered(_process, range(n)):
+                if "fatal" in res:
+                    raise RUIGError(res["fatal"])  # the pool stops with the block
+                if "error" in res:
+                    failures.append(res["error"])
+                    progress.console.print(f"[red]skipped[/red] {res['error']}")
+                else:
+                    rows.extend(res["rows"])
+                    rendered += res["rendered"]
+                    journal.write("".join(json.dumps(r) + "\n" for r in res["rows"]))
+                    journal.flush()
+                elapsed = time.perf_counter() - start
+                progress.update(task, advance=1, rate=f"{rendered / max(elapsed, 1e-9):.1f} img/s")
+        except KeyboardInterrupt:
+            pool.terminate()
+            journal.close()
+            listed = _write_manifest(out, rows)
+            print(f"ruig-generate: interrupted: {listed} images listed in {out / MANIFEST} "
+                  f"({rendered} rendered now); run the same command again to go on", file=sys.stderr)
+            sys.exit(130)
+    journal.close()
+    listed = _write_manifest(out, rows)
+    print(f"{listed} images listed in {out / MANIFEST} ({rendered} rendered now, "
           f"{len(rows) - rendered} already there); {len(failures)} source(s) failed")
     exit_if_failed("ruig-generate", failures, "source(s)")
     return rendered
+
+
+def read_manifest(out: Path) -> dict:
+    """The rows of ``out``'s manifest and of an interrupted run's journal, by file, for the
+    files still on disk (a later row wins). A line that is not a JSON row is refused in one
+    line naming the file, except a journal's last line, which a kill may have cut short."""
+    rows = {}
+    for name in (MANIFEST, JOURNAL):
+        path = out / name
+        if not path.is_file():
+            continue
+        lines = path.read_text().splitlines()
+        for n, line in enumerate(lines, 1):
+            try:
+                row = json.loads(line)
+                if not isinstance(row, dict) or not isinstance(row.get("file"), str):
+                    raise ValueError("not a manifest row")
+            except ValueError:
+                if name == JOURNAL and n == len(lines):
+                    continue
+                raise InputFileError(path, f"line {n} is not a manifest row; move the file away to start afresh")
+            if (out / row["file"]).is_file():
+                rows[row["file"]] = row
+    return rows
+
+
+def _write_manifest(out: Path, rows: list[dict]) -> int:
+    """The manifest of every file on disk: this run's rows, and the earlier rows of files this
+    run did not plan (another grid's water types or depths), which stay on disk; then the
+    journal goes. Returns the number of rows."""
+    from ruig.io import write_text_atomic
+
+    mine = {r["file"] for r in rows}
+    kept = [r for f, r in _PREVIOUS.items() if f not in mine and (out / f).is_file()]
+    every = sorted(rows + kept, key=lambda r: (r["source_index"], r["water"], r["depth_m"], r["file"]))
+    write_text_atomic(out / MANIFEST, "".join(json.dumps(r) + "\n" for r in every))
+    (out / JOURNAL).unlink(missing_ok=True)
+    return len(every)
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="generate")
