@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from PIL import Image
 
 EXE = str(Path(sys.executable).parent / "ruig-generate")
@@ -99,3 +100,14 @@ def test_ctrl_c_writes_the_manifest_of_the_frames_done_and_the_rerun_goes_on(tmp
     res = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0 and f"{len(rows)} already there" in res.stdout, res.stdout
     assert len(_manifest(out)) == 360
+
+
+@pytest.mark.parametrize("arg,message", [("depths_m=[abc]", "depths_m must be numbers (metres), got 'abc'"),
+                                         ("limit=-5", "limit must be null (all) or an integer >= 1, got -5"),
+                                         ("k_veil=-1", "k_veil must be >= 0 (a factor), got -1.0"),
+                                         ("noise_read=-0.1", "noise_read must be >= 0 (linear units), got -0.1")])
+def test_bad_settings_are_one_line_and_write_nothing(tmp_path, arg, message):
+    out = tmp_path / "out"
+    res = subprocess.run([EXE, arg, f"output_dir={out}"], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert res.returncode == 2 and res.stderr.strip().splitlines()[-1] == f"ruig-generate: error: {message}"
+    assert not (out / "manifest.jsonl").exists() and not (out / "underwater").exists()
