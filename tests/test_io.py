@@ -101,7 +101,7 @@ def _refusing(code: int) -> str:
             "mod.main()\n")
 
 
-@pytest.mark.parametrize("tool", ["restore", "generate"])
+@pytest.mark.parametrize("tool", ["restore", "generate", "evaluate"])
 def test_tools_on_a_full_disk_stop_with_one_line(tmp_path, smoke_ckpt, tool):
     src = tmp_path / "in"
     src.mkdir()
@@ -111,6 +111,9 @@ def test_tools_on_a_full_disk_stop_with_one_line(tmp_path, smoke_ckpt, tool):
     out = tmp_path / "out"
     if tool == "restore":
         args = ["ruig.cli.restore", f"input={src / 'a_rgb.png'}", f"output={out}", f"ckpt_path={smoke_ckpt}"]
+    elif tool == "evaluate":
+        args = ["ruig.cli.evaluate", "ckpt_path=none", "synthetic.enabled=false", f"real.input={src}", "baselines=[]",
+                "real.no_reference_metrics=false", f"output_dir={out}"]
     else:
         args = ["ruig.cli.generate", "source=folder", f"source_path={src}", "water_types=[I]", "depths_m=[2]",
                 "num_workers=1", f"output_dir={out}", "hydra.run.dir=" + str(tmp_path / "hydra")]
@@ -119,4 +122,5 @@ def test_tools_on_a_full_disk_stop_with_one_line(tmp_path, smoke_ckpt, tool):
     last = res.stderr.strip().splitlines()[-1]
     assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr[-1500:]
     assert f"cannot write ({os.strerror(errno.ENOSPC)})" in last and str(out) in last
-    assert not [p for p in out.rglob("*") if p.is_file()]  # nothing half-written left
+    # nothing half-written left (ruig-generate's journal of finished frames is its resume record)
+    assert not [p for p in out.rglob("*") if p.is_file() and p.name != ".manifest.partial.jsonl"]

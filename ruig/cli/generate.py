@@ -168,7 +168,7 @@ def run(cfg: GenerateConfig) -> int:
     _PREVIOUS.clear()
     _PREVIOUS.update(read_manifest(out))
     failures, rendered, rows = [], 0, []
-    journal = open(out / JOURNAL, "a")  # each finished frame's rows at once: a killed run loses none
+    journal = _Journal(out / JOURNAL)  # each finished frame's rows at once: a killed run loses none
     ctx = mp.get_context("spawn" if sys.platform == "darwin" else "fork")
     workers = max(1, int(cfg.num_workers))
     columns = (TextColumn("[progress.description]{task.description}"), BarColumn(), TaskProgressColumn(),
@@ -186,8 +186,7 @@ def run(cfg: GenerateConfig) -> int:
                 else:
                     rows.extend(res["rows"])
                     rendered += res["rendered"]
-                    journal.write("".join(json.dumps(r) + "\n" for r in res["rows"]))
-                    journal.flush()
+                    journal.add(res["rows"])
                 elapsed = time.perf_counter() - start
                 progress.update(task, advance=1, rate=f"{rendered / max(elapsed, 1e-9):.1f} img/s")
         except KeyboardInterrupt:
@@ -203,6 +202,30 @@ def run(cfg: GenerateConfig) -> int:
           f"{len(rows) - rendered} already there); {len(failures)} source(s) failed")
     exit_if_failed("ruig-generate", failures, "source(s)")
     return rendered
+
+
+class _Journal:
+    """Appends finished frames' rows to the journal; a write error (full disk) is one line."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        try:
+            self.fh = open(path, "a")
+        except OSError as err:
+            raise OutputFileError(path, f"cannot write ({err.strerror})") from None
+
+    def add(self, rows: list[dict]) -> None:
+        try:
+            self.fh.write("".join(json.dumps(r) + "\n" for r in rows))
+            self.fh.flush()
+        except OSError as err:
+            raise OutputFileError(self.path, f"cannot write ({err.strerror})") from None
+
+    def close(self) -> None:
+        try:
+            self.fh.close()
+        except OSError:
+            pass
 
 
 def read_manifest(out: Path) -> dict:
