@@ -295,7 +295,7 @@ def test_transforms_applied_in_bands_equal_one_whole_upsampling():
         whole = whole.view(2, 3, 4, 61, 97)
         want = linear_to_srgb(((whole[:, :, :3] * srgb_to_linear(x)[:, None]).sum(2) + whole[:, :, 3]).clamp(0, 1))
         net.band_pixels = 97 * 5  # 13 bands, the last one short
-        got = net.apply(x, c)
+        got = net.apply_coefficients(x, c)
     torch.testing.assert_close(got, want, rtol=0, atol=1e-5)
     assert float((got - x).abs().max()) > 1e-2  # the transforms are not the identity
 
@@ -389,3 +389,13 @@ def test_veil_colour_is_the_open_water_of_the_render_and_an_auxiliary_target(tmp
     assert load_restorer(tmp_path / "w.safetensors").veil_head is None  # not rebuilt for inference
     with pytest.raises(InvalidParameterError, match="lambda_veil needs model.generator=affine"):
         RestorationGAN(generator="unet", lambda_veil=1.0)
+
+
+def test_module_apply_is_torchs_on_the_shipped_restorer():
+    # nn.Module.apply(fn) must work (it was shadowed by the colour-transform method)
+    from ruig.lit import load_restorer
+
+    seen = []
+    model = load_restorer()
+    assert model.apply(lambda m: seen.append(type(m).__name__)) is model
+    assert "AffineRestorer" in seen and "Conv2d" in seen

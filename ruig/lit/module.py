@@ -185,7 +185,7 @@ class RestorationGAN(L.LightningModule):
             opt_g = self.optimizers()
             if self.veil_head is not None:
                 coeffs, g = self.generator.coefficients(x, with_global=True)
-                loss_g, parts = self._regression_loss(self.generator.apply(x, coeffs), y)
+                loss_g, parts = self._regression_loss(self.generator.apply_coefficients(x, coeffs), y)
                 # the water's colour as the input records it, in sRGB: an estimate of the cast that
                 # the global branch must carry (the render's exact value as the target)
                 parts["loss_veil"] = F.l1_loss(torch.sigmoid(self.veil_head(g)), batch["veil"])

@@ -98,7 +98,7 @@ class AffineRestorer(nn.Module):
     #: bounded (12 upsampled coefficient planes per band) for photographs of any size.
     band_pixels = 1 << 22
 
-    def apply(self, x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
+    def apply_coefficients(self, x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
         """Apply (B, 3, 4, h, w) transforms, upsampled bilinearly to x's size, to x's linear
         RGB; in bands of rows, each sampled exactly as one ``F.interpolate`` of the whole
         image would (``align_corners=False``)."""
@@ -119,7 +119,7 @@ class AffineRestorer(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.dim() != 4 or x.shape[1] != 3:
             raise InvalidParameterError(f"input must be (B, 3, H, W), got {tuple(x.shape)}")
-        return self.apply(x, self.coefficients(x))
+        return self.apply_coefficients(x, self.coefficients(x))
 
     def extra_repr(self) -> str:
         n = sum(p.numel() for p in self.parameters())
