@@ -29,7 +29,7 @@ install: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m ruff check --select F,E9 ruig scripts tests
-	$(PY) -m pytest -n 2 --dist loadgroup
+	$(PY) -m pytest -n 2
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -n 2 -m "not slow"

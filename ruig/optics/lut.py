@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from ruig.errors import InvalidParameterError
-from ruig.optics.spectra import WATER_TYPES, check_camera, check_water_type, mallett_basis
+from ruig.optics.spectra import check_camera, check_water_type, mallett_basis
 from ruig.optics.wideband import SpectralModel, spectral_model
 
 DEPTH_MAX_M = 30.0
@@ -270,7 +270,3 @@ def backscatter_at(optics: RangeTables, range_m: torch.Tensor) -> torch.Tensor:
     """B_c at per-pixel ranges (B, H, W) -> (B, 3, H, W); b_inf beyond the table."""
     return _backscatter_from_per_m(interp_range(optics.backscatter_per_m, range_m, optics.range_step_m), range_m, optics)
 
-
-def all_water_luts(camera: str = "nikon_d90") -> dict[str, OpticsLUT]:
-    """Tables of every Jerlov type for one camera."""
-    return {w: get_lut(w, camera) for w in WATER_TYPES}
