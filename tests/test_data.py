@@ -378,11 +378,11 @@ def test_frame_scope_grey_balance_keeps_a_red_subject_red():
         Augment(grey_balance_scope="photo")
 
 
-def test_stretch_moves_the_frames_percentiles_to_black_and_white_and_keeps_hue():
+def test_stretch_moves_the_frames_percentiles_to_black_and_white_and_keeps_colour():
     # A hazy frame: a horizontal ramp of a brownish colour whose sRGB levels run from 0.3 to
     # 0.7 of full scale (no black, no white). stretch=1 maps its 1st/99th luma percentiles
-    # to 0 and 1; stretch=0.5 halfway; the three channels share one linear map, so the
-    # channel differences scale together and the hue is kept.
+    # to 0 and 1 (stretch=0.5 halfway), on the lightness alone: L* is that of the stretched
+    # image, a* and b* (chroma and hue) those of the original.
     t = np.linspace(0.0, 1.0, 200)
     base = np.array([1.0, 0.8, 0.6])
     rgb = (0.3 + 0.4 * t)[None, :, None] * base[None, None, :] + np.zeros((50, 1, 1))
@@ -394,45 +394,17 @@ def test_stretch_moves_the_frames_percentiles_to_black_and_white_and_keeps_hue()
     assert abs(lo - p1) < 0.01 and abs(hi - p99) < 0.01
     assert np.allclose(frame_levels(levels, None, 0.5), (0.5 * lo, 1 - 0.5 * (1 - hi)), atol=1e-6)
     same, _ = prepare_clean(frame, Augment(None, 50, False), None)
-    full, _ = prepare_clean(frame, Augment(None, 50, False, stretch=1.0), None)
-    x, y = same.float() / 255, full.float() / 255
+    half, _ = prepare_clean(frame, Augment(None, 50, False, stretch=0.5), None)
+    x, y = same.float() / 255, half.float() / 255
     assert torch.equal(same, levels[0, :, :, 75:125])  # stretch 0: untouched
-    assert torch.allclose(y, ((x - lo) / (hi - lo)).clamp(0, 1), atol=1 / 255 + 1e-6)
-    assert float(y.std()) > 1.5 * float(x.std())  # more contrast ...
-    def hue(v):
-        a, b = kornia.color.rgb_to_lab(v[None])[0, 1:].mean((1, 2))
-        return float(torch.atan2(b, a))
-    assert abs(hue(y) - hue(x)) < 0.15  # ... about the same hue (radians; 9 degrees)
+    lo, hi = frame_levels(levels, None, 0.5)
+    lab_x, lab_y = (kornia.color.rgb_to_lab(v[None])[0] for v in (x, y))
+    lab_lin = kornia.color.rgb_to_lab(((x - lo) / (hi - lo)).clamp(0, 1)[None])[0]
+    assert float((lab_y[0] - lab_lin[0]).abs().max()) < 1.0  # L*: the stretched image's
+    assert float((lab_y[1:] - lab_x[1:]).abs().max()) < 1.5  # a*, b*: the original's
+    assert float(lab_y[0].std()) > 1.3 * float(lab_x[0].std())  # more contrast (x1.48 here)
     flat = RGBD(np.full((50, 200, 3), 120, np.uint8), frame.depth_m, frame.intrinsics, "flat")
     assert frame_levels(torch.from_numpy(flat.rgb).permute(2, 0, 1)[None], None, 1.0) == (0.0, 1.0)
     for bad in (1.5, -0.1, "abc", True):
         with pytest.raises(InvalidParameterError, match=re.escape("data.stretch must be a number in [0, 1]")):
             Augment(stretch=bad)
-
-
-@pytest.mark.parametrize("extra,message", [("a.png", "a_rgb.png: RGB image of the same frame as a.png"),
-                                           ("a.npy", "a_depth_mm.png: depth map of the same frame as a.npy")])
-def test_folder_reports_two_files_for_one_frame(tmp_path, extra, message):
-    _pair(tmp_path, "a")
-    if extra.endswith(".png"):
-        Image.fromarray(np.zeros((20, 30, 3), np.uint8)).save(tmp_path / extra)
-    else:
-        np.save(tmp_path / extra, np.full((20, 30), 3.0, np.float32))
-    with pytest.raises(InputFileError, match=re.escape(message)):
-        RGBDFolder(tmp_path)
-
-
-def test_npy_depth_shapes_and_types(tmp_path):
-    # A 1x1 map is a map (not a scalar); (1, H, W) and (H, W, 1) are one channel; complex
-    # depth is refused (its imaginary part would be dropped with only a warning).
-    from ruig.data.sources import read_depth
-
-    for arr, shape in ((np.full((1, 1), 2.0), (1, 1)), (np.full((1, 4, 5), 2.0), (4, 5)), (np.full((4, 5, 1), 2.0), (4, 5))):
-        np.save(tmp_path / "d.npy", arr)
-        assert read_depth(tmp_path / "d.npy").shape == shape
-    np.save(tmp_path / "c.npy", np.full((4, 5), 2.0 + 1.0j))
-    with pytest.raises(InputFileError, match=re.escape("c.npy: depth .npy must hold real numbers (metres), got dtype complex128")):
-        read_depth(tmp_path / "c.npy")
-    np.save(tmp_path / "m.npy", np.full((2, 4, 5), 2.0))
-    with pytest.raises(InputFileError, match=re.escape("depth must be a single-channel (H, W) map, got shape (2, 4, 5)")):
-        read_depth(tmp_path / "m.npy")

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import kornia
 import numpy as np
 import torch
 from torch.utils.data import Dataset, Sampler
@@ -46,12 +47,12 @@ class Augment:
     whole (resized) frame and applies them to the crop, so a crop keeps its colour relative
     to the rest of its photograph (a red coral on a reef stays red).
 
-    ``stretch``: strength (0-1) of an auto-levels of the clean crop, before rendering: the
-    frame's 1st and 99th luma percentiles (after the grey balance) are moved that fraction
-    of the way to black and white, the same linear map for the three sRGB channels (hues
-    kept). The training targets then fill the display range as restored photographs do
-    (the clean scenes' darkest percentile sits at L* 7-11, the references of real pairs at
-    L* 2-3). 0, the default, leaves the levels as they are.
+    ``stretch``: strength (0-1) of an auto-levels of the clean crop's lightness, before
+    rendering: the frame's 1st and 99th luma percentiles (after the grey balance) are moved
+    that fraction of the way to black and white, on CIELab L* only, so chroma and hue stay
+    (:func:`stretch_lightness`). The training targets then fill the display range as
+    restored photographs do (the clean scenes' darkest percentile sits at L* 7-11, the
+    references of real pairs at L* 2-3). 0, the default, leaves the levels as they are.
     """
 
     load_size: int | None = 286
@@ -118,6 +119,16 @@ def frame_levels(levels: torch.Tensor, gains: torch.Tensor | None, strength: flo
     return strength * p_lo, 1.0 - strength * (1.0 - p_hi)
 
 
+def stretch_lightness(x: torch.Tensor, lo: float, hi: float) -> torch.Tensor:
+    """Levels ``lo -> 0``, ``hi -> 1`` of sRGB ``x`` (B, 3, H, W), on its lightness alone: the
+    CIELab L* of the linearly stretched image with the a*, b* of ``x`` (kornia), so the
+    contrast grows and the colours' chroma and hue stay (a stretch of the three channels
+    would also scale their differences, i.e. saturate every colour)."""
+    lab = kornia.color.rgb_to_lab(x)
+    lightness = kornia.color.rgb_to_lab(((x - lo) / (hi - lo)).clamp(0, 1))[:, :1]
+    return kornia.color.lab_to_rgb(torch.cat([lightness, lab[:, 1:]], 1)).clamp_(0, 1)
+
+
 def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor]:
     """Resize, crop and flip a frame identically for image and depth; returns the sRGB image
     as uint8 levels (3, h, w) and the range (h, w) in metres, computed after cropping with
@@ -163,7 +174,7 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
         img = (gray_world(img, strength) * 255.0).round_().to(torch.uint8)  # uint8: decoded by table
     if black_white is not None and black_white != (0.0, 1.0):
         lo, hi = black_white
-        img = ((img.float() / 255.0 - lo) / (hi - lo)).clamp_(0, 1).mul_(255.0).round_().to(torch.uint8)
+        img = (stretch_lightness(img.float() / 255.0, lo, hi) * 255.0).round_().to(torch.uint8)
     cx, cy = cx - left, cy - top
     if flip:
         img, depth, cx = img.flip(-1), depth.flip(-1), (crop - 1) - cx
