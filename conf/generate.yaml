@@ -4,6 +4,7 @@
 #          split=train output_dir=ruig_nyu water_types=all depths_m=[1,2,5,10]
 defaults:
   - generate_schema
+  - override hydra/job_logging: stdout   # no log file left in the working folder
   - _self_
 
 source: embedded          # embedded | nyu | folder
@@ -23,7 +24,10 @@ render_backend: auto      # auto | kernel | torch (ruig.render.render)
 format: png               # png | jpg
 seed: 0
 num_workers: 2
-output_dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}  # also holds the run's .hydra/ and log
-hydra:
+output_dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+hydra:                   # Hydra writes nothing of its own (no .hydra/, no log file): only output_dir
   run:
-    dir: ${output_dir}   # nothing is left in outputs/ when output_dir is set
+    dir: .
+  output_subdir: null
+  job:
+    chdir: false

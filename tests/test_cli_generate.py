@@ -26,7 +26,7 @@ def test_generate_resume_and_corrupt_source(tmp_path):
             "num_workers=2", f"output_dir={out}"]
     first = subprocess.run(args, capture_output=True, text=True, timeout=180, cwd=tmp_path)
     assert first.returncode == 1, first.stderr
-    assert not (tmp_path / "outputs").exists()  # the run's .hydra/ and log are in output_dir
+    assert not (tmp_path / "outputs").exists() and not (out / ".hydra").exists()  # Hydra leaves nothing
     assert "b_rgb.png: not a readable image" in first.stderr and "1 source(s) failed" in first.stderr
     rows = [json.loads(line) for line in (out / "manifest.jsonl").read_text().splitlines()]
     assert len(rows) == 2 * 2 * 2 and {r["water"] for r in rows} == {"I", "3C"}

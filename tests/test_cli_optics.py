@@ -27,7 +27,7 @@ def test_writes_csv_and_png(tmp_path):
     png = (out / "figure3_beta_d.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no outputs/<date>/<time> left in the working folder
-    assert (out / ".hydra" / "overrides.yaml").is_file()  # the run's settings stay with its results
+    assert sorted(p.name for p in out.iterdir()) == ["figure3_beta_d.png", "wideband.csv"]  # and no .hydra/ or log
 
 
 @pytest.mark.parametrize("arg,message", [
