@@ -5,8 +5,11 @@
 # Scenes: in-air photographs, 670 clean underwater photographs (data=mix) and RGB-D frames.
 # Targets keep the scenes' colours: each clean crop takes the gray-world gains of its whole
 # frame (data.grey_balance_scope=frame), so a crop of red coral on a reef stays red, where a
-# balance of the crop alone (the previous recipe) turned it grey. On the LSUI pairs that took
-# chroma_vs_reference from 0.76 to 0.96 and the per-scene PSNR from 18.6 to 19.9 dB.
+# balance of the crop alone (an earlier recipe) turned it grey. The targets' lightness is
+# then stretched halfway to the frame's 1st/99th percentiles (data.stretch=0.5; chroma and
+# hue kept), so the restorer learns to lift the haze to the full range as restored
+# photographs have it. On the LSUI pairs (two seeds) the stretch took SSIM from 0.854/0.860
+# to 0.869/0.870 and contrast_vs_reference from 0.77/0.75 to 0.89/0.81.
 defaults:
   - override /data: mix
   - override /model: affine
@@ -15,6 +18,7 @@ defaults:
 data:
   grey_balance: [1.0, 1.0]     # full gray-world gains (ruig.data.dataset.Augment) ...
   grey_balance_scope: frame    # ... of the whole frame, applied to the crop
+  stretch: 0.5                 # lightness auto-levels of the targets (ruig.data.dataset.stretch_lightness)
   load_size: 144
   crop_size: 128
   batch_size: 16
