@@ -1,4 +1,4 @@
-# ruig-optics: wideband coefficients of the revised model (DESIGN section 1).
+# ruig-optics: wideband coefficients of the revised model.
 # Example: ruig-optics water_types=[I,III,9C] depth_m=5 range_m=5 plot=true
 defaults:
   - optics_schema

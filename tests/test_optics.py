@@ -24,7 +24,7 @@ from ruig.optics.wideband import reflectance_matrix
 
 # ---------------------------------------------------------------- independent reference
 # Reads the source CSVs of ../shared (not the package copies), resamples with numpy.interp
-# and integrates with numpy.trapezoid in the linear domain, as DESIGN section 1 writes it.
+# and integrates with numpy.trapezoid in the linear domain, as the revised model defines it.
 WL = np.arange(400.0, 700.1, 5.0)
 
 
@@ -70,7 +70,7 @@ def test_wideband_matches_independent_integral(reference, water, depth_m, range_
     np.testing.assert_allclose(backscatter(model, depth_m, range_m), ref["B"], rtol=5e-3)
 
 
-SANITY = {  # DESIGN section 1, Nikon D90, d = 5 m, r = 5 m
+SANITY = {  # sanity values of the revised model for the Nikon D90, d = 5 m, r = 5 m
     "I": {"beta_d": (0.116, 0.049, 0.025), "beta_b": (0.036, 0.034, 0.023), "b_inf": (0.020, 0.049, 0.128)},
     "9C": {"beta_d": (3.04, 3.32, 3.55)},
 }
@@ -84,7 +84,7 @@ def test_design_sanity_values(water):
 
 
 def test_spectral_hardening_and_beta_d_differs_from_beta_b():
-    # DESIGN: type I red beta_d 0.135 at 1 m, 0.116 at 5 m (d = 5 m); beta_b 0.039 at 1 m.
+    # Expected: type I red beta_d 0.135 at 1 m, 0.116 at 5 m (d = 5 m); beta_b 0.039 at 1 m.
     near, far = wideband("I", 5.0, 1.0), wideband("I", 5.0, 5.0)
     assert near.beta_d[0] == pytest.approx(0.135, rel=0.03)
     assert far.beta_d[0] == pytest.approx(0.116, rel=0.02)

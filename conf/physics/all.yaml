@@ -1,4 +1,4 @@
-# Rendering physics and camera stages (DESIGN sections 1-2). All 10 Jerlov types.
+# Rendering physics and camera stages. All 10 Jerlov types.
 water_types: [I, IA, IB, II, III, 1C, 3C, 5C, 7C, 9C]
 # Depth, optical depth and exposure: matched to real photographs (scripts/realism_stats.py).
 depth_m: [1.0, 15.0]          # vertical depth range (m), sampled uniformly

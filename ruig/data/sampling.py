@@ -1,7 +1,7 @@
 """Per-sample rendering parameters, drawn from an explicit generator seeded by
 (seed, epoch, index): replayable, and independent of worker count, order and DDP ranks.
 
-Sampling realism (DESIGN section 2): NYU rooms at 1.5-10 m are pure veil in turbid water,
+Sampling realism: NYU rooms at 1.5-10 m are pure veil in turbid water,
 so a range scale is drawn per sample such that the scene's median optical depth
 ``c(550 nm) * r`` falls in ``optical_depth`` (log-uniform); and (water type, vertical depth)
 pairs whose green vertical transmission is below ``min_t_vertical`` are never drawn.

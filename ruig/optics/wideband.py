@@ -160,7 +160,7 @@ class Wideband:
 
 def wideband(water: str, depth_m: float, range_m: float, camera: str = "nikon_d90",
              kd_source: str = "jerlov1976") -> Wideband:
-    """Wideband coefficients per DESIGN section 1 (paper Eq. 7, AT18 Eqs. 5-8).
+    """Wideband coefficients of the revised model (paper Eq. 7, AT18 Eqs. 5-8).
 
     >>> wb = wideband("I", depth_m=5, range_m=5)
     >>> [round(v, 3) for v in wb.beta_d]

@@ -1,6 +1,6 @@
 """The underwater renderer as pure tensor functions (kornia style).
 
-Pipeline (DESIGN sections 1-2), every stage optional::
+Pipeline (the revised model; README, "Physics in one paragraph"), every stage optional::
 
     sRGB in-air image --decode--> linear J --physics--> J T(r; d) + k_veil B(r; d)
         --auto exposure--> --white-balance error--> --Poisson-Gaussian noise-->
@@ -55,7 +55,7 @@ def depth_to_range(depth_m: torch.Tensor, intrinsics: torch.Tensor) -> torch.Ten
     """z-depth along the optical axis (B, H, W) -> range along each pixel's ray (B, H, W).
 
     ``intrinsics`` is (B, 4) = fx, fy, cx, cy in pixels of this image;
-    r = Z sqrt(1 + ((u - cx)/fx)^2 + ((v - cy)/fy)^2) (DESIGN section 2). Written in this
+    r = Z sqrt(1 + ((u - cx)/fx)^2 + ((v - cy)/fy)^2). Written in this
     separable closed form rather than as the norm of kornia's ``depth_to_3d_v2`` points (the
     same values, which the tests check) because it needs no per-pixel 3-D grid: ~10x faster.
     """

@@ -116,7 +116,7 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
 def render_one(clean: torch.Tensor, range_m: torch.Tensor, *, water: str, depth_m: float,
                camera: str = "nikon_d90") -> torch.Tensor:
     """One sRGB image (3, H, W) in [0, 1] at ranges (H, W) or (1, H, W) -> underwater sRGB
-    (3, H, W), with k_veil = 1 and every camera stage off (DESIGN section 4).
+    (3, H, W), with k_veil = 1 and every camera stage off.
 
     >>> import torch
     >>> img = torch.full((3, 4, 4), 0.5)
