@@ -139,20 +139,19 @@ class UnderwaterDataModule(L.LightningDataModule):
         if render_on not in ("cpu", "device"):
             raise UnknownNameError("render_on", render_on, ("cpu", "device"))
         self.render_on, self.render_backend = render_on, check_backend(render_backend)
-        self.train_set = self.val_set = self.test_set = None
+        self.train_set = self.val_set = None
         self.train_sampler = None
 
     def setup(self, stage: str | None = None) -> None:
         if self.train_set is not None:
             return
-        train, val, test = make_sources(self.kind, **self.source_kwargs)
+        train, val, _ = make_sources(self.kind, **self.source_kwargs)  # the test split is ruig-evaluate's
         centre = dataclasses.replace(self.augment, flip=False)
         kw = dict(stages=self.stages, render_now=self.render_on == "cpu", backend=self.render_backend,
                   with_veil=self.with_veil)
         self.train_set = UnderwaterDataset(train, self.sampler, seed=self.seed, augment=self.augment,
                                            length=self.train_length, **kw)
         self.val_set = UnderwaterDataset(val, self.sampler, seed=self.seed + 1, augment=centre, fixed_params=True, **kw)
-        self.test_set = UnderwaterDataset(test, self.sampler, seed=self.seed + 2, augment=centre, fixed_params=True, **kw)
 
     def _loader(self, dataset, sampler=None) -> DataLoader:
         # Workers persist across epochs: the training epoch travels with each index
@@ -176,6 +175,3 @@ class UnderwaterDataModule(L.LightningDataModule):
 
     def val_dataloader(self) -> DataLoader:
         return self._loader(self.val_set)
-
-    def test_dataloader(self) -> DataLoader:
-        return self._loader(self.test_set)
