@@ -150,9 +150,10 @@ MAX_EXPOSURE_GAIN = 64.0
 
 def camera_gains(channel_means: torch.Tensor, target: torch.Tensor | None, wb: torch.Tensor | None,
                  max_gain: float = MAX_EXPOSURE_GAIN) -> torch.Tensor:
-    """Per-sample, per-channel camera gains (B, 3): auto-exposure (the mean linear luminance of
-    ``channel_means`` (B, 3), kornia's grey weights, brought to ``target`` (B,), the gain
-    capped at ``max_gain``) times the white-balance gains ``wb`` (B, 3). ``None`` switches a
+    """Per-sample, per-channel camera gains (B, 3): auto-exposure (the linear ``channel_means``
+    (B, 3) weighted by BT.601's luma weights 0.299/0.587/0.114, kornia's
+    ``rgb_to_grayscale``, which is not CIE luminance (0.2126/0.7152/0.0722 for linear
+    sRGB), brought to ``target`` (B,), the gain capped at ``max_gain``) times the white-balance gains ``wb`` (B, 3). ``None`` switches a
     factor off. The one formula of both render paths: the torch stages
     (:func:`auto_exposure`, :func:`white_balance_error`) and the CPU kernel, which gets its
     gains from here."""
@@ -166,7 +167,8 @@ def camera_gains(channel_means: torch.Tensor, target: torch.Tensor | None, wb: t
 
 
 def auto_exposure(linear: torch.Tensor, target_mean: torch.Tensor, max_gain: float = MAX_EXPOSURE_GAIN) -> torch.Tensor:
-    """Scale each image so its mean linear luminance equals ``target_mean`` (B,).
+    """Scale each image so its mean linear grey level (BT.601 weights, :func:`camera_gains`)
+    equals ``target_mean`` (B,).
 
     A real camera does not record a black frame at 20 m; the gain is capped at ``max_gain``.
     """
