@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import platform
+import runpy
 import tempfile
 from pathlib import Path
 
@@ -22,19 +23,10 @@ from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
 
 HERE = Path(__file__).resolve().parent
-# -fno-math-errno / -fno-trapping-math let sqrt and the comparisons vectorise; -fno-wrapv undoes
-# Python's own -fwrapv (signed overflow defined), which kept loops from being optimised
-# (FADE 1.2x slower on flat images); -g0: no debug information in the libraries.
-BASE = ["-O3", "-fno-math-errno", "-fno-trapping-math", "-fno-wrapv", "-g0"]
-# GCC's tuning for recent Intel CPUs emulates vector gathers; the hardware ones are faster for
-# the render's encode table (measured 0.65 against 2.1 ms per frame).
-GCC_X86_GATHER = ["-mtune-ctrl=use_gather_2parts,use_gather_4parts,use_gather"]
-X86_LEVELS = ("x86-64-v3", "x86-64-v4")  # ruig.native.x86_level() names the same levels
-KERNELS = {
-    "ruig.render._render_kernel": ("ruig/render/render_kernel.c", []),
-    # the conventions' Canny and FADE sums are ordered (docs/metrics.md §A): no fused multiply-adds
-    "ruig.metrics._metric_kernel": ("ruig/metrics/metric_kernel.c", ["-ffp-contract=off"]),
-}
+# The flags live in ruig/build_flags.py (plain data), read here before the package is installed.
+FLAGS = runpy.run_path(str(HERE / "ruig" / "build_flags.py"))
+BASE, GCC_X86_GATHER, X86_LEVELS = list(FLAGS["BASE"]), list(FLAGS["GCC_X86_GATHER"]), FLAGS["X86_LEVELS"]
+KERNELS = {name: (src, list(extra)) for name, (src, extra) in FLAGS["KERNELS"].items()}
 ON_X86_64 = platform.machine().lower() in ("x86_64", "amd64")
 
 

@@ -30,9 +30,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Callable, TypeVar
 
+from ruig import build_flags
+
 ENV_SWITCH = "RUIG_NATIVE"
 #: The flags of setup.py's build, for :func:`compile_library` (benchmarks and tests).
-BASE_FLAGS = ("-O3", "-shared", "-fPIC", "-fno-math-errno", "-fno-trapping-math")
+BASE_FLAGS = ("-shared", "-fPIC", *build_flags.BASE)  # the flags setup.py builds with (ruig.build_flags)
 
 T = TypeVar("T")
 

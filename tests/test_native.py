@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -95,3 +96,15 @@ def test_the_build_for_this_cpus_level_is_loaded(monkeypatch, tmp_path):
     (tmp_path / f"_k{suffix}").unlink()
     monkeypatch.setattr(native, "x86_level", lambda: "default")
     assert native.library_path("pkg", "k") is None
+
+
+def test_one_list_of_compiler_flags_for_setup_and_runtime_builds():
+    # setup.py reads ruig/build_flags.py; compile_library adds only what a shared library needs
+    from ruig import build_flags
+    from ruig.metrics import kernel as metric_kernel
+
+    setup_py = (Path(__file__).resolve().parents[1] / "setup.py").read_text()
+    assert "build_flags.py" in setup_py and not any(f'"{flag}"' in setup_py for flag in build_flags.BASE)
+    assert native.BASE_FLAGS == ("-shared", "-fPIC", *build_flags.BASE)
+    assert {"-fno-wrapv", "-g0"} <= set(native.BASE_FLAGS)
+    assert metric_kernel.EXTRA_FLAGS == build_flags.KERNELS["ruig.metrics._metric_kernel"][1]

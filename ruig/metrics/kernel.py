@@ -20,12 +20,13 @@ from pathlib import Path
 
 import torch
 
+from ruig import build_flags
 from ruig.metrics.threads import in_parallel, parallel_parts, spans
 from ruig import native
 
 #: The conventions' Canny and FADE sums are ordered (docs/metrics.md §A): no fused multiply-adds
 #: (setup.py builds the kernel with this flag too).
-EXTRA_FLAGS = ("-ffp-contract=off",)
+EXTRA_FLAGS = build_flags.KERNELS["ruig.metrics._metric_kernel"][1]  # as setup.py builds it
 #: Working memory kept per thread between images (FADE needs 7 float64 planes: 52 MB at 1280x720).
 SCRATCH_KEPT_BYTES = 256 << 20
 
