@@ -52,6 +52,7 @@ def _manifest(out):
     return [json.loads(line) for line in (out / "manifest.jsonl").read_text().splitlines()]
 
 
+@pytest.mark.slow
 def test_rerun_with_other_settings_renders_anew_and_the_manifest_describes_the_disk(tmp_path):
     src, out = tmp_path / "pairs", tmp_path / "out"
     _pairs(src, ["a", "b"])
@@ -76,6 +77,7 @@ def test_rerun_with_other_settings_renders_anew_and_the_manifest_describes_the_d
     assert len(_manifest(out)) == 3 and not (out / ".manifest.partial.jsonl").exists()
 
 
+@pytest.mark.slow
 def test_ctrl_c_writes_the_manifest_of_the_frames_done_and_the_rerun_goes_on(tmp_path):
     import os
     import signal

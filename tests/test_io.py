@@ -101,6 +101,7 @@ def _refusing(code: int) -> str:
             "mod.main()\n")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("tool", ["restore", "generate", "evaluate"])
 def test_tools_on_a_full_disk_stop_with_one_line(tmp_path, smoke_ckpt, tool):
     src = tmp_path / "in"
