@@ -31,19 +31,8 @@ class InvalidParameterError(RUIGError, ValueError):
     """A numeric parameter outside its physical domain (negative depth, NaN range, ...)."""
 
 
-class InputFileError(RUIGError, ValueError):
-    """A file that cannot be used: unreadable, corrupt, wrong unit, mismatched sizes."""
-
-    def __init__(self, path: object, problem: str):
-        self.path, self.problem = path, problem
-        super().__init__(f"{path}: {problem}")
-
-    def __reduce__(self):  # picklable across worker processes (the default passes one argument)
-        return (type(self), (self.path, self.problem))
-
-
-class OutputFileError(RUIGError, OSError):
-    """An output that cannot be written: read-only or full filesystem, no permission."""
+class _FileProblem(RUIGError):
+    """An error about one file: ``"{path}: {problem}"``."""
 
     def __init__(self, path: object, problem: str):
         self.path, self.problem = path, problem
@@ -54,3 +43,11 @@ class OutputFileError(RUIGError, OSError):
 
     def __str__(self) -> str:  # OSError would format its own (errno, strerror)
         return f"{self.path}: {self.problem}"
+
+
+class InputFileError(_FileProblem, ValueError):
+    """A file that cannot be used: unreadable, corrupt, wrong unit, mismatched sizes."""
+
+
+class OutputFileError(_FileProblem, OSError):
+    """An output that cannot be written: read-only or full filesystem, no permission."""

@@ -125,3 +125,13 @@ def test_tools_on_a_full_disk_stop_with_one_line(tmp_path, smoke_ckpt, tool):
     assert f"cannot write ({os.strerror(errno.ENOSPC)})" in last and str(out) in last
     # nothing half-written left (ruig-generate's journal of finished frames is its resume record)
     assert not [p for p in out.rglob("*") if p.is_file() and p.name != ".manifest.partial.jsonl"]
+
+
+def test_file_errors_survive_pickling_across_worker_processes():
+    import pickle
+
+    from ruig.errors import InputFileError
+
+    for cls in (InputFileError, OutputFileError):
+        err = pickle.loads(pickle.dumps(cls("/x/a.png", "cannot write (No space left on device)")))
+        assert type(err) is cls and err.path == "/x/a.png" and str(err) == "/x/a.png: cannot write (No space left on device)"
