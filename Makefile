@@ -18,7 +18,7 @@ $(PY):
 	$(PIP) install --quiet --upgrade pip
 
 # The C kernels are compiled by the install (setup.py): an edited source is rebuilt here.
-KERNEL_SOURCES := setup.py ruig/render/render_kernel.c ruig/metrics/metric_kernel.c
+KERNEL_SOURCES := setup.py ruig/build_flags.py ruig/render/render_kernel.c ruig/metrics/metric_kernel.c
 
 $(STAMP): $(PY) pyproject.toml $(KERNEL_SOURCES)
 	$(PIP) install --quiet $(TORCH_PIN)
