@@ -203,15 +203,17 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
                                        f"(at least {MIN_SIDE} px a side; or set real.eval_size)")
         return x
 
-    def same_size(path: Path, y: torch.Tensor, x: torch.Tensor, what: str) -> torch.Tensor:
+    def same_size(path: Path, y: torch.Tensor, x: torch.Tensor, what: str, photo_name: str) -> torch.Tensor:
         if y.shape[-2:] != x.shape[-2:]:
-            raise InputFileError(path, f"{what} is {y.shape[-1]}x{y.shape[-2]} but its photograph {f.name} is "
+            raise InputFileError(path, f"{what} is {y.shape[-1]}x{y.shape[-2]} but its photograph {photo_name} is "
                                        f"{x.shape[-1]}x{x.shape[-2]}: pairs must have the same size")
         return _resize(y, cfg["eval_size"])
 
-    def other_output(path: Path, x: torch.Tensor, name: str) -> torch.Tensor:
+    def other_output(path: Path, x: torch.Tensor, name: str, photo_name: str) -> torch.Tensor:
         y = native(path)  # another method's output: resized with the photograph, or the same size natively
-        return _resize(y, cfg["eval_size"]) if cfg["eval_size"] is not None else same_size(path, y, x, f"the {name} output")
+        if cfg["eval_size"] is not None:
+            return _resize(y, cfg["eval_size"])
+        return same_size(path, y, x, f"the {name} output", photo_name)
 
     rows, failed, keep = [], [], []
     for f in files:
@@ -219,9 +221,9 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
         ref_path = _named(root, stem[:cut] + "_reference" + stem[cut + len("_input"):]) if cut >= 0 else None
         try:  # the photograph, other methods' outputs for it and its reference: skipped together
             raw = native(f)
-            others = {name: other_output(match, raw, name)
+            others = {name: other_output(match, raw, name, f.name)
                       for name, folder in extra.items() if (match := _named(folder, stem)) is not None}
-            reference = same_size(ref_path, native(ref_path), raw, "the reference") if ref_path else None
+            reference = same_size(ref_path, native(ref_path), raw, "the reference", f.name) if ref_path else None
             x = _resize(raw, cfg["eval_size"])
         except RUIGError as err:
             failed.append(str(err))
@@ -375,33 +377,26 @@ def write_report(results: dict, out_dir: Path) -> None:
             lines += ["", f"![real pairs]({rel})", "", "Rows: " + ", ".join(real["grids"][1:])]
         if real["failed"]:
             lines += ["", "Skipped: " + "; ".join(real["failed"])]
-    if _has_non_finite(results):
-        lines += ["", "`null` in results.json: a value that is undefined (NaN, or an infinity such as the PSNR of "
-                      "identical images); `-` in the tables above."]
+    strict, undefined = strict_json(results)
+    if undefined:
+        lines += ["", f"`null` in results.json ({undefined} values): undefined (NaN, or an infinity such as the "
+                      "PSNR of identical images); `-` in the tables above."]
     write_text_atomic(out_dir / "report.md", "\n".join(lines) + "\n")
-    write_text_atomic(out_dir / "results.json", json.dumps(strict_json(results), indent=1, allow_nan=False))
+    write_text_atomic(out_dir / "results.json", json.dumps(strict, indent=1, allow_nan=False))
 
 
-def _has_non_finite(value) -> bool:
-    if isinstance(value, float):
-        return not math.isfinite(value)
-    if isinstance(value, dict):
-        return any(_has_non_finite(v) for v in value.values())
-    if isinstance(value, (list, tuple)):
-        return any(_has_non_finite(v) for v in value)
-    return False
-
-
-def strict_json(value):
+def strict_json(value) -> tuple[object, int]:
     """``value`` with every NaN and infinity replaced by ``None`` (JSON ``null``), so that
-    results.json is valid JSON for strict readers (which reject ``NaN`` and ``Infinity``)."""
+    results.json is valid JSON for strict readers (which reject ``NaN`` and ``Infinity``);
+    and how many were replaced."""
     if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: strict_json(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [strict_json(v) for v in value]
-    return value
+        return (value, 0) if math.isfinite(value) else (None, 1)
+    if isinstance(value, (dict, list, tuple)):
+        items = value.items() if isinstance(value, dict) else enumerate(value)
+        pairs = [(k, strict_json(v)) for k, v in items]
+        n = sum(c for _, (_, c) in pairs)
+        return ({k: v for k, (v, _) in pairs} if isinstance(value, dict) else [v for _, (v, _) in pairs]), n
+    return value, 0
 
 
 #: ``ckpt_path`` that scores no model, only the input and the baselines.

@@ -48,10 +48,15 @@ def remove_stale_temporaries(path: Path) -> None:
                 pass
 
 
-def _umask() -> int:
-    mask = os.umask(0o022)
+def _read_umask() -> int:
+    mask = os.umask(0o022)  # the only way to read it is to set it: done once, at import
     os.umask(mask)
     return mask
+
+
+#: The process's umask, for the permissions of atomic outputs (read once: setting it to read
+#: it in every write would race with other threads creating files).
+_UMASK = _read_umask()
 
 
 @contextmanager
@@ -71,18 +76,18 @@ def atomic_output(path: Path) -> Iterator[Path]:
         remove_stale_temporaries(path)
         fd, name = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
     except OSError as err:
-        raise _output_error(path, err) from None
+        raise output_error(path, err) from None
     tmp = Path(name)
     try:
         try:
-            os.fchmod(fd, 0o666 & ~_umask())
+            os.fchmod(fd, 0o666 & ~_UMASK)
         finally:
             os.close(fd)
         yield tmp
         os.replace(tmp, path)
     except OSError as err:
         if err.errno in _WRITE_ERRNOS and not isinstance(err, RUIGError):
-            raise _output_error(path, err) from None
+            raise output_error(path, err) from None
         raise
     finally:
         try:
@@ -96,7 +101,8 @@ _WRITE_ERRNOS = (errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQ
                  errno.EISDIR, errno.EEXIST, errno.ENAMETOOLONG)
 
 
-def _output_error(path: Path, err: OSError) -> OutputFileError:
+def output_error(path: Path, err: OSError) -> OutputFileError:
+    """The one-line error of a failed write of ``path``."""
     return OutputFileError(path, f"cannot write ({err.strerror or err.__class__.__name__})")
 
 

@@ -150,9 +150,12 @@ def run(cfg: GenerateConfig) -> int:
         "source": cfg.source, "source_path": cfg.source_path, "splits_path": cfg.splits_path, "split": cfg.split,
         "limit": cfg.limit, "water_types": list(parse_water_types(cfg.water_types)),
         "depths_m": [float(check_nonnegative("depths_m", d)) for d in cfg.depths_m], "camera": check_camera(cfg.camera),
-        "k_veil": float(check_nonnegative("k_veil", cfg.k_veil, "a factor")), "optical_depth": None if cfg.optical_depth is None else float(cfg.optical_depth),
-        "camera_stages": bool(cfg.camera_stages), "noise_shot": float(check_nonnegative("noise_shot", cfg.noise_shot, "a factor")),
-        "noise_read": float(check_nonnegative("noise_read", cfg.noise_read, "linear units")), "render_backend": check_backend(cfg.render_backend), "format": cfg.format,
+        "k_veil": float(check_nonnegative("k_veil", cfg.k_veil, "a factor")),
+        "optical_depth": None if cfg.optical_depth is None else float(cfg.optical_depth),
+        "camera_stages": bool(cfg.camera_stages),
+        "noise_shot": float(check_nonnegative("noise_shot", cfg.noise_shot, "a factor")),
+        "noise_read": float(check_nonnegative("noise_read", cfg.noise_read, "linear units")),
+        "render_backend": check_backend(cfg.render_backend), "format": cfg.format,
         "seed": int(cfg.seed),
         "output_dir": str(Path(cfg.output_dir).resolve()),
     }
@@ -212,14 +215,18 @@ class _Journal:
         try:
             self.fh = open(path, "a")
         except OSError as err:
-            raise OutputFileError(path, f"cannot write ({err.strerror})") from None
+            from ruig.io import output_error
+
+            raise output_error(path, err) from None
 
     def add(self, rows: list[dict]) -> None:
         try:
             self.fh.write("".join(json.dumps(r) + "\n" for r in rows))
             self.fh.flush()
         except OSError as err:
-            raise OutputFileError(self.path, f"cannot write ({err.strerror})") from None
+            from ruig.io import output_error
+
+            raise output_error(self.path, err) from None
 
     def close(self) -> None:
         try:

@@ -106,13 +106,14 @@ def frame_grey_gains(levels: torch.Tensor) -> torch.Tensor:
 def frame_levels(levels: torch.Tensor, gains: torch.Tensor | None, strength: float) -> tuple[float, float]:
     """The sRGB black and white points (lo, hi) of :class:`Augment`'s ``stretch`` for a frame
     of 8-bit levels (1, 3, H, W), from every 4th pixel of every 4th row, after the linear
-    ``gains`` (grey balance) if any: its 1st and 99th luma percentiles (Rec. 601 weights on
-    sRGB), moved ``strength`` of the way to 0 and 1. Written by hand: kornia's
-    ``normalize_min_max`` stretches min and max, which one specular pixel decides."""
+    ``gains`` (grey balance) if any: its 1st and 99th luma percentiles (kornia's
+    ``rgb_to_grayscale``, Rec. 601 weights on sRGB), moved ``strength`` of the way to 0 and 1.
+    The percentiles are written here: kornia's ``normalize_min_max`` stretches min and max,
+    which one specular pixel decides."""
     x = levels[..., ::4, ::4].float() / 255.0
     if gains is not None:
         x = linear_to_srgb((srgb_to_linear(x) * gains).clamp_(0, 1))
-    luma = (0.299 * x[:, 0] + 0.587 * x[:, 1] + 0.114 * x[:, 2]).flatten()
+    luma = kornia.color.rgb_to_grayscale(x).flatten()
     p_lo, p_hi = (float(v) for v in torch.quantile(luma, torch.tensor([0.01, 0.99])))
     if p_hi - p_lo < 0.05:  # a flat frame: stretching would only amplify its noise
         return 0.0, 1.0
