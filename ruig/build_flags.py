@@ -19,4 +19,5 @@ X86_LEVELS = ("x86-64-v3", "x86-64-v4")
 KERNELS = {
     "ruig.render._render_kernel": ("ruig/render/render_kernel.c", ()),
     "ruig.metrics._metric_kernel": ("ruig/metrics/metric_kernel.c", ("-ffp-contract=off",)),
+    "ruig.nn._affine_kernel": ("ruig/nn/affine_kernel.c", ()),
 }

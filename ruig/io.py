@@ -29,7 +29,7 @@ def _process_alive(pid: int) -> bool:
 
 
 def remove_stale_temporaries(path: Path) -> None:
-    """Remove temporaries of ``path`` (``.{name}.{pid}.*.tmp`` beside it) whose writer is gone
+    """Remove temporaries of ``path`` (``.{name}.{pid}.*.tmp`` beside it, or ``.tmp{suffix}``) whose writer is gone
     (a ``kill -9`` mid-write); those of a running writer stay. Names are compared literally,
     and a link is removed itself, never followed."""
     prefix = f".{path.name}."
@@ -38,7 +38,7 @@ def remove_stale_temporaries(path: Path) -> None:
     except OSError:
         return
     for entry in entries:
-        if not (entry.name.startswith(prefix) and entry.name.endswith(".tmp")):
+        if not (entry.name.startswith(prefix) and entry.name.endswith((".tmp", ".tmp" + path.suffix))):
             continue
         pid = entry.name[len(prefix):].split(".", 1)[0]
         if pid.isdigit() and not _process_alive(int(pid)):
@@ -60,9 +60,11 @@ _UMASK = _read_umask()
 
 
 @contextmanager
-def atomic_output(path: Path) -> Iterator[Path]:
+def atomic_output(path: Path, keep_suffix: bool = False) -> Iterator[Path]:
     """Yield a temporary name beside ``path``; rename it to ``path`` when the block succeeds,
     delete it when the block fails, so no half-written file is ever left under ``path``.
+    ``keep_suffix``: the temporary ends with ``path``'s suffix too (for writers that choose
+    the format from the name, as FFmpeg does).
 
     The temporary is created exclusively (``tempfile.mkstemp``: a new regular file, never an
     existing name or a link planted there) and given the permissions a plain ``open`` would
@@ -74,7 +76,8 @@ def atomic_output(path: Path) -> Iterator[Path]:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         remove_stale_temporaries(path)
-        fd, name = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.",
+                                    suffix=".tmp" + (path.suffix if keep_suffix else ""), dir=path.parent)
     except OSError as err:
         raise output_error(path, err) from None
     tmp = Path(name)

@@ -1,13 +1,19 @@
-"""``ruig-restore [ckpt_path=CKPT] input=FILE_OR_DIR output=DIR``: restore real photographs,
-with the shipped restorer unless ``ckpt_path`` names a checkpoint or ``.safetensors`` weights.
+"""``ruig-restore [ckpt_path=CKPT] input=FILE_OR_DIR output=DIR``: restore real photographs
+and videos, with the shipped restorer unless ``ckpt_path`` names a checkpoint or
+``.safetensors`` weights.
 
 Output names mirror the inputs under ``output``. Existing outputs are kept unless
 ``overwrite=true`` (so a re-run completes only what is missing); inputs are never
 overwritten; unreadable files are reported and skipped, with exit status 1 at the end.
+Videos (:mod:`ruig.video`) keep their frame rate, frame count, size, rotation and audio, and
+are encoded as H.264 at quality ``crf``; the restorer's transforms are smoothed over
+``smooth_s`` seconds so that the colours do not flicker. Every output is written under a
+temporary name and renamed when complete.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Optional
 from pathlib import Path
@@ -32,6 +38,11 @@ class RestoreConfig:
     tiles_per_batch: int = 4
     device: str = "auto"
     train_mode: bool = False
+    crf: float = 18.0
+    preset: str = "veryfast"
+    smooth_s: float = 0.5
+    network_every: int = 1
+    cut_threshold: float = 0.15
 
 
 ConfigStore.instance().store(name="restore_schema", node=RestoreConfig)
@@ -40,6 +51,7 @@ ConfigStore.instance().store(name="restore_schema", node=RestoreConfig)
 def plan(input_path: Path, output_dir: Path, recursive: bool) -> list[tuple[Path, Path]]:
     """(input file, output file) pairs; refuses an output folder that is the input folder."""
     from ruig.io import PHOTO_SUFFIXES
+    from ruig.video import VIDEO_SUFFIXES
 
     if not input_path.exists():
         raise InputFileError(input_path, "no such file or folder")
@@ -58,48 +70,119 @@ def plan(input_path: Path, output_dir: Path, recursive: bool) -> list[tuple[Path
             continue
         if out_root in f.resolve().parents:  # an output folder inside the input folder
             continue
-        if f.suffix.lower() in PHOTO_SUFFIXES:
+        if f.suffix.lower() in PHOTO_SUFFIXES + VIDEO_SUFFIXES:
             pairs.append((f, output_dir / f.relative_to(input_path)))
     if not pairs:
-        raise InputFileError(input_path, "no images found (png, jpg, tif, bmp, webp)")
+        raise InputFileError(input_path, "no images or videos found (png, jpg, tif, bmp, webp; mp4, mov, mkv, avi, "
+                                         "flv, m4v)")
     return pairs
+
+
+def check_video_settings(cfg: RestoreConfig) -> None:
+    """One-line errors for video settings out of range, before any file is read."""
+    if not 0 <= cfg.crf <= 51:
+        raise InvalidParameterError(f"crf must be in [0, 51] (x264's quality scale; lower is better), got {cfg.crf}")
+    presets = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
+    if cfg.preset not in presets:
+        raise InvalidParameterError(f"preset must be one of {', '.join(presets)}, got {cfg.preset!r}")
+    if not cfg.smooth_s >= 0 or cfg.network_every < 1 or not cfg.cut_threshold > 0:
+        raise InvalidParameterError("smooth_s must be >= 0, network_every >= 1 and cut_threshold > 0, got "
+                                    f"{cfg.smooth_s}, {cfg.network_every}, {cfg.cut_threshold}")
+
+
+def restore_photo(model, src: Path, dst: Path, cfg: RestoreConfig) -> None:
+    """One photograph: the affine restorer's 8-bit kernel for 8-bit photographs on the CPU
+    (within one level of the torch path), the torch path otherwise."""
+    import numpy as np
+    import torch
+
+    from ruig.io import read_photo, write_photo
+    from ruig.lit.inference import restore_tensor
+
+    rgb, bits = read_photo(src)
+    if bits == 8 and model.whole_image and not cfg.train_mode and next(model.parameters()).device.type == "cpu":
+        out = model.generator.restore_u8((rgb * 255 + 0.5).astype(np.uint8))
+        write_photo(dst, out.astype(np.float32) / 255, bits=8)
+        return
+    image = torch.from_numpy(rgb).permute(2, 0, 1)
+    out = restore_tensor(model, image, tile=cfg.tile, overlap=cfg.overlap, tiles_per_batch=cfg.tiles_per_batch,
+                         train_mode=cfg.train_mode)
+    write_photo(dst, out.permute(1, 2, 0).numpy(), bits=bits)
+
+
+def restore_video(model, src: Path, dst: Path, cfg: RestoreConfig, progress) -> None:
+    """One video, through a temporary file renamed when complete."""
+    import numpy as np
+    import torch
+
+    from ruig.io import atomic_output
+    from ruig.lit.inference import restore_tensor
+    from ruig.video import probe, restored_frames, transcode
+
+    info = probe(src)
+    if model.whole_image and not cfg.train_mode:
+        def transform(frames):
+            return restored_frames(model.generator, frames, rate=float(info.rate), smooth_s=cfg.smooth_s,
+                                   network_every=cfg.network_every, cut_threshold=cfg.cut_threshold)
+    else:  # a pixel-predicting network: frame by frame, no smoothing
+        def transform(frames):
+            for i, rgb in frames:
+                x = torch.from_numpy(rgb).permute(2, 0, 1).float() / 255
+                y = restore_tensor(model, x, tile=cfg.tile, overlap=cfg.overlap, tiles_per_batch=cfg.tiles_per_batch,
+                                   train_mode=cfg.train_mode)
+                yield i, (y.permute(1, 2, 0).numpy() * 255 + 0.5).astype(np.uint8)
+    task = progress.add_task(f"{src.name}", total=info.frames or None, fps="")
+    start = time.perf_counter()
+
+    def advance(n: int) -> None:
+        if n % 5 == 0 or n == info.frames:
+            fps = n / max(1e-9, time.perf_counter() - start)
+            progress.update(task, completed=n, fps=f"{fps:.1f} frames/s")
+
+    try:
+        with atomic_output(dst, keep_suffix=True) as tmp:  # FFmpeg picks the container from the suffix
+            transcode(src, tmp, transform, crf=cfg.crf, preset=cfg.preset, progress=advance)
+    finally:
+        progress.remove_task(task)
 
 
 @report_user_errors("ruig-restore", required=("input", "output"))
 def run(cfg: RestoreConfig) -> int:
     import torch
-    from rich.progress import Progress
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from ruig.io import read_photo, write_photo
     from ruig.lit.checkpoint import load_restorer
-    from ruig.lit.inference import check_tiling, restore_tensor
+    from ruig.lit.inference import check_tiling
+    from ruig.video import VIDEO_SUFFIXES
 
     if cfg.device not in ("auto", "cpu", "cuda"):
         raise InvalidParameterError(f"device must be auto, cpu or cuda, got {cfg.device!r}")
     if cfg.device == "cuda" and not torch.cuda.is_available():
         raise InvalidParameterError("device=cuda but this PyTorch sees no CUDA device; use device=auto or device=cpu")
+    check_video_settings(cfg)
     device = ("cuda" if torch.cuda.is_available() else "cpu") if cfg.device == "auto" else cfg.device
     pairs = plan(Path(cfg.input), Path(cfg.output), cfg.recursive)
     model = load_restorer(cfg.ckpt_path, map_location="cpu").to(device)
     check_tiling(model.downsample_factor, cfg.tile, cfg.overlap, cfg.tiles_per_batch)  # before any image
     failed, done, kept = [], 0, 0
-    with Progress() as progress:
-        task = progress.add_task("restoring", total=len(pairs))
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[fps]}"),
+               TimeRemainingColumn())
+    with Progress(*columns) as progress:
+        task = progress.add_task("restoring", total=len(pairs), fps="")
         for src, dst in pairs:
             progress.advance(task)
             if dst.exists() and not cfg.overwrite:
                 kept += 1
                 continue
             try:
-                rgb, bits = read_photo(src)
+                if src.suffix.lower() in VIDEO_SUFFIXES:
+                    restore_video(model, src, dst, cfg, progress)
+                else:
+                    restore_photo(model, src, dst, cfg)
             except RUIGError as err:
                 failed.append(str(err))
                 progress.console.print(f"[red]skipped[/red] {err}")
                 continue
-            image = torch.from_numpy(rgb).permute(2, 0, 1)
-            out = restore_tensor(model, image, tile=cfg.tile, overlap=cfg.overlap, tiles_per_batch=cfg.tiles_per_batch,
-                                 train_mode=cfg.train_mode)
-            write_photo(dst, out.permute(1, 2, 0).numpy(), bits=bits)
             done += 1
     print(f"restored {done}, kept {kept} existing, failed {len(failed)} of {len(pairs)} -> {cfg.output}")
     exit_if_failed("ruig-restore", failed, "file(s)")

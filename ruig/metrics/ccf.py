@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F
 
 from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, kernel_levels, to_8bit_levels
-from ruig.metrics.threads import in_parallel, per_image, torch_single_threaded
+from ruig.threads import in_parallel, per_image, torch_single_threaded
 
 CCF_CONVENTIONS = ("matlab",)
 CANNY_VARIANTS = ("octave", "matlab")

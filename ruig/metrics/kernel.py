@@ -6,7 +6,7 @@ Octave's Canny) on CPU tensors: each entry point reduces one 8-bit image to what
 code in :mod:`ruig.metrics` needs to finish the metric, so both paths share every formula
 after the pixels. On a 1280x720 photograph the three metrics together measured 7-8x faster
 than the torch code (``scripts/bench_metrics.py`` prints both). Work is split over torch's
-intra-op thread count (:mod:`ruig.metrics.threads`). Compiled when RUIG is installed and
+intra-op thread count (:mod:`ruig.threads`). Compiled when RUIG is installed and
 loaded by :mod:`ruig.native`; where it was not built, the metrics' ``backend="auto"`` uses the
 torch code, with one warning.
 """
@@ -21,7 +21,7 @@ from pathlib import Path
 import torch
 
 from ruig import build_flags
-from ruig.metrics.threads import in_parallel, parallel_parts, spans
+from ruig.threads import in_parallel, parallel_parts, spans
 from ruig import native
 
 #: The conventions' Canny and FADE sums are ordered (docs/metrics.md §A): no fused multiply-adds

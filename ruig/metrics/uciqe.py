@@ -17,7 +17,7 @@ import torch
 
 from ruig.metrics.common import (check_convention, kernel_levels, level_quantile_pair, quantile_pair_of_counts,
                                  sorted_quantile_pair, to_8bit_levels)
-from ruig.metrics.threads import per_image, torch_single_threaded
+from ruig.threads import per_image, torch_single_threaded
 
 UCIQE_CONVENTIONS = ("matlab", "paper")
 SRGB_TO_XYZ = ((0.4124, 0.3576, 0.1805), (0.2126, 0.7152, 0.0722), (0.0193, 0.1192, 0.9505))

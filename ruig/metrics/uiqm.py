@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 
 from ruig.metrics.common import apply_nan_policy, blocks_crop, check_convention, kernel_levels, to_8bit_levels
-from ruig.metrics.threads import per_image, torch_single_threaded
+from ruig.threads import per_image, torch_single_threaded
 
 UIQM_CONVENTIONS = ("paper", "funiegan", "xueleichen")
 CROP_BLOCK_PX = {"paper": 8, "funiegan": 10}  # block side (pixels) of the crop-tiled EME and AMEE

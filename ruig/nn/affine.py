@@ -42,6 +42,31 @@ def work_shape(h: int, w: int, work_size: int, multiple: int = 16) -> tuple[int,
     return min(hh, cap), min(ww, cap)
 
 
+def u8_to_tensor(image) -> torch.Tensor:
+    """(H, W, 3) uint8 numpy -> (1, 3, H, W) float32 in [0, 1]."""
+    return torch.from_numpy(image).permute(2, 0, 1)[None].float().div_(255)
+
+
+def apply_transforms(x: torch.Tensor, coeffs: torch.Tensor, band_pixels: int = 1 << 22) -> torch.Tensor:
+    """Apply (B, 3, 4, h, w) transforms, upsampled bilinearly to x's size, to x's linear RGB
+    and encode the result to sRGB; in bands of rows of about ``band_pixels`` (memory stays
+    bounded: 12 upsampled coefficient planes per band), each sampled exactly as one
+    ``F.interpolate`` of the whole image would (``align_corners=False``)."""
+    b, _, H, W = x.shape
+    planes = coeffs.flatten(1, 2)  # (B, 12, h, w)
+    rows = max(1, band_pixels // W)
+    xs = (torch.arange(W, device=x.device, dtype=planes.dtype) + 0.5) / W * 2 - 1
+    out = torch.empty_like(x)
+    for top in range(0, H, rows):
+        ys = (torch.arange(top, min(H, top + rows), device=x.device, dtype=planes.dtype) + 0.5) / H * 2 - 1
+        where = torch.stack(torch.meshgrid(xs, ys, indexing="xy"), -1).expand(b, -1, -1, -1)
+        m = F.grid_sample(planes, where, mode="bilinear", padding_mode="border", align_corners=False)
+        m = m.view(b, 3, 4, *m.shape[-2:])
+        lin = srgb_to_linear(x[..., top : top + rows, :].clamp(0, 1))
+        out[..., top : top + rows, :] = linear_to_srgb(((m[:, :, :3] * lin[:, None]).sum(2) + m[:, :, 3]).clamp(0, 1))
+    return out
+
+
 class AffineRestorer(nn.Module):
     """(B, 3, H, W) sRGB in [0, 1] -> restored sRGB in [0, 1], any H, W >= 1.
 
@@ -94,27 +119,24 @@ class AffineRestorer(nn.Module):
         coeffs = torch.where(diagonal, d.exp(), d)
         return (coeffs, g) if with_global else coeffs
 
-    #: Pixels per band when the transforms are applied at full resolution: memory stays
-    #: bounded (12 upsampled coefficient planes per band) for photographs of any size.
+    #: Pixels per band when the transforms are applied at full resolution (:func:`apply_transforms`).
     band_pixels = 1 << 22
 
     def apply_coefficients(self, x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
-        """Apply (B, 3, 4, h, w) transforms, upsampled bilinearly to x's size, to x's linear
-        RGB; in bands of rows, each sampled exactly as one ``F.interpolate`` of the whole
-        image would (``align_corners=False``)."""
-        b, _, H, W = x.shape
-        planes = coeffs.flatten(1, 2)  # (B, 12, h, w)
-        rows = max(1, self.band_pixels // W)
-        xs = (torch.arange(W, device=x.device, dtype=planes.dtype) + 0.5) / W * 2 - 1
-        out = torch.empty_like(x)
-        for top in range(0, H, rows):
-            ys = (torch.arange(top, min(H, top + rows), device=x.device, dtype=planes.dtype) + 0.5) / H * 2 - 1
-            where = torch.stack(torch.meshgrid(xs, ys, indexing="xy"), -1).expand(b, -1, -1, -1)
-            m = F.grid_sample(planes, where, mode="bilinear", padding_mode="border", align_corners=False)
-            m = m.view(b, 3, 4, *m.shape[-2:])
-            lin = srgb_to_linear(x[..., top : top + rows, :].clamp(0, 1))
-            out[..., top : top + rows, :] = linear_to_srgb(((m[:, :, :3] * lin[:, None]).sum(2) + m[:, :, 3]).clamp(0, 1))
-        return out
+        """:func:`apply_transforms` of ``coeffs`` to ``x``, in bands of :attr:`band_pixels`."""
+        return apply_transforms(x, coeffs, self.band_pixels)
+
+    @torch.no_grad()
+    def restore_u8(self, image, coeffs: torch.Tensor | None = None, out=None):
+        """An 8-bit (H, W, 3) numpy image restored to 8 bits in one pass on the CPU (the C
+        kernel of :mod:`ruig.nn.affine_kernel`); the same as ``forward`` then rounding, within
+        one level. ``coeffs``: transforms (3, 4, gh, gw) to apply instead of this image's own
+        (a video's smoothed ones)."""
+        from ruig.nn.affine_kernel import apply_u8
+
+        if coeffs is None:
+            coeffs = self.coefficients(u8_to_tensor(image).to(next(self.parameters()).device))[0]
+        return apply_u8(image, coeffs, out=out)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.dim() != 4 or x.shape[1] != 3:

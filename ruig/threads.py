@@ -1,5 +1,6 @@
-"""Threads of the metric kernel's calls: a pool of worker threads (started afresh in a
-forked child), the part count each call may use, and torch held to one thread meanwhile.
+"""Threads of the C kernels' calls (the metrics' and the affine restorer's): a pool of worker
+threads (started afresh in a forked child), the part count each call may use, and torch held
+to one thread meanwhile.
 
 Written by hand because the kernel's functions are plain C called through ctypes, which
 releases the GIL: torch's own intra-op threads cannot run them.
@@ -80,7 +81,7 @@ def in_parallel(tasks: list) -> list:
         return [t() for t in tasks]
     with _POOL_LOCK:
         if _POOL is None or _POOL[1] < n - 1:
-            _POOL = (ThreadPoolExecutor(n - 1, thread_name_prefix="ruig-metrics"), n - 1)
+            _POOL = (ThreadPoolExecutor(n - 1, thread_name_prefix="ruig-kernel"), n - 1)
         pool = _POOL[0]
     groups = [tasks[g::n] for g in range(n)]
     futures = [pool.submit(_run_group, group) for group in groups[1:]]
