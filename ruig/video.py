@@ -33,7 +33,6 @@ from fractions import Fraction
 from pathlib import Path
 from typing import Callable, Iterator
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 
