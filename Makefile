@@ -18,7 +18,7 @@ $(PY):
 	$(PIP) install --quiet --upgrade pip
 
 # The C kernels are compiled by the install (setup.py): an edited source is rebuilt here.
-KERNEL_SOURCES := setup.py ruig/build_flags.py ruig/render/render_kernel.c ruig/metrics/metric_kernel.c
+KERNEL_SOURCES := setup.py ruig/build_flags.py ruig/render/render_kernel.c ruig/metrics/metric_kernel.c ruig/nn/affine_kernel.c
 
 $(STAMP): $(PY) pyproject.toml $(KERNEL_SOURCES)
 	$(PIP) install --quiet $(TORCH_PIN)
@@ -54,4 +54,4 @@ wheel-check: $(STAMP)
 	$(PY) scripts/check_wheel_install.py
 
 clean:
-	rm -rf $(VENV) build dist *.egg-info demo_out outputs multirun ruig/render/_*.so ruig/metrics/_*.so
+	rm -rf $(VENV) build dist *.egg-info demo_out outputs multirun ruig/render/_*.so ruig/metrics/_*.so ruig/nn/_*.so

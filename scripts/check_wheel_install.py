@@ -36,7 +36,8 @@ def main() -> int:
         ok = run.returncode == 0 and (tmp / "out" / "wideband.csv").is_file() and where.startswith(str(site))
         # the C kernels' sources and the libraries built from them ship in the wheel, and load from there
         kernel = subprocess.run([sys.executable, "-W", "error", "-c", "from ruig.render.kernel import kernel as a; "
-                                 "from ruig.metrics.kernel import kernel as b; print(a().path); print(b().path)"],
+                                 "from ruig.metrics.kernel import kernel as b; from ruig.nn.affine_kernel import kernel as c; "
+                                 "print(a().path); print(b().path); print(c().path)"],
                                 cwd=tmp, env=env, capture_output=True, text=True)
         kernel_ok = kernel.returncode == 0 and all(line.startswith(str(site)) for line in kernel.stdout.split())
         # the shipped restorer's weights and model card are package data too

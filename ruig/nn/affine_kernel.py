@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import ctypes
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -32,6 +33,7 @@ class Kernel:
 
     def __init__(self, lib: ctypes.CDLL):
         self.lib = lib
+        self.path = Path(lib._name)
         self.decode = _decode_table(torch.device("cpu"), torch.float32).contiguous()
         self.encode = _encode_table(torch.device("cpu"), torch.float64).mul(255).round().to(torch.uint8).contiguous()
 

@@ -1,0 +1,133 @@
+"""ruig-app in a real browser: headless Chromium (Debian's package) driven by Playwright
+uploads a photograph, waits for the result, downloads it and compares it with what
+ruig-restore writes for the same file; a bad upload shows a readable error on the page.
+
+Outside CI the browser tests skip, with one line, when Playwright or Chromium is missing;
+under CI (CI=true, where .ci/run installs both) that is an error."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from ruig.cli.webapp import AppConfig, serve
+
+CHROMIUM = os.environ.get("RUIG_CHROMIUM", "/usr/bin/chromium")
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+def _need_browser():
+    missing = []
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        missing.append("the playwright package (pip install playwright)")
+    if not Path(CHROMIUM).is_file() and not shutil.which("chromium"):
+        missing.append(f"Chromium at {CHROMIUM} (apt-get install chromium)")
+    if missing:
+        message = "browser test needs " + " and ".join(missing)
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(message)
+        pytest.skip(message)
+
+
+@pytest.fixture(scope="module")
+def app_url():
+    server, session = serve(AppConfig(port=0, open_browser=False))
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    yield f"http://127.0.0.1:{server.server_address[1]}/"
+    server.shutdown()
+    server.server_close()
+    shutil.rmtree(session.folder, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def page(app_url):
+    _need_browser()
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM if Path(CHROMIUM).is_file() else shutil.which("chromium"),
+                                    args=FLAGS)
+        ctx = browser.new_context(accept_downloads=True, viewport={"width": 1280, "height": 900})
+        pg = ctx.new_page()
+        pg.goto(app_url)
+        yield pg
+        browser.close()
+
+
+def underwater_photo(path: Path) -> Path:
+    """A procedural scene of the embedded source (textures shipped with scikit-image, no
+    third-party photograph), rendered in Jerlov type II water at a median optical depth of 0.6."""
+    import torch
+
+    from ruig.data.embedded import procedural
+    from ruig.data.sampling import c_at_550
+    from ruig.render import RenderParams, Stages, render
+
+    frame = procedural(5, 360, 480)
+    levels = torch.from_numpy(frame.rgb).permute(2, 0, 1)[None]
+    rng = torch.from_numpy(frame.depth_m)[None].float()
+    rng = rng * 0.6 / (c_at_550("II") * float(rng.nanmedian()))
+    img = render(levels, rng, RenderParams.plain(["II"], [5.0]), Stages(white_balance=False, noise=False))[0]
+    Image.fromarray((img.permute(1, 2, 0).numpy() * 255 + 0.5).astype(np.uint8)).save(path)
+    return path
+
+
+def test_upload_restore_download_equals_ruig_restore(page, tmp_path):
+    from hydra import compose, initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    from ruig.cli.restore import run
+
+    photo = underwater_photo(tmp_path / "reef.png")
+    page.set_input_files("#file", str(photo))
+    page.click("#restore")
+    page.wait_for_selector("#download", state="visible", timeout=120_000)
+    assert page.locator("#compare").is_visible() and page.locator("#error").is_hidden()
+    with page.expect_download() as dl:
+        page.click("#download")
+    got = tmp_path / "downloaded.png"
+    dl.value.save_as(got)
+    assert dl.value.suggested_filename == "reef.png"
+
+    GlobalHydra.instance().clear()
+    with initialize_config_module(config_module="ruig.conf", version_base="1.3"):
+        cfg = compose("restore", overrides=[f"input={photo}", f"output={tmp_path / 'cli'}"])
+    run(cfg)
+    assert got.read_bytes() == (tmp_path / "cli" / "reef.png").read_bytes()
+    assert got.read_bytes() != photo.read_bytes()
+    # the slider moves the boundary between input and restored
+    page.fill("#slider", "20")
+    assert "20%" in page.get_attribute("#after", "style")
+    page.fill("#slider", "50")
+    page.screenshot(path=str(tmp_path / "page.png"))
+    if os.environ.get("RUIG_APP_SCREENSHOT"):  # the README's screenshot: RUIG_APP_SCREENSHOT=docs/app.png
+        page.screenshot(path=os.environ["RUIG_APP_SCREENSHOT"])
+
+
+def test_bad_upload_shows_a_readable_error(page, tmp_path):
+    bad = tmp_path / "holiday.jpg"
+    bad.write_text("this is a text file, not a photograph")
+    page.set_input_files("#file", str(bad))
+    page.click("#restore")
+    page.wait_for_selector("#error", state="visible", timeout=60_000)
+    text = page.inner_text("#error")
+    assert text.startswith("holiday.jpg: not a readable image") and "Traceback" not in text
+    assert page.locator("#download").is_hidden()
+
+
+def test_bad_checkpoint_refused_in_one_line(tmp_path):
+    from ruig.errors import RUIGError
+
+    (tmp_path / "w.safetensors").write_bytes(b"not weights")
+    with pytest.raises(RUIGError, match="w.safetensors"):
+        serve(AppConfig(ckpt_path=str(tmp_path / "w.safetensors"), port=0, open_browser=False))
