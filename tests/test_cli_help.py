@@ -9,7 +9,8 @@ import pytest
 
 @pytest.mark.parametrize("script,needle", [("ruig-train", "experiment"), ("ruig-restore", "ckpt_path"),
                                            ("ruig-evaluate", "synthetic"), ("ruig-generate", "depths_m"),
-                                           ("ruig-optics", "water_types"), ("ruig-export", "opset")])
+                                           ("ruig-optics", "water_types"), ("ruig-export", "opset"),
+                                           ("ruig-app", "max_upload_mb")])
 def test_help(script, needle):
     res = subprocess.run([str(Path(sys.executable).parent / script), "--help"], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and needle in res.stdout

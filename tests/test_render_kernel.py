@@ -53,6 +53,8 @@ STAGES = {
     "white_balance (white_balance_error)": Stages(**{**_LINEAR, "white_balance": True}),
     "noise (sensor_noise)": Stages(**{**_LINEAR, "noise": True}),
     "decode and encode (srgb_to_linear, linear_to_srgb)": Stages.physics_only(),
+    "decode only (srgb_to_linear, linear out)": Stages(**{**_LINEAR, "decode_srgb": True, "encode_srgb": False}),
+    "encode only (linear in, linear_to_srgb)": Stages(**{**_LINEAR, "encode_srgb": True}),
     "quantize (quantize_8bit)": Stages(decode_srgb=False, exposure=False, white_balance=False, noise=False),
     "encode and quantize (encode_quantize)": Stages(exposure=False, white_balance=False, noise=False),
     "all stages": Stages(nonuniform_medium=True),
@@ -83,6 +85,22 @@ def test_every_stage_of_the_kernel_equals_its_torch_function(smooth):
     bad = stage_mismatches(clean, range_m, params)
     assert not bad, ("the render kernel (ruig/render/render_kernel.c) differs from the torch stage functions "
                      f"in stage(s): {bad}; change the kernel to match, or render with backend='torch'")
+
+
+def test_decode_and_encode_are_separate_switches():
+    """Linear in gives linear out unless the encode is asked for; sRGB in can give linear out."""
+    clean, range_m, params = _case(b=1)
+    x = clean.float() / 255
+    lin = dict(_LINEAR)
+    for backend in ("torch", "kernel") if kernel_module.kernel() is not None else ("torch",):
+        plain = render(x, range_m, params, Stages(**lin), backend=backend)
+        encoded = render(x, range_m, params, Stages(**lin, encode_srgb=True), backend=backend)
+        assert torch.allclose(encoded, fn.linear_to_srgb(plain), atol=1e-5)
+        both = render(x, range_m, params, Stages(**{**lin, "decode_srgb": True}), backend=backend)
+        decoded = render(x, range_m, params, Stages(**{**lin, "decode_srgb": True, "encode_srgb": False}), backend=backend)
+        assert torch.allclose(both, fn.linear_to_srgb(decoded), atol=1e-5)
+        assert float((both - plain).abs().max()) > 0.05  # the decode is on: another image
+    assert Stages(decode_srgb=False).encodes is False and Stages().encodes is True
 
 
 @needs_cc

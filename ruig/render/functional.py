@@ -378,9 +378,14 @@ class RenderParams:
 
 @dataclass(frozen=True)
 class Stages:
-    """Switches of the optional stages. ``Stages.physics_only()`` is the plain path."""
+    """Switches of the optional stages. ``Stages.physics_only()`` is the plain path.
+
+    ``decode_srgb``: the clean image is sRGB (decoded to linear first); off, it is linear.
+    ``encode_srgb``: the render is sRGB-encoded; off, it stays linear; None (the default)
+    follows ``decode_srgb``, so that linear in gives linear out."""
 
     decode_srgb: bool = True
+    encode_srgb: bool | None = None
     reflectance: bool = False
     nonuniform_medium: bool = False
     forward_scatter: bool = False
@@ -394,6 +399,11 @@ class Stages:
     @classmethod
     def physics_only(cls) -> "Stages":
         return cls(exposure=False, white_balance=False, noise=False, quantize=False)
+
+    @property
+    def encodes(self) -> bool:
+        """Whether the render is sRGB-encoded (``encode_srgb``, or ``decode_srgb`` where unset)."""
+        return self.decode_srgb if self.encode_srgb is None else self.encode_srgb
 
 
 def veil_colour(clean, range_m, params: RenderParams, stages: Stages, optics: RangeTables) -> torch.Tensor:
@@ -414,7 +424,7 @@ def veil_colour(clean, range_m, params: RenderParams, stages: Stages, optics: Ra
     gains = camera_gains(x.mean(dim=(2, 3)), params.exposure_target.to(dev) if stages.exposure else None,
                          params.wb_gains.to(dev) if stages.white_balance else None)
     veil = (k[:, None] * optics.b_inf.to(dev, x.dtype) * gains).clamp(0, 1)
-    return linear_to_srgb(veil[..., None, None])[..., 0, 0] if stages.decode_srgb else veil
+    return linear_to_srgb(veil[..., None, None])[..., 0, 0] if stages.encodes else veil
 
 
 def render_stages(clean, range_m, params: RenderParams, stages: Stages, optics: RangeTables) -> torch.Tensor:
@@ -440,7 +450,7 @@ def render_stages(clean, range_m, params: RenderParams, stages: Stages, optics: 
         x = white_balance_error(x, params.wb_gains.to(dev))
     if stages.noise:
         x = sensor_noise(x, params.noise_shot.to(dev), params.noise_read.to(dev), params.noise_seed)
-    if stages.decode_srgb and stages.quantize and not wants_grad and x.dtype in (torch.float32, torch.float64):
+    if stages.encodes and stages.quantize and not wants_grad and x.dtype in (torch.float32, torch.float64):
         return encode_quantize(x)  # the same levels from a table of linear_to_srgb, in one gather
-    x = linear_to_srgb(x) if stages.decode_srgb else x.clamp(0, 1)
+    x = linear_to_srgb(x) if stages.encodes else x.clamp(0, 1)
     return quantize_8bit(x) if stages.quantize else x

@@ -158,7 +158,7 @@ def render_with(kern: Kernel, clean: torch.Tensor, range_m: torch.Tensor, params
     :func:`~ruig.render.functional.camera_gains`, the camera pass per sample."""
     b, _, h, w = clean.shape
     p, f32 = h * w, torch.float32
-    table_encode = stages.decode_srgb and stages.quantize
+    table_encode = stages.encodes and stages.quantize
     # With the table encode, outputs are in table cells (linear * ENCODE_TABLE_SIZE): the
     # factor rides on the gains and the noise levels instead of costing a pass.
     scale = float(ENCODE_TABLE_SIZE) if table_encode else 1.0
@@ -169,7 +169,7 @@ def render_with(kern: Kernel, clean: torch.Tensor, range_m: torch.Tensor, params
         decode = kern.curve(srgb_to_linear) if stages.decode_srgb else None
     if h > 1 and clean.stride(2) != w * clean.stride(3):
         clean = clean.contiguous()  # H and W must collapse to one pixel stride (planar and HWC images do)
-    if stages.decode_srgb and not table_encode:
+    if stages.encodes and not table_encode:
         encode_curve = kern.curve(linear_to_srgb)
     r = range_m.reshape(b, p).to(f32).contiguous()
     t, b_per_m = optics.transmission.to(f32).contiguous(), optics.backscatter_per_m.to(f32).contiguous()
@@ -195,7 +195,7 @@ def render_with(kern: Kernel, clean: torch.Tensor, range_m: torch.Tensor, params
         kern.camera(out[i], g, shot[i] if stages.noise else 0.0, read_var[i] if stages.noise else 0.0, noise,
                     encode_curve, enc)
     out = out.reshape(b, 3, h, w)
-    if not stages.decode_srgb:
+    if not stages.encodes:
         out = out.clamp_(0, 1)
         return quantize_8bit(out) if stages.quantize else out
     return out

@@ -69,7 +69,7 @@ def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, sta
     """Render underwater versions of sRGB images ``clean`` (B, 3, H, W) at ``range_m``.
 
     ``clean`` is float in [0, 1] or uint8 levels (decoded through a table, faster).
-    Returns sRGB (B, 3, H, W) in [0, 1] (linear when ``decode_srgb`` is off).
+    Returns sRGB (B, 3, H, W) in [0, 1] (linear when ``Stages.encodes`` is off).
     ``optics`` may be passed to reuse the per-sample tables.
 
     ``backend`` (:data:`BACKENDS`): the torch stages, composed below, are the reference and
