@@ -18,7 +18,7 @@ train_mode: false       # pix2pix's test-time behaviour (batch statistics, dropo
 crf: 18                 # x264 quality, 0-51, lower is better (18: visually lossless for most footage)
 preset: veryfast        # x264 speed preset (ultrafast ... veryslow): slower presets give smaller files
 smooth_s: 0.5           # the restorer's transforms averaged over this many seconds (Gaussian sigma; 0: off)
-network_every: 1        # run the network on every n-th frame (the smoothing fills the rest)
+network_every: 2        # run the network on every n-th frame (the smoothing fills the rest; 1: every frame)
 cut_threshold: 0.15     # scene cut: mean thumbnail change (sRGB, 0-1) above this restarts the smoothing
 hydra:
   run:

@@ -106,8 +106,10 @@ def probe(path: Path) -> VideoInfo:
 
 # ----------------------------------------------------------------------------- smoothing
 def thumbnail(x: torch.Tensor) -> torch.Tensor:
-    """(1, 3, H, W) float frame -> its (3, 9, 16) area-averaged thumbnail."""
-    return F.adaptive_avg_pool2d(x, THUMB)[0]
+    """(1, 3, H, W) float frame -> its (3, 9, 16) thumbnail: area averages of every 4th pixel
+    of every 4th row (a sixteenth of the pixels: 1 ms instead of 5 at 1280x720)."""
+    step = 4 if min(x.shape[-2:]) >= 4 * max(THUMB) else 1
+    return F.adaptive_avg_pool2d(x[..., ::step, ::step], THUMB)[0]
 
 
 def is_cut(previous: torch.Tensor, current: torch.Tensor, threshold: float) -> bool:

@@ -76,8 +76,9 @@ def synthetic_clip(n: int, rate: float) -> tuple[list[np.ndarray], list[np.ndarr
     return under, ref
 
 
-def restore(net, frames: list[np.ndarray], rate: float, smooth_s: float) -> list[np.ndarray]:
-    return [f for _, f in restored_frames(net, iter(enumerate(frames)), rate=rate, smooth_s=smooth_s)]
+def restore(net, frames: list[np.ndarray], rate: float, smooth_s: float, every: int = 1) -> list[np.ndarray]:
+    return [f for _, f in restored_frames(net, iter(enumerate(frames)), rate=rate, smooth_s=smooth_s,
+                                          network_every=every)]
 
 
 def read_clip(path: Path, max_frames: int) -> tuple[list[np.ndarray], float]:
@@ -115,6 +116,12 @@ def main() -> None:
         scores = [psnr(o, r) for o, r in zip(out, ref)]
         syn[NAMES[s]] = {"psnr_mean": round(float(np.mean(scores)), 2), "psnr_min": round(min(scores), 2),
                                   "flicker_over_clean": round(flicker(out) / clean_flicker, 2)}
+    every2 = restore(net, under, 30.0, 0.5, every=2)
+    smoothed = restore(net, under, 30.0, 0.5)
+    syn["smooth_0.5s_network_every_2"] = {
+        "psnr_mean": round(float(np.mean([psnr(o, r) for o, r in zip(every2, ref)])), 2),
+        "flicker_over_clean": round(flicker(every2) / clean_flicker, 2),
+        "psnr_against_every_frame": round(float(np.mean([psnr(a, b) for a, b in zip(every2, smoothed)])), 2)}
     report["synthetic"] = syn
 
     folder = Path(os.environ.get("RUIG_SHARED", Path(__file__).resolve().parents[2] / "shared")) / "data" / "real_video"
@@ -126,6 +133,11 @@ def main() -> None:
         for s in SMOOTHING:
             out = restore(net, frames, rate, s)
             row[f"{NAMES[s]}_over_input"] = round(flicker(out) / flicker(frames), 2)
+            if s == 0.5:  # ruig-restore's default: the network on every second frame
+                every2 = restore(net, frames, rate, s, every=2)
+                row["smooth_0.5s_network_every_2_over_input"] = round(flicker(every2) / flicker(frames), 2)
+                row["network_every_2_psnr_against_every_frame"] = round(
+                    float(np.mean([psnr(a, b) for a, b in zip(every2, out)])), 2)
             if args.out is not None and s == 0.5:
                 from ruig.io import write_image
 

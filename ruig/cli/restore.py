@@ -41,7 +41,7 @@ class RestoreConfig:
     crf: float = 18.0
     preset: str = "veryfast"
     smooth_s: float = 0.5
-    network_every: int = 1
+    network_every: int = 2
     cut_threshold: float = 0.15
 
 
