@@ -36,7 +36,7 @@ from typing import Callable, Iterator
 import torch
 import torch.nn.functional as F
 
-from ruig.errors import InputFileError, InvalidParameterError, RUIGError
+from ruig.errors import InputFileError, InvalidParameterError, OutputFileError, RUIGError
 
 #: Video containers that ruig-restore opens (what FFmpeg decodes and can write H.264 into).
 VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv", ".avi", ".flv", ".m4v")
@@ -216,17 +216,19 @@ _END = object()
 
 
 class _Worker(threading.Thread):
-    """A thread that runs ``fn`` and keeps its exception for the caller."""
+    """A thread that runs ``fn``, keeps its exception for the caller and, on one, sets
+    ``stop`` so that the other threads stop waiting for it."""
 
-    def __init__(self, fn: Callable[[], None], name: str):
+    def __init__(self, fn: Callable[[], None], name: str, stop: threading.Event):
         super().__init__(name=name, daemon=True)
-        self.fn, self.error = fn, None
+        self.fn, self.error, self.stop = fn, None, stop
 
     def run(self):
         try:
             self.fn()
         except BaseException as err:  # handed to the main thread
             self.error = err
+            self.stop.set()
 
 
 def _put(q: queue.Queue, item, stop: threading.Event) -> bool:
@@ -291,10 +293,13 @@ def transcode(src: Path, dst: Path, transform: Callable[[Iterator], Iterator] | 
         try:
             out = av.open(str(dst), mode="w", format=_format_for(dst))
         except (av.FFmpegError, OSError) as err:
-            raise InputFileError(dst, f"cannot be written as a video ({err})") from None
+            raise _write_error(dst, err) from None
         with out:
-            vout = _output_stream(out, info, vin, crf, preset, codec)
-            aout = out.add_stream_from_template(ain) if ain is not None else None
+            try:
+                vout = _output_stream(out, info, vin, crf, preset, codec)
+                aout = out.add_stream_from_template(ain) if ain is not None else None
+            except (av.FFmpegError, ValueError) as err:  # a container that cannot hold the codec
+                raise _write_error(dst, err) from None
 
             def decode():
                 index = 0
@@ -327,6 +332,12 @@ def transcode(src: Path, dst: Path, transform: Callable[[Iterator], Iterator] | 
                     yield item
 
             def encode():
+                try:
+                    encode_frames()
+                except (av.FFmpegError, OSError) as err:
+                    raise _write_error(dst, err) from None
+
+            def encode_frames():
                 frame_duration = 1 / (info.rate * vin.time_base) if vin.time_base else None
                 while True:
                     item = _get(restored, stop)
@@ -351,7 +362,7 @@ def transcode(src: Path, dst: Path, transform: Callable[[Iterator], Iterator] | 
                     out.mux(packet)
                 _mux_audio(out, aout, audio_packets)
 
-            workers = [_Worker(decode, "ruig-decode"), _Worker(encode, "ruig-encode")]
+            workers = [_Worker(decode, "ruig-decode", stop), _Worker(encode, "ruig-encode", stop)]
             for w in workers:
                 w.start()
             try:
@@ -380,6 +391,16 @@ def transcode(src: Path, dst: Path, transform: Callable[[Iterator], Iterator] | 
     finally:
         container.close()
     return VideoResult(counts["written"], time.perf_counter() - start, info)
+
+
+def _write_error(dst: Path, err: Exception) -> OutputFileError:
+    """A failed write of a video: the disk's error (full, read-only) as for photographs, or
+    FFmpeg's own words."""
+    from ruig.io import output_error
+
+    if isinstance(err, OSError) and err.errno is not None and err.errno > 0:
+        return output_error(dst, err)
+    return OutputFileError(dst, f"cannot be written as a video ({_problem(err)})")
 
 
 def _mux_audio(out, aout, packets: queue.Queue) -> None:

@@ -14,7 +14,8 @@ from PIL import Image
 
 from ruig import native
 from ruig.errors import InvalidParameterError
-from ruig.metrics import ccf, threads, uciqe, uiqm
+from ruig import threads
+from ruig.metrics import ccf, uciqe, uiqm
 from ruig.metrics import kernel as mk
 from ruig.metrics.common import kernel_levels
 

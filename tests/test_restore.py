@@ -112,7 +112,7 @@ def test_bad_input_one_line_errors(tmp_path, smoke_ckpt, case):
     elif case == "empty":
         src = tmp_path / "empty"
         src.mkdir()
-        message = "empty: no images found"
+        message = "empty: no images or videos found"
     elif case == "missing_ckpt":
         ckpt, message = tmp_path / "nope.ckpt", "nope.ckpt: no such checkpoint file"
     elif case == "corrupt_ckpt":

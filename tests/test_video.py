@@ -261,3 +261,30 @@ def test_video_settings_refused_in_one_line(tmp_path, key, value, needle):
     with pytest.raises(SystemExit) as exit_:
         restore(tmp_path, f"input={tmp_path / 'a.mkv'}", f"output={tmp_path / 'out'}", f"{key}={value}")
     assert exit_.value.code == 2 and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("suffix", [".mov", ".avi", ".flv", ".mp4"])
+def test_every_container_round_trips(tmp_path, suffix):
+    """Each container keeps its suffix, frame count, size and rate, and holds H.264 after."""
+    codec = "flv" if suffix == ".flv" else "mpeg4"  # FLV1 (Sorenson H.263), as the reef cameras' clips
+    src = make_clip(tmp_path / f"clip{suffix}", frames_of(10, 48, 64), rate=25, codec=codec)
+    assert restore(tmp_path, f"input={src}", f"output={tmp_path / 'out'}") == 1
+    info, before = probe(tmp_path / "out" / src.name), probe(src)
+    assert (info.width, info.height, info.codec) == (64, 48, "h264")
+    assert len(decode_all(tmp_path / "out" / src.name)[0]) == len(decode_all(src)[0]) == 10
+    assert info.rate == before.rate == 25
+
+
+def test_a_failed_video_write_is_an_output_error_that_stops_the_run(tmp_path):
+    """A full disk while encoding is the same one-line error as for photographs (exit status
+    2 from ruig-restore); FFmpeg's own refusals name the file."""
+    import errno
+
+    from ruig.errors import OutputFileError
+    from ruig.video import _write_error
+
+    err = _write_error(tmp_path / "a.mp4", OSError(errno.ENOSPC, "No space left on device"))
+    assert isinstance(err, OutputFileError) and str(err) == f"{tmp_path / 'a.mp4'}: cannot write (No space left on device)"
+    src = make_clip(tmp_path / "a.mkv", frames_of(3), rate=10)
+    with pytest.raises(OutputFileError, match="cannot be written as a video"):
+        transcode(src, tmp_path / "a.webm")  # WebM holds no H.264

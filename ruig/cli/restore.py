@@ -23,7 +23,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
 from ruig.cli.app import CONFIG_PATH, exit_if_failed, report_user_errors
-from ruig.errors import InputFileError, InvalidParameterError, RUIGError
+from ruig.errors import InputFileError, InvalidParameterError, OutputFileError, RUIGError
 
 
 @dataclass
@@ -179,6 +179,8 @@ def run(cfg: RestoreConfig) -> int:
                     restore_video(model, src, dst, cfg, progress)
                 else:
                     restore_photo(model, src, dst, cfg)
+            except OutputFileError:
+                raise  # a full or read-only disk stops the run (one line, exit status 2)
             except RUIGError as err:
                 failed.append(str(err))
                 progress.console.print(f"[red]skipped[/red] {err}")
