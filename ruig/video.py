@@ -41,6 +41,10 @@ from ruig.errors import InputFileError, InvalidParameterError, OutputFileError, 
 #: Video containers that ruig-restore opens (what FFmpeg decodes and can write H.264 into).
 VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv", ".avi", ".flv", ".m4v")
 
+#: Containers that cannot store B-frames' reordered timestamps (AVI keeps none, FLV no negative
+#: decoding times): encoded without B-frames, so that every frame keeps its timestamp.
+NO_REORDER_SUFFIXES = (".avi", ".flv")
+
 #: Thumbnail of each frame for cut detection: (rows, columns), area averages.
 THUMB = (9, 16)
 
@@ -259,6 +263,8 @@ def _output_stream(out, info: VideoInfo, in_stream, crf: float, preset: str, cod
     stream.codec_context.time_base = in_stream.time_base
     if codec == "libx264":
         stream.options = {"crf": f"{crf:g}", "preset": preset}
+        if Path(out.name).suffix.lower() in NO_REORDER_SUFFIXES:
+            stream.options["bf"] = "0"
     stream.codec_context.color_range = 1  # limited (MPEG) range, BT.601 matrix: what reformat writes
     stream.codec_context.colorspace = 6   # SMPTE 170M (BT.601)
     if info.rotation:

@@ -271,8 +271,10 @@ def test_every_container_round_trips(tmp_path, suffix):
     assert restore(tmp_path, f"input={src}", f"output={tmp_path / 'out'}") == 1
     info, before = probe(tmp_path / "out" / src.name), probe(src)
     assert (info.width, info.height, info.codec) == (64, 48, "h264")
-    assert len(decode_all(tmp_path / "out" / src.name)[0]) == len(decode_all(src)[0]) == 10
-    assert info.rate == before.rate == 25
+    got, want = decode_all(tmp_path / "out" / src.name)[0], decode_all(src)[0]
+    assert len(got) == len(want) == 10 and info.rate == before.rate == 25
+    if suffix != ".avi":  # AVI stores no timestamps (FFmpeg numbers an H.264 AVI's frames from 1)
+        assert [p for _, p, _ in got] == [p for _, p, _ in want]
 
 
 def test_a_failed_video_write_is_an_output_error_that_stops_the_run(tmp_path):
