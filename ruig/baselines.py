@@ -30,10 +30,22 @@ def gray_world(x: torch.Tensor, strength: float | torch.Tensor = 1.0) -> torch.T
     return linear_to_srgb(lin * gains.pow(torch.as_tensor(strength, dtype=gains.dtype).reshape(-1, 1, 1, 1)))
 
 
-def gray_world_gains(linear: torch.Tensor) -> torch.Tensor:
+def gray_world_gains(linear: torch.Tensor, norm: float = 1.0) -> torch.Tensor:
     """Per-image channel gains (B, 3, 1, 1) that bring each channel's mean of a linear RGB
-    image (B, 3, H, W) to the mean of the three."""
-    means = linear.mean(dim=(-2, -1), keepdim=True).clamp_min(1e-6)
+    image (B, 3, H, W) to the mean of the three.
+
+    ``norm`` p: the channel means are Minkowski means ``mean(x^p)^(1/p)``: 1 is gray world,
+    6 is shades of grey (Finlayson & Trezzi 2004: the illuminant estimate leans on the
+    brighter pixels, so a large coloured region moves it less), and large p approaches
+    white patch (each channel's maximum)."""
+    if not norm >= 1.0:
+        raise ValueError(f"the balance's norm must be >= 1, got {norm}")
+    x = linear.clamp_min(0)
+    if norm == 1.0:
+        means = x.mean(dim=(-2, -1), keepdim=True)
+    else:
+        means = x.pow(norm).mean(dim=(-2, -1), keepdim=True).pow(1.0 / norm)
+    means = means.clamp_min(1e-6)
     return means.mean(dim=1, keepdim=True) / means
 
 

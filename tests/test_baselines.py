@@ -59,3 +59,18 @@ def test_gray_world_strength_is_a_power_of_the_gains():
     half = srgb_to_linear(gray_world(x, torch.tensor([0.5, 1.0])))
     torch.testing.assert_close(half[0], (lin[0] * gains[0].sqrt()).clamp(0, 1))
     torch.testing.assert_close(half[1], srgb_to_linear(gray_world(x))[1])
+
+
+def test_gray_world_gains_minkowski_norm_known_values():
+    """p=1: plain channel means; p=2: root mean squares (by hand: R sqrt((0.01+0.81)/2) =
+    0.6403, G = B = 0.5, their mean 0.5468); large p: each channel's maximum (white patch)."""
+    from ruig.baselines import gray_world_gains
+
+    x = torch.tensor([[0.1, 0.9], [0.5, 0.5], [0.5, 0.5]]).reshape(1, 3, 1, 2)
+    assert torch.allclose(gray_world_gains(x).flatten(), torch.ones(3), atol=1e-6)
+    rms = gray_world_gains(x, 2.0).flatten()
+    assert torch.allclose(rms, torch.tensor([0.5468 / 0.6403, 0.5468 / 0.5, 0.5468 / 0.5]), atol=2e-4)
+    white_patch = gray_world_gains(x, 64.0).flatten()
+    assert abs(float(white_patch[0]) - (0.9 + 0.5 + 0.5) / 3 / 0.9) < 0.02
+    with pytest.raises(ValueError, match="norm must be >= 1"):
+        gray_world_gains(x, 0.5)

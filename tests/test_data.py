@@ -351,7 +351,10 @@ def test_sampler_config_from_a_physics_group_checks_every_value():
 @pytest.mark.parametrize("kw, message", [(dict(crop_size=0), "data.crop_size must be an integer >= 1"),
                                          (dict(load_size=100, crop_size=128), "data.load_size must be null or an integer >= crop_size"),
                                          (dict(load_size="abc"), "data.load_size must be null or an integer"),
-                                         (dict(flip="maybe"), "data.flip must be true or false")])
+                                         (dict(flip="maybe"), "data.flip must be true or false"),
+                                         (dict(grey_balance_scope="frame", grey_balance_norm=0.5),
+                                          "data.grey_balance_norm must be a number in [1, 64]"),
+                                         (dict(grey_balance_norm=6), "needs data.grey_balance_scope=frame")])
 def test_augment_refuses_bad_values_in_one_line(kw, message):
     with pytest.raises(InvalidParameterError, match=re.escape(message)):
         Augment(**kw)

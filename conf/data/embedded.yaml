@@ -11,6 +11,7 @@ crop_size: 256
 flip: true
 grey_balance: [0.0, 0.0]  # strength range of a gray-world balance of the clean crop (ruig.data.dataset.Augment)
 grey_balance_scope: crop  # the balance's gains from the crop, or from its whole frame (frame)
+grey_balance_norm: 1.0    # frame balance's Minkowski norm: 1 gray world, 6 shades of grey
 stretch: 0.0              # 0-1: auto-levels of the clean crop from its frame's 1st/99th luma percentiles
 batch_size: 1    # per device; the global batch is batch_size x devices x num_nodes
 num_workers: 2

@@ -47,6 +47,10 @@ class Augment:
     whole (resized) frame and applies them to the crop, so a crop keeps its colour relative
     to the rest of its photograph (a red coral on a reef stays red).
 
+    ``grey_balance_norm``: the Minkowski norm p of the frame balance's channel means
+    (:func:`ruig.baselines.gray_world_gains`; ``scope="frame"`` only): 1, the default, is gray
+    world; 6 is shades of grey, whose estimate leans on the brighter pixels.
+
     ``stretch``: strength (0-1) of an auto-levels of the clean crop's lightness, before
     rendering: the frame's 1st and 99th luma percentiles (after the grey balance) are moved
     that fraction of the way to black and white, on CIELab L* only, so chroma and hue stay
@@ -61,6 +65,7 @@ class Augment:
     grey_balance: tuple[float, float] = (0.0, 0.0)
     grey_balance_scope: str = "crop"
     stretch: float = 0.0
+    grey_balance_norm: float = 1.0
 
     def __post_init__(self):
         if isinstance(self.crop_size, bool) or not isinstance(self.crop_size, int) or self.crop_size < 1:
@@ -89,6 +94,15 @@ class Augment:
         if isinstance(self.stretch, bool) or not 0.0 <= stretch <= 1.0:
             raise InvalidParameterError(f"data.stretch must be a number in [0, 1], got {self.stretch!r}")
         object.__setattr__(self, "stretch", stretch)
+        try:
+            norm = float(self.grey_balance_norm)
+        except (TypeError, ValueError):
+            norm = 0.0  # not a number: refused below
+        if isinstance(self.grey_balance_norm, bool) or not 1.0 <= norm <= 64.0:
+            raise InvalidParameterError(f"data.grey_balance_norm must be a number in [1, 64], got {self.grey_balance_norm!r}")
+        if norm != 1.0 and self.grey_balance_scope != "frame":
+            raise InvalidParameterError("data.grey_balance_norm other than 1 needs data.grey_balance_scope=frame")
+        object.__setattr__(self, "grey_balance_norm", norm)
 
 
 def _to_tensor(rgb: np.ndarray) -> torch.Tensor:
@@ -96,11 +110,11 @@ def _to_tensor(rgb: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)
 
 
-def frame_grey_gains(levels: torch.Tensor) -> torch.Tensor:
-    """Gray-world gains (1, 3, 1, 1) (:func:`ruig.baselines.gray_world_gains`) of a whole
-    frame of 8-bit levels (1, 3, H, W), from every 4th pixel of every 4th row (a mean needs
-    no more)."""
-    return gray_world_gains(srgb_to_linear(levels[..., ::4, ::4].float() / 255.0))
+def frame_grey_gains(levels: torch.Tensor, norm: float = 1.0) -> torch.Tensor:
+    """Gray-world gains (1, 3, 1, 1) (:func:`ruig.baselines.gray_world_gains`, Minkowski
+    ``norm``) of a whole frame of 8-bit levels (1, 3, H, W), from every 4th pixel of every 4th
+    row (a mean needs no more)."""
+    return gray_world_gains(srgb_to_linear(levels[..., ::4, ::4].float() / 255.0), norm)
 
 
 def frame_levels(levels: torch.Tensor, gains: torch.Tensor | None, strength: float) -> tuple[float, float]:
@@ -154,7 +168,9 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
     strength = None
     if high > 0.0:
         strength = (low + high) / 2 if gen is None else low + (high - low) * float(torch.rand((), generator=gen))
-    gains = frame_grey_gains(img) if strength is not None and augment.grey_balance_scope == "frame" else None
+    gains = None
+    if strength is not None and augment.grey_balance_scope == "frame":
+        gains = frame_grey_gains(img, augment.grey_balance_norm)
     black_white = None
     if augment.stretch > 0.0:
         black_white = frame_levels(img, None if gains is None else gains.pow(strength), augment.stretch)
