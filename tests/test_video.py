@@ -188,8 +188,12 @@ def test_video_keeps_rate_count_size_rotation_audio_and_timestamps(tmp_path):
     src.mkdir()
     make_clip(src / "dive.mkv", clip, rate=12, audio=True, rotation=90)
     make_clip(src / "odd.mp4", frames_of(6, 47, 63), rate=25)
+    from PIL import Image
+
+    Image.fromarray(clip[0]).save(src / "still.png")  # a folder may mix photographs and videos
     before = {p.name: p.read_bytes() for p in src.iterdir()}
-    assert restore(tmp_path, f"input={src}", f"output={tmp_path / 'out'}") == 2
+    assert restore(tmp_path, f"input={src}", f"output={tmp_path / 'out'}") == 3
+    assert Image.open(tmp_path / "out" / "still.png").size == (64, 48)
     got, stream, has_audio = decode_all(tmp_path / "out" / "dive.mkv")
     want, wstream, _ = decode_all(src / "dive.mkv")
     assert len(got) == len(want) == 15 and stream["rate"] == Fraction(12)
