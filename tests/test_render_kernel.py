@@ -29,7 +29,10 @@ def _case(b=3, h=37, w=53, seed=3, smooth=False):
         range_m = torch.where(jumps, range_m, ramp + 0.005 * torch.rand(b, h, w, generator=gen))
     range_m[:, 0, 0] = 0.0  # the first node
     range_m[:, -1, -1] = 1e4  # past the table: its last node
-    items = [ParameterSampler().sample(0, 0, 11 + i, 2.0) for i in range(b)]
+    # the kernel's own parameter set: a parameter that a stage and the sampler gain later is
+    # no key of these cases, so these tests keep testing the kernel
+    items = [{k: v for k, v in ParameterSampler().sample(0, 0, 11 + i, 2.0).items() if k in kernel_module.KNOWN_PARAMS}
+             for i in range(b)]
     for it, water in zip(items, ["I", "IB", "9C", "II", "5C"]):
         it["water"] = water
         it["medium_sigma"] = 0.3
