@@ -131,3 +131,30 @@ def test_bad_checkpoint_refused_in_one_line(tmp_path):
     (tmp_path / "w.safetensors").write_bytes(b"not weights")
     with pytest.raises(RUIGError, match="w.safetensors"):
         serve(AppConfig(ckpt_path=str(tmp_path / "w.safetensors"), port=0, open_browser=False))
+
+
+def test_video_upload_plays_side_by_side_and_downloads(page, tmp_path):
+    import av
+
+    from ruig.video import probe
+
+    clip = tmp_path / "dive.mp4"
+    with av.open(str(clip), "w") as out:
+        s = out.add_stream("libx264", rate=10)
+        s.width, s.height, s.pix_fmt, s.options = 64, 48, "yuv420p", {"preset": "ultrafast"}
+        for i in range(10):
+            rgb = np.zeros((48, 64, 3), np.uint8) + np.array([40, 110 + 5 * i, 120], np.uint8)
+            for p in s.encode(av.VideoFrame.from_ndarray(rgb, format="rgb24")):
+                out.mux(p)
+        for p in s.encode(None):
+            out.mux(p)
+    page.set_input_files("#file", str(clip))
+    page.click("#restore")
+    page.wait_for_selector("#download", state="visible", timeout=120_000)
+    assert page.locator("#videos").is_visible() and page.locator("#compare").is_hidden()
+    with page.expect_download() as dl:
+        page.click("#download")
+    got = tmp_path / "restored.mp4"
+    dl.value.save_as(got)
+    info = probe(got)
+    assert (info.width, info.height, info.frames, info.codec) == (64, 48, 10, "h264")
