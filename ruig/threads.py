@@ -15,6 +15,7 @@ from contextlib import contextmanager
 
 import torch
 
+
 def spans(n: int, parts: int) -> list[tuple[int, int]]:
     """``parts`` contiguous ranges covering 0..n."""
     cuts = [n * p // parts for p in range(parts + 1)]

@@ -37,6 +37,7 @@ import torch
 import torch.nn.functional as F
 
 from ruig.errors import InputFileError, InvalidParameterError, OutputFileError, RUIGError
+from ruig.nn.affine import u8_to_tensor
 
 #: Video containers that ruig-restore opens (what FFmpeg decodes and can write H.264 into).
 VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv", ".avi", ".flv", ".m4v")
@@ -109,11 +110,12 @@ def probe(path: Path) -> VideoInfo:
 
 
 # ----------------------------------------------------------------------------- smoothing
-def thumbnail(x: torch.Tensor) -> torch.Tensor:
-    """(1, 3, H, W) float frame -> its (3, 9, 16) thumbnail: area averages of every 4th pixel
-    of every 4th row (a sixteenth of the pixels: 1 ms instead of 5 at 1280x720)."""
-    step = 4 if min(x.shape[-2:]) >= 4 * max(THUMB) else 1
-    return F.adaptive_avg_pool2d(x[..., ::step, ::step], THUMB)[0]
+def thumbnail(rgb) -> torch.Tensor:
+    """(H, W, 3) uint8 frame -> its (3, 9, 16) thumbnail in [0, 1]: area averages of every 4th
+    pixel of every 4th row (a sixteenth of the pixels: under 1 ms at 1280x720)."""
+    step = 4 if min(rgb.shape[:2]) >= 4 * max(THUMB) else 1
+    x = torch.from_numpy(rgb[::step, ::step]).permute(2, 0, 1)[None].float().div_(255)
+    return F.adaptive_avg_pool2d(x, THUMB)[0]
 
 
 def is_cut(previous: torch.Tensor, current: torch.Tensor, threshold: float) -> bool:
@@ -133,16 +135,16 @@ class _Entry:
 
 @dataclass
 class TemporalSmoother:
-    """Gaussian-weighted averages of per-frame transforms over ``sigma`` frames each side
+    """Gaussian-weighted averages of per-frame transforms over ``sigma_frames`` frames each side
     (truncated at 2 sigma), within a segment between scene cuts.
 
     :meth:`push` takes frames in order, each with its transforms or None (frames the network
     skipped: at most ``gap - 1`` in a row), and returns the frames whose window is complete,
     each with its smoothed transforms; :meth:`flush` returns the rest at the end of the video.
-    A frame is held back at most ``radius`` frames (the look-ahead): 2 sigma, and at least
+    A frame is held back at most ``radius`` frames (the look-ahead): 2 sigmas, and at least
     ``gap - 1`` so that every window holds a frame that the network ran on."""
 
-    sigma: float
+    sigma_frames: float
     gap: int = 1
     radius: int = field(init=False)
     _buffer: deque = field(default_factory=deque, init=False)
@@ -150,9 +152,9 @@ class TemporalSmoother:
     _next_out: int = field(default=0, init=False)
 
     def __post_init__(self):
-        if not self.sigma >= 0 or self.gap < 1:
-            raise InvalidParameterError(f"smoothing needs sigma >= 0 frames and gap >= 1, got {self.sigma}, {self.gap}")
-        self.radius = max(int(math.ceil(2 * self.sigma)), self.gap - 1)
+        if not self.sigma_frames >= 0 or self.gap < 1:
+            raise InvalidParameterError(f"smoothing needs sigma_frames >= 0 and gap >= 1, got {self.sigma_frames}, {self.gap}")
+        self.radius = max(int(math.ceil(2 * self.sigma_frames)), self.gap - 1)
 
     def push(self, index: int, frame, coeffs: torch.Tensor | None, cut: bool = False) -> list:
         """Add frame ``index`` (the next one in order); ``cut``: a new scene starts with it."""
@@ -185,7 +187,8 @@ class TemporalSmoother:
         for e in self._buffer:
             if e.segment != head.segment or e.coeffs is None or abs(e.index - head.index) > self.radius:
                 continue
-            w = math.exp(-0.5 * ((e.index - head.index) / self.sigma) ** 2) if self.sigma > 0 else float(e.index == head.index)
+            d = e.index - head.index
+            w = math.exp(-0.5 * (d / self.sigma_frames) ** 2) if self.sigma_frames > 0 else float(d == 0)
             if w == 0.0:
                 continue
             total = e.coeffs * w if total is None else total + e.coeffs * w
@@ -274,21 +277,22 @@ def _output_stream(out, info: VideoInfo, in_stream, crf: float, preset: str, cod
 
 def transcode(src: Path, dst: Path, transform: Callable[[Iterator], Iterator] | None = None, *, crf: float = 18,
               preset: str = "veryfast", codec: str = "libx264", progress: Callable[[int], None] | None = None,
-              queue_size: int = 8) -> VideoResult:
+              queue_size: int = 8, info: VideoInfo | None = None) -> VideoResult:
     """Decode ``src``, pass its frames through ``transform`` and encode them into ``dst``.
 
     ``transform`` maps an iterator of (index, (H, W, 3) uint8 RGB) to one of (index, uint8 RGB)
     in the same order, one output per input (None: frames unchanged, for benchmarks).
     ``progress(n)`` is called with the count of frames written. Audio packets are copied.
-    ``dst`` is written as given (callers write through :func:`ruig.io.atomic_output`)."""
+    ``dst`` is written as given (callers write through :func:`ruig.io.atomic_output`).
+    ``info``: ``probe(src)`` where the caller has it already (probing decodes a frame)."""
     av = _av()
     src, dst = Path(src), Path(dst)
-    info = probe(src)
+    info = probe(src) if info is None else info
     stop = threading.Event()
     decoded: queue.Queue = queue.Queue(queue_size)
     restored: queue.Queue = queue.Queue(queue_size)
     audio_packets: queue.Queue = queue.Queue()
-    timestamps: dict[int, tuple] = {}
+    pts_of: dict[int, int | None] = {}  # frame index -> its timestamp, in the input stream's time base
     counts = {"decoded": 0, "written": 0}
     start = time.perf_counter()
     container = _open(src)
@@ -320,7 +324,7 @@ def transcode(src: Path, dst: Path, transform: Callable[[Iterator], Iterator] | 
                             continue
                         for frame in packet.decode():
                             rgb = frame.to_ndarray(format="rgb24", src_color_range=frame.color_range)
-                            timestamps[index] = (frame.pts, frame.time_base)
+                            pts_of[index] = frame.pts
                             if not _put(decoded, (index, rgb), stop):
                                 return
                             index += 1
@@ -344,7 +348,7 @@ def transcode(src: Path, dst: Path, transform: Callable[[Iterator], Iterator] | 
                     raise _write_error(dst, err) from None
 
             def encode_frames():
-                frame_duration = 1 / (info.rate * vin.time_base) if vin.time_base else None
+                ticks_per_frame = 1 / (info.rate * vin.time_base) if vin.time_base else None
                 while True:
                     item = _get(restored, stop)
                     if item is _END:
@@ -352,9 +356,9 @@ def transcode(src: Path, dst: Path, transform: Callable[[Iterator], Iterator] | 
                     index, rgb = item
                     frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
                     frame = frame.reformat(format=vout.pix_fmt, dst_colorspace="ITU601", dst_color_range="MPEG")
-                    pts, _ = timestamps.pop(index, (None, None))
-                    if pts is None and frame_duration is not None:
-                        pts = round(index * frame_duration)
+                    pts = pts_of.pop(index, None)
+                    if pts is None and ticks_per_frame is not None:  # a container without timestamps
+                        pts = round(index * ticks_per_frame)
                     frame.pts, frame.time_base = pts, vin.time_base
                     for packet in vout.encode(frame):
                         out.mux(packet)
@@ -437,18 +441,17 @@ def restored_frames(restorer, frames: Iterator, *, rate: float, smooth_s: float 
         raise InvalidParameterError(f"network_every must be >= 1, got {network_every}")
     if not smooth_s >= 0:
         raise InvalidParameterError(f"smooth_s must be >= 0 seconds, got {smooth_s}")
-    smoother = TemporalSmoother(sigma=smooth_s * rate, gap=network_every)
+    smoother = TemporalSmoother(sigma_frames=smooth_s * rate, gap=network_every)
     device = next(restorer.parameters()).device
     previous, since_run = None, 0
     with torch.no_grad():
         for index, rgb in frames:
-            x = torch.from_numpy(rgb).to(device).permute(2, 0, 1)[None].float().div_(255)
-            thumb = thumbnail(x)
+            thumb = thumbnail(rgb)
             cut = previous is not None and is_cut(previous, thumb, cut_threshold)
             previous = thumb
             coeffs = None
-            if cut or since_run % network_every == 0:
-                coeffs = restorer.coefficients(x)[0].cpu()
+            if cut or since_run % network_every == 0:  # only these frames are converted to float
+                coeffs = restorer.coefficients(u8_to_tensor(rgb).to(device))[0].cpu()
                 since_run = 0
             since_run += 1
             for i, frame, c in smoother.push(index, rgb, coeffs, cut=cut):

@@ -111,13 +111,12 @@ def main() -> None:
            "input": {"psnr_mean": round(float(np.mean([psnr(u, r) for u, r in zip(under, ref)])), 2),
                      "flicker_over_clean": round(flicker(under) / clean_flicker, 2)},
            "clean_flicker_levels": round(clean_flicker, 3)}
-    for s in SMOOTHING:
-        out = restore(net, under, 30.0, s)
+    outputs = {s: restore(net, under, 30.0, s) for s in SMOOTHING}
+    for s, out in outputs.items():
         scores = [psnr(o, r) for o, r in zip(out, ref)]
         syn[NAMES[s]] = {"psnr_mean": round(float(np.mean(scores)), 2), "psnr_min": round(min(scores), 2),
                                   "flicker_over_clean": round(flicker(out) / clean_flicker, 2)}
-    every2 = restore(net, under, 30.0, 0.5, every=2)
-    smoothed = restore(net, under, 30.0, 0.5)
+    every2, smoothed = restore(net, under, 30.0, 0.5, every=2), outputs[0.5]
     syn["smooth_0.5s_network_every_2"] = {
         "psnr_mean": round(float(np.mean([psnr(o, r) for o, r in zip(every2, ref)])), 2),
         "flicker_over_clean": round(flicker(every2) / clean_flicker, 2),

@@ -39,18 +39,19 @@ def _need_browser():
 
 
 @pytest.fixture(scope="module")
-def app_url():
+def app():
+    """The running app: its URL and its session (uploads and results)."""
     server, session = serve(AppConfig(port=0, open_browser=False))
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
-    yield f"http://127.0.0.1:{server.server_address[1]}/"
+    yield f"http://127.0.0.1:{server.server_address[1]}/", session
     server.shutdown()
     server.server_close()
     shutil.rmtree(session.folder, ignore_errors=True)
 
 
 @pytest.fixture(scope="module")
-def page(app_url):
+def page(app):
     _need_browser()
     from playwright.sync_api import sync_playwright
 
@@ -59,7 +60,7 @@ def page(app_url):
                                     args=FLAGS)
         ctx = browser.new_context(accept_downloads=True, viewport={"width": 1280, "height": 900})
         pg = ctx.new_page()
-        pg.goto(app_url)
+        pg.goto(app[0])
         yield pg
         browser.close()
 
@@ -82,6 +83,18 @@ def underwater_photo(path: Path) -> Path:
     return path
 
 
+def upload_and_download(page, upload: Path, save_as: Path) -> tuple[Path, str]:
+    """Upload a file on the page, wait for its result, download it; (saved path, the name the
+    page suggested)."""
+    page.set_input_files("#file", str(upload))
+    page.click("#restore")
+    page.wait_for_selector("#download", state="visible", timeout=120_000)
+    with page.expect_download() as dl:
+        page.click("#download")
+    dl.value.save_as(save_as)
+    return save_as, dl.value.suggested_filename
+
+
 def test_upload_restore_download_equals_ruig_restore(page, tmp_path):
     from hydra import compose, initialize_config_module
     from hydra.core.global_hydra import GlobalHydra
@@ -89,15 +102,9 @@ def test_upload_restore_download_equals_ruig_restore(page, tmp_path):
     from ruig.cli.restore import run
 
     photo = underwater_photo(tmp_path / "reef.png")
-    page.set_input_files("#file", str(photo))
-    page.click("#restore")
-    page.wait_for_selector("#download", state="visible", timeout=120_000)
+    got, suggested = upload_and_download(page, photo, tmp_path / "downloaded.png")
     assert page.locator("#compare").is_visible() and page.locator("#error").is_hidden()
-    with page.expect_download() as dl:
-        page.click("#download")
-    got = tmp_path / "downloaded.png"
-    dl.value.save_as(got)
-    assert dl.value.suggested_filename == "reef.png"
+    assert suggested == "reef.png"
 
     GlobalHydra.instance().clear()
     with initialize_config_module(config_module="ruig.conf", version_base="1.3"):
@@ -114,7 +121,8 @@ def test_upload_restore_download_equals_ruig_restore(page, tmp_path):
         page.screenshot(path=os.environ["RUIG_APP_SCREENSHOT"])
 
 
-def test_bad_upload_shows_a_readable_error(page, tmp_path):
+def test_bad_upload_shows_a_readable_error(page, app, tmp_path):
+    jobs_before = set(app[1].folder.iterdir())
     bad = tmp_path / "holiday.jpg"
     bad.write_text("this is a text file, not a photograph")
     page.set_input_files("#file", str(bad))
@@ -123,6 +131,31 @@ def test_bad_upload_shows_a_readable_error(page, tmp_path):
     text = page.inner_text("#error")
     assert text.startswith("holiday.jpg: not a readable image") and "Traceback" not in text
     assert page.locator("#download").is_hidden()
+    assert set(app[1].folder.iterdir()) == jobs_before  # the failed upload's folder is gone
+
+
+def test_an_internal_fault_answers_in_one_line_and_keeps_serving(app, monkeypatch):
+    """A fault of the app itself (not of the upload) is a 500 with one line, not a dropped
+    connection; the next request is served."""
+    import json
+    import urllib.error
+    import urllib.request
+
+    from ruig.cli import restore as restore_cli
+
+    url, session = app
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("disk controller on fire")
+
+    monkeypatch.setattr(restore_cli, "restore_photo", broken)
+    req = urllib.request.Request(url + "api/restore", data=b"x" * 10, method="POST", headers={"X-Filename": "a.png"})
+    with pytest.raises(urllib.error.HTTPError) as err:
+        urllib.request.urlopen(req, timeout=60)
+    assert err.value.code == 500
+    assert json.loads(err.value.read())["error"] == "internal error (RuntimeError: disk controller on fire)"
+    with urllib.request.urlopen(url, timeout=60) as res:
+        assert res.status == 200 and b"RUIG underwater restorer" in res.read()
 
 
 def test_bad_checkpoint_refused_in_one_line(tmp_path):
@@ -148,13 +181,7 @@ def test_video_upload_plays_side_by_side_and_downloads(page, tmp_path):
                 out.mux(p)
         for p in s.encode(None):
             out.mux(p)
-    page.set_input_files("#file", str(clip))
-    page.click("#restore")
-    page.wait_for_selector("#download", state="visible", timeout=120_000)
+    got, _ = upload_and_download(page, clip, tmp_path / "restored.mp4")
     assert page.locator("#videos").is_visible() and page.locator("#compare").is_hidden()
-    with page.expect_download() as dl:
-        page.click("#download")
-    got = tmp_path / "restored.mp4"
-    dl.value.save_as(got)
     info = probe(got)
     assert (info.width, info.height, info.frames, info.codec) == (64, 48, 10, "h264")

@@ -77,6 +77,13 @@ def test_temporaries_of_a_killed_writer_are_removed_on_the_next_write(tmp_path):
     other.write_bytes(b"other")
     write_photo(tmp_path / "a.png", np.zeros((2, 2, 3)))
     assert not stale.exists() and live.exists() and other.exists()
+    # a video's temporary keeps the final suffix (FFmpeg picks the container from it)
+    stale_video = tmp_path / f".v.mp4.{dead}.k3j2.tmp.mp4"
+    stale_video.write_bytes(b"half")
+    with atomic_output(tmp_path / "v.mp4", keep_suffix=True) as tmp:
+        assert tmp.name.endswith(".tmp.mp4")
+        tmp.write_bytes(b"whole")
+    assert not stale_video.exists() and (tmp_path / "v.mp4").read_bytes() == b"whole"
 
 
 @pytest.mark.parametrize("code", [errno.ENOSPC, errno.EROFS])

@@ -115,7 +115,7 @@ def test_shipped_restorer_fast_path_matches_forward_within_one_level():
 
 # --------------------------------------------------------------------------- smoothing
 def test_smoother_averages_within_a_segment_and_restarts_at_a_cut():
-    s = TemporalSmoother(sigma=2.0)
+    s = TemporalSmoother(sigma_frames=2.0)
     assert s.radius == 4
     out = []
     values = [0.0] * 10 + [10.0] * 10
@@ -128,17 +128,17 @@ def test_smoother_averages_within_a_segment_and_restarts_at_a_cut():
     smoothed = [float(c) for _, _, c in out]
     assert smoothed == pytest.approx(values, abs=1e-5)  # nothing leaks across the cut
     # without the cut, the step is blurred: the frames beside it are mixed, symmetric about 5
-    s = TemporalSmoother(sigma=2.0)
+    s = TemporalSmoother(sigma_frames=2.0)
     out = sum((s.push(i, None, torch.full((1,), v)) for i, v in enumerate(values)), []) + s.flush()
     sm = [float(c) for _, _, c in out]
     assert 0 < sm[9] < 5 < sm[10] < 10 and abs(sm[9] + sm[10] - 10) < 1e-5 and sm[0] == 0 and sm[19] == 10
 
 
 def test_smoother_fills_frames_the_network_skipped_and_refuses_disorder():
-    s = TemporalSmoother(sigma=0.0, gap=2)
+    s = TemporalSmoother(sigma_frames=0.0, gap=2)
     out = s.push(0, None, torch.ones(1)) + s.push(1, None, None) + s.push(2, None, torch.full((1,), 3.0)) + s.flush()
     assert [float(c) for _, _, c in out] == [1.0, 1.0, 3.0]  # frame 1: the nearest frame's
-    s = TemporalSmoother(sigma=1.0)
+    s = TemporalSmoother(sigma_frames=1.0)
     s.push(0, None, torch.ones(1))
     with pytest.raises(Exception, match="in order"):
         s.push(2, None, torch.ones(1))
@@ -146,8 +146,8 @@ def test_smoother_fills_frames_the_network_skipped_and_refuses_disorder():
 
 def test_cut_detection_fires_on_a_new_scene_not_on_a_pan():
     clip = frames_of(3)
-    t = [thumbnail(u8_to_tensor(f)) for f in clip]
-    other = thumbnail(u8_to_tensor(np.ascontiguousarray(255 - clip[0])))
+    t = [thumbnail(f) for f in clip]
+    other = thumbnail(np.ascontiguousarray(255 - clip[0]))
     assert not is_cut(t[0], t[1], 0.15) and is_cut(t[0], other, 0.15)
 
 

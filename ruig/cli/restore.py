@@ -96,13 +96,12 @@ def restore_photo(model, src: Path, dst: Path, cfg: RestoreConfig) -> None:
     import numpy as np
     import torch
 
-    from ruig.io import read_photo, write_photo
+    from ruig.io import read_photo, write_image, write_photo
     from ruig.lit.inference import restore_tensor
 
     rgb, bits = read_photo(src)
     if bits == 8 and model.whole_image and not cfg.train_mode and next(model.parameters()).device.type == "cpu":
-        out = model.generator.restore_u8((rgb * 255 + 0.5).astype(np.uint8))
-        write_photo(dst, out.astype(np.float32) / 255, bits=8)
+        write_image(dst, model.generator.restore_u8((rgb * 255 + 0.5).astype(np.uint8)))  # 8-bit levels as they are
         return
     image = torch.from_numpy(rgb).permute(2, 0, 1)
     out = restore_tensor(model, image, tile=cfg.tile, overlap=cfg.overlap, tiles_per_batch=cfg.tiles_per_batch,
@@ -131,7 +130,7 @@ def restore_video(model, src: Path, dst: Path, cfg: RestoreConfig, progress) -> 
                 y = restore_tensor(model, x, tile=cfg.tile, overlap=cfg.overlap, tiles_per_batch=cfg.tiles_per_batch,
                                    train_mode=cfg.train_mode)
                 yield i, (y.permute(1, 2, 0).numpy() * 255 + 0.5).astype(np.uint8)
-    task = progress.add_task(f"{src.name}", total=info.frames or None, fps="")
+    task = progress.add_task(src.name, total=info.frames or None, fps="")
     start = time.perf_counter()
 
     def advance(n: int) -> None:
@@ -141,7 +140,7 @@ def restore_video(model, src: Path, dst: Path, cfg: RestoreConfig, progress) -> 
 
     try:
         with atomic_output(dst, keep_suffix=True) as tmp:  # FFmpeg picks the container from the suffix
-            transcode(src, tmp, transform, crf=cfg.crf, preset=cfg.preset, progress=advance)
+            transcode(src, tmp, transform, crf=cfg.crf, preset=cfg.preset, progress=advance, info=info)
     finally:
         progress.remove_task(task)
 

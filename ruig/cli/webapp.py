@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import html
 import json
+import shutil
 import tempfile
 import threading
+import time
 import uuid
 import webbrowser
 from dataclasses import dataclass
@@ -147,8 +149,15 @@ class Session:
         self.lock = threading.Lock()
 
     def restore(self, name: str, data: bytes, model: str | None) -> dict:
-        import time
+        """Restore one upload as ruig-restore would; its folder is removed when it fails."""
+        job = self.folder / uuid.uuid4().hex
+        try:
+            return self._restore(job, name, data, model)
+        except BaseException:
+            shutil.rmtree(job, ignore_errors=True)
+            raise
 
+    def _restore(self, job: Path, name: str, data: bytes, model: str | None) -> dict:
         from ruig.cli.restore import RestoreConfig, check_video_settings, restore_photo, restore_video
         from ruig.io import PHOTO_SUFFIXES
         from ruig.video import VIDEO_SUFFIXES
@@ -158,7 +167,6 @@ class Session:
         if not name or suffix not in PHOTO_SUFFIXES + VIDEO_SUFFIXES:
             raise InputFileError(Path(name or "upload"), "is not a photograph or video this restorer reads "
                                  "(png, jpg, tif, bmp, webp; mp4, mov, mkv, avi, flv, m4v)")
-        job = self.folder / uuid.uuid4().hex
         (job / "out").mkdir(parents=True)
         src, dst = job / name, job / "out" / name
         src.write_bytes(data)
@@ -197,14 +205,17 @@ def make_handler(session: Session, model_name: str):
         def log_message(self, fmt, *args):  # quiet: one line per restore is printed instead
             pass
 
-        def _send(self, status: int, body: bytes, ctype: str, extra: dict | None = None):
+        def _headers(self, status: int, ctype: str, length: int, extra: dict | None = None):
             self.send_response(status)
             self.send_header("Content-Type", ctype)
-            self.send_header("Content-Length", str(len(body)))
+            self.send_header("Content-Length", str(length))
             self.send_header("Cache-Control", "no-store")
             for k, v in (extra or {}).items():
                 self.send_header(k, v)
             self.end_headers()
+
+        def _send(self, status: int, body: bytes, ctype: str):
+            self._headers(status, ctype, len(body))
             self.wfile.write(body)
 
         def _json(self, status: int, obj: dict):
@@ -216,10 +227,13 @@ def make_handler(session: Session, model_name: str):
             parts = self.path.split("/")
             if len(parts) == 4 and parts[1] == "files":
                 path = session.files.get(parts[2])
-                if path is not None and path.is_file():
+                if path is not None and path.is_file():  # streamed: a video need not fit in memory twice
                     name = path.name.encode("ascii", "replace").decode().replace('"', "")
-                    return self._send(HTTPStatus.OK, path.read_bytes(), _TYPES.get(path.suffix.lower(), "application/octet-stream"),
-                                      {"Content-Disposition": f'inline; filename="{name}"'})
+                    self._headers(HTTPStatus.OK, _TYPES.get(path.suffix.lower(), "application/octet-stream"),
+                                  path.stat().st_size, {"Content-Disposition": f'inline; filename="{name}"'})
+                    with path.open("rb") as f:
+                        shutil.copyfileobj(f, self.wfile)
+                    return
             self._json(HTTPStatus.NOT_FOUND, {"error": "not found"})
 
         def do_POST(self):
@@ -243,6 +257,10 @@ def make_handler(session: Session, model_name: str):
             except RUIGError as err:
                 print(f"ruig-app: {err}")
                 return self._json(HTTPStatus.BAD_REQUEST, {"error": _public(str(err), session.folder)})
+            except Exception as err:  # a fault of the app, not of the upload: one line on the page too
+                print(f"ruig-app: internal error restoring {name!r}: {err.__class__.__name__}: {err}")
+                return self._json(HTTPStatus.INTERNAL_SERVER_ERROR,
+                                  {"error": f"internal error ({err.__class__.__name__}: {_public(str(err), session.folder)})"})
             print(f"ruig-app: restored {result['name']} in {result['seconds']:.1f} s")
             self._json(HTTPStatus.OK, result)
 
@@ -274,8 +292,6 @@ def serve(cfg: AppConfig) -> tuple[ThreadingHTTPServer, Session]:
 
 @report_user_errors("ruig-app")
 def run(cfg: AppConfig) -> None:
-    import shutil
-
     server, session = serve(cfg)
     url = f"http://{cfg.host}:{server.server_address[1]}/"
     print(f"ruig-app: serving on {url} (Ctrl-C to stop)", flush=True)
