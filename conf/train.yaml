@@ -1,7 +1,7 @@
 # ruig-train: the restoration GAN on rendered underwater data.
 # Examples:
 #   ruig-train experiment=smoke
-#   ruig-train -m experiment=smoke physics=ocean,coastal model.lambda_l1=10,100
+#   ruig-train -m experiment=smoke physics=ocean,coastal model.losses.l1=10,100
 #   ruig-train experiment=paper data.source_kwargs.path=nyu_depth_v2_labeled.mat data.source_kwargs.splits_path=splits.mat
 defaults:
   - _self_

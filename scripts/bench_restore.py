@@ -78,7 +78,7 @@ def bench_video(model, sizes: str, frames: int) -> dict:
 
     from ruig.video import restored_frames, transcode
 
-    net = model.generator
+    net = model.net
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         for size in sizes.split(","):
@@ -115,7 +115,7 @@ def main() -> None:
                "model_over_gray_world": round(t_model / t_gray, 2)}
         if model.whole_image:
             u8 = (x.permute(1, 2, 0).numpy() * 255 + 0.5).astype("uint8")
-            t_fast = median_time(lambda: model.generator.restore_u8(u8), args.repeat)
+            t_fast = median_time(lambda: model.net.restore_u8(u8), args.repeat)
             row.update({"fast_8bit_s": round(t_fast, 4), "fast_over_torch": round(t_fast / t_model, 3)})
         out["sizes"][size] = row
     if args.video_sizes and model.whole_image:

@@ -102,7 +102,7 @@ def main() -> None:
     ap.add_argument("--max-frames", type=int, default=150, help="frames read from each real clip")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
-    net = load_restorer(args.ckpt).generator
+    net = load_restorer(args.ckpt).net
     report = {"cpu": cpu_name(), "model": args.ckpt or "shipped", "synthetic": {}, "real": {}}
 
     under, ref = synthetic_clip(args.frames, 30.0)

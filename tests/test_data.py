@@ -343,7 +343,7 @@ def test_sampler_config_from_a_physics_group_checks_every_value():
                          ({"exposure_target": [0.3, 0.1]}, "physics.exposure_target must be [lo, hi]"),
                          ({"wb_log_sigma": -1}, "physics.wb_log_sigma must be a finite number >= 0"),
                          ({"water_types": []}, "physics.water_types must name at least one"),
-                         ({"noise_row": [0, 1]}, "physics has no sampled parameter 'noise_row'")]:
+                         ({"noise_rows": [0, 1]}, "physics has no sampled parameter 'noise_rows'")]:
         with pytest.raises(InvalidParameterError, match=re.escape(message)):
             SamplerConfig.from_mapping(bad)
 

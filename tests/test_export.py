@@ -40,9 +40,10 @@ def _unet_checkpoint(tmp_path, num_downs):
     """A real Lightning checkpoint of a small U-Net with ``num_downs`` levels (untrained)."""
     import lightning as L
 
-    from ruig.lit.module import RestorationGAN
+    from ruig.lit.module import RestorerModule
 
-    model = RestorationGAN(num_downs=num_downs, ngf=4, ndf=4, lambda_gan=0.0)
+    model = RestorerModule(net={"_target_": "ruig.nn.UNetGenerator", "num_downs": num_downs, "ngf": 4},
+                           losses={"l1": 1.0})
     trainer = L.Trainer(logger=False, enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False)
     trainer.strategy.connect(model)
     path = tmp_path / f"unet{num_downs}.ckpt"
@@ -77,18 +78,48 @@ def test_export_of_a_deep_unet_checks_with_an_input_it_accepts_before_writing(tm
 
 def test_a_tiny_header_cannot_make_the_loader_build_a_huge_network(tmp_path):
     # 200 bytes that claim ngf=2048 (an 8 GB U-Net) are refused before anything is built,
-    # and so are stored shapes that do not match the hyperparameters.
+    # and so are stored shapes that do not match the settings, a network off the allow-list,
+    # and the same in the flat settings of an earlier version's header.
     import json
 
     from safetensors.torch import save_file
 
-    from ruig.lit.checkpoint import WEIGHTS_KIND
+    from ruig.lit.checkpoint import LEGACY_WEIGHTS_KIND, WEIGHTS_KIND
 
-    for hp, message in (({"ngf": 2048}, "ngf=2048 is outside [1, 1024]"),
-                        ({"generator": "affine", "width": 8, "work_size": 10 ** 9}, "work_size=1000000000 is outside"),
-                        ({"generator": "affine", "width": 512}, "weights do not fit the stored architecture")):
+    unet, affine = "ruig.nn.UNetGenerator", "ruig.nn.AffineRestorer"
+    cases = [({"_target_": unet, "ngf": 2048}, "ngf=2048 is outside [1, 1024]"),
+             ({"_target_": affine, "width": 8, "work_size": 10 ** 9}, "work_size=1000000000 is outside"),
+             ({"_target_": affine, "width": 512}, "weights do not fit the stored architecture"),
+             ({"_target_": "builtins.eval", "source": "1"}, "unknown network 'builtins.eval'"),
+             ({"_target_": affine, "width": True}, "width=True is outside"),
+             ({"width": 8}, "must be a mapping with a _target_")]
+    legacy = [({"ngf": 2048}, "ngf=2048 is outside [1, 1024]"),
+              ({"generator": "affine", "width": 8, "work_size": 10 ** 9}, "work_size=1000000000 is outside")]
+    for meta, message in ([({"ruig_kind": WEIGHTS_KIND, "net": json.dumps(spec)}, m) for spec, m in cases]
+                          + [({"ruig_kind": LEGACY_WEIGHTS_KIND, "hyper_parameters": json.dumps(hp)}, m)
+                             for hp, m in legacy]):
         path = tmp_path / "bomb.safetensors"
-        save_file({"enc.0.0.weight": torch.zeros(8, 3, 3, 3)}, str(path),
-                  metadata={"ruig_kind": WEIGHTS_KIND, "hyper_parameters": json.dumps(hp)})
+        save_file({"enc.0.0.weight": torch.zeros(8, 3, 3, 3)}, str(path), metadata=meta)
         with pytest.raises(InputFileError, match=re.escape(message)):
             load_restorer(path)
+
+
+def test_weights_of_an_earlier_version_load_as_they_did(tmp_path):
+    # the header form written before the network became its own setting (flat module
+    # hyperparameters, pix2pix keys included) still loads, to the same network
+    import json
+
+    from safetensors.torch import load_file, save_file
+
+    from ruig.lit.checkpoint import LEGACY_WEIGHTS_KIND, shipped_weights
+
+    old = tmp_path / "old.safetensors"
+    hp = {"generator": "affine", "width": 32, "work_size": 128, "num_downs": 8, "ngf": 64, "gan_mode": "vanilla",
+          "lambda_gan": 0.0}
+    save_file(load_file(str(shipped_weights())), str(old),
+              metadata={"ruig_kind": LEGACY_WEIGHTS_KIND, "hyper_parameters": json.dumps(hp)})
+    then, now = load_restorer(old), load_restorer()
+    assert then.spec == now.spec == {"_target_": "ruig.nn.AffineRestorer", "width": 32, "work_size": 128}
+    x = torch.rand(1, 3, 40, 56, generator=torch.Generator().manual_seed(3))
+    with torch.no_grad():
+        assert torch.equal(then(x), now(x))

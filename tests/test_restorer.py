@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -166,7 +167,7 @@ def _affine_ckpt(tmp_path) -> Path:
     GlobalHydra.instance().clear()
     with initialize_config_module(config_module="ruig.conf", version_base="1.3"):
         cfg = compose("train", overrides=[f"paths.output_dir={tmp_path}", "experiment=smoke", "model=affine",
-                                          "model.width=4", "model.work_size=32", "train_steps=4",
+                                          "model.net.width=4", "model.net.work_size=32", "train_steps=4",
                                           "callbacks.progress_bar=null", "logger=none"])
     train(cfg)
     return tmp_path / "checkpoints" / "last.ckpt"
@@ -175,8 +176,9 @@ def _affine_ckpt(tmp_path) -> Path:
 def test_affine_training_export_and_reload(tmp_path):
     ckpt = _affine_ckpt(tmp_path / "run")
     model = load_restorer(ckpt)
-    assert model.discriminator is None and model.whole_image and model.optimizers_per_batch == 1
+    assert model.whole_image and model.spec == {"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32}
     state = torch.load(ckpt, weights_only=True)
+    assert not any(k.startswith("discriminator.") for k in state["state_dict"])
     assert state["global_step"] == 4  # one optimizer step per batch (a GAN counts two)
     assert json.loads((tmp_path / "run" / "metrics.json").read_text())["batches_trained"] == 4
     out = tmp_path / "w.safetensors"
@@ -300,30 +302,37 @@ def test_transforms_applied_in_bands_equal_one_whole_upsampling():
     assert float((got - x).abs().max()) > 1e-2  # the transforms are not the identity
 
 
-def test_regression_losses_are_the_named_terms():
-    from ruig.lit.module import RestorationGAN
+AFFINE_SMALL = {"_target_": "ruig.nn.AffineRestorer", "width": 8, "work_size": 32}
+
+
+def test_pixel_losses_are_the_named_terms_with_their_weights():
+    from ruig.lit.losses import check_losses, pixel_loss
 
     gen = torch.Generator().manual_seed(4)
     y = torch.rand(2, 3, 32, 32, generator=gen)
     fake = (y + 0.1 * torch.randn(2, 3, 32, 32, generator=gen)).clamp(0, 1)
-    model = RestorationGAN(generator="affine", width=8, work_size=32, lambda_gan=0.0, lambda_l1=1.0,
-                           lambda_ssim=0.5, lambda_lab=2.0)
-    loss, parts = model._regression_loss(fake, y)
+    weights = check_losses({"l1": 1.0, "ssim": 0.5, "lab": 2.0, "stats": 0.0})
+    assert weights == {"l1": 1.0, "ssim": 0.5, "lab": 2.0}  # a zero weight drops its term
+    loss, parts = pixel_loss(weights, fake, y)
     import kornia
 
     lab = (kornia.color.rgb_to_lab(fake) - kornia.color.rgb_to_lab(y)).abs().mean() / 100
     torch.testing.assert_close(parts["loss_lab"], lab)
+    torch.testing.assert_close(parts["loss_l1"], (fake - y).abs().mean())
     torch.testing.assert_close(loss, parts["loss_l1"] + 0.5 * parts["loss_ssim"] + 2.0 * lab)
     assert float(parts["loss_lab"]) > 0.01  # the noise is a visible colour error
-    _, same = model._regression_loss(y, y)
-    assert float(same["loss_lab"]) == 0.0
-    assert "loss_lab" not in RestorationGAN(generator="affine", width=8, work_size=32, lambda_gan=0.0)._regression_loss(fake, y)[1]
+    assert float(pixel_loss(weights, y, y)[1]["loss_lab"]) == 0.0
+    assert sorted(pixel_loss({"l1": 1.0}, fake, y)[1]) == ["loss_l1"]
+    for bad, message in (({"l2": 1.0}, "unknown term 'l2'"), ({"l1": -1.0}, "model.losses.l1 must be a weight >= 0"),
+                         ({"l1": 0.0}, "every weight is 0"), ({"l1": "x"}, "must be a weight")):
+        with pytest.raises(InvalidParameterError, match=re.escape(message)):
+            check_losses(bad)
 
 
 def test_lab_statistics_known_colours_and_the_stats_loss():
     import kornia
 
-    from ruig.lit.module import RestorationGAN
+    from ruig.lit.losses import pixel_loss
     from ruig.metrics.common import lab_statistics
 
     red = torch.zeros(1, 3, 8, 8)
@@ -339,25 +348,49 @@ def test_lab_statistics_known_colours_and_the_stats_loss():
     # the loss: zero for the target itself, and the per-image difference for a flattened copy
     y = torch.rand(2, 3, 32, 32, generator=torch.Generator().manual_seed(5))
     flat = 0.5 + 0.5 * (y - 0.5)  # half the contrast and chroma
-    model = RestorationGAN(generator="affine", width=8, work_size=32, lambda_gan=0.0, lambda_l1=1.0, lambda_stats=3.0)
-    loss, parts = model._regression_loss(flat.requires_grad_(), y)
+    loss, parts = pixel_loss({"l1": 1.0, "stats": 3.0}, flat.requires_grad_(), y)
     want = (lab_statistics(kornia.color.rgb_to_lab(flat)) - lab_statistics(kornia.color.rgb_to_lab(y))).abs().mean() / 100
     torch.testing.assert_close(parts["loss_stats"], want)
     assert float(parts["loss_stats"].detach()) > 0.05
     torch.testing.assert_close(loss, parts["loss_l1"] + 3.0 * want)
     loss.backward()
     assert torch.isfinite(flat.grad).all() and float(flat.grad.abs().sum()) > 0
-    assert float(model._regression_loss(y, y)[1]["loss_stats"]) == 0.0
-    both = RestorationGAN(generator="affine", width=8, work_size=32, lambda_gan=0.0, lambda_l1=1.0, lambda_lab=2.0,
-                          lambda_stats=3.0)._regression_loss(flat.detach(), y)
-    lab_l1 = (kornia.color.rgb_to_lab(flat.detach()) - kornia.color.rgb_to_lab(y)).abs().mean() / 100
-    torch.testing.assert_close(both[0], both[1]["loss_l1"] + 2.0 * lab_l1 + 3.0 * want.detach())
+    assert float(pixel_loss({"stats": 1.0}, y, y)[1]["loss_stats"]) == 0.0
+
+
+def test_the_module_builds_what_its_settings_name_and_refuses_mismatches():
+    from ruig.lit.module import RestorerModule
+    from ruig.nn import AffineRestorer, PatchDiscriminator, UNetGenerator
+
+    reg = RestorerModule(net=AFFINE_SMALL, losses={"l1": 1.0},
+                         optimizer={"_target_": "torch.optim.SGD", "lr": 0.1, "momentum": 0.5})
+    assert isinstance(reg.net, AffineRestorer) and reg.discriminator is None and reg.optimizers_per_batch == 1
+    (opt,), _ = reg.configure_optimizers()
+    assert isinstance(opt, torch.optim.SGD) and opt.defaults["lr"] == 0.1 and opt.defaults["momentum"] == 0.5
+    assert reg.hparams["net"] == AFFINE_SMALL  # stored as its plain settings
+    gan = RestorerModule(net={"_target_": "ruig.nn.UNetGenerator", "num_downs": 3, "ngf": 4},
+                         discriminator={"_target_": "ruig.nn.PatchDiscriminator", "ndf": 4, "n_layers": 1},
+                         losses={"gan": 1.0, "l1": 100.0})
+    assert isinstance(gan.net, UNetGenerator) and isinstance(gan.discriminator, PatchDiscriminator)
+    assert gan.optimizers_per_batch == 2 and gan.downsample_factor == 8 and not gan.whole_image
+    # [0, 1] in and out whatever range the network works in: a U-Net that outputs Tanh's 0 gives 0.5
+    torch.nn.init.zeros_(gan.net.ups[-1][1].weight)
+    torch.nn.init.zeros_(gan.net.ups[-1][1].bias)
+    torch.testing.assert_close(gan(torch.rand(1, 3, 16, 16)), torch.full((1, 3, 16, 16), 0.5))
+    for kwargs, message in (
+            ({"net": AFFINE_SMALL, "losses": {"l1": 1.0, "gan": 1.0}}, "model.losses.gan and model.discriminator go together"),
+            ({"net": {"_target_": "os.system", "command": "true"}, "losses": {"l1": 1.0}}, "unknown network 'os.system'"),
+            ({"net": {**AFFINE_SMALL, "depth": 3}, "losses": {"l1": 1.0}}, "settings not understood by ruig.nn.AffineRestorer: ['depth']"),
+            ({"net": {"_target_": "ruig.nn.UNetGenerator", "num_downs": 3, "ngf": 4}, "losses": {"veil": 1.0, "l1": 1.0}},
+             "model.losses.veil needs a network with a global branch")):
+        with pytest.raises(InvalidParameterError, match=re.escape(message)):
+            RestorerModule(**kwargs)
 
 
 def test_veil_colour_is_the_open_water_of_the_render_and_an_auxiliary_target(tmp_path):
     from ruig.data import ParameterSampler, SamplerConfig
     from ruig.data.dataset import veil_of
-    from ruig.lit.module import RestorationGAN
+    from ruig.lit.module import RestorerModule
 
     # The right half of each frame is far beyond every table (open water): its pixels in the
     # render, with exposure and white-balance errors but no noise, are the veil colour.
@@ -375,10 +408,11 @@ def test_veil_colour_is_the_open_water_of_the_render_and_an_auxiliary_target(tmp
     torch.testing.assert_close(veil, out[..., 16:].mean(dim=(2, 3)), rtol=0, atol=1e-5)
     # the auxiliary loss: L1 of the head's sigmoid against it, added with its weight; the head
     # is not part of the exported weights
-    model = RestorationGAN(generator="affine", width=4, work_size=32, lambda_gan=0.0, lambda_ssim=0.0, lambda_veil=2.0)
-    assert model.wants_veil and not RestorationGAN(generator="affine", width=4, work_size=32, lambda_gan=0.0).wants_veil
-    coeffs, g = model.generator.coefficients(out, with_global=True)
-    assert g.shape == (3, 32) and torch.equal(coeffs, model.generator.coefficients(out))
+    net = {"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32}
+    model = RestorerModule(net=net, losses={"l1": 1.0, "veil": 2.0})
+    assert model.wants_veil and not RestorerModule(net=net, losses={"l1": 1.0}).wants_veil
+    coeffs, g = model.net.coefficients(out, with_global=True)
+    assert g.shape == (3, 32) and torch.equal(coeffs, model.net.coefficients(out))
     want = torch.nn.functional.l1_loss(torch.sigmoid(model.veil_head(g)), veil)
     assert float(want) > 0.01
     save_weights(model, tmp_path / "w.safetensors")
@@ -386,9 +420,8 @@ def test_veil_colour_is_the_open_water_of_the_render_and_an_auxiliary_target(tmp
 
     with safe_open(str(tmp_path / "w.safetensors"), "pt") as f:
         assert not any("veil" in k for k in f.keys())
-    assert load_restorer(tmp_path / "w.safetensors").veil_head is None  # not rebuilt for inference
-    with pytest.raises(InvalidParameterError, match="lambda_veil needs model.generator=affine"):
-        RestorationGAN(generator="unet", lambda_veil=1.0)
+        assert json.loads(f.metadata()["net"]) == net  # the network's own settings, nothing else
+    assert sorted(n for n, _ in load_restorer(tmp_path / "w.safetensors").named_children()) == ["net"]
 
 
 def test_module_apply_is_torchs_on_the_shipped_restorer():

@@ -61,8 +61,8 @@ def test_every_option_composes_and_instantiates(tmp_path, request, group, option
         return
     dm, model, trainer = build(cfg)
     dm.setup()
-    affine = cfg.model.get("generator", "unet") == "affine"
-    assert len(dm.train_set) > 0 and model.downsample_factor == (1 if affine else 2 ** cfg.model.num_downs)
+    affine = cfg.model.net._target_ == "ruig.nn.AffineRestorer"
+    assert len(dm.train_set) > 0 and model.downsample_factor == (1 if affine else 2 ** cfg.model.net.num_downs)
 
 
 def test_smoke_fit_writes_checkpoint_and_finite_losses(tmp_path):
@@ -85,7 +85,8 @@ def test_checkpoint_round_trip(tmp_path):
     train(cfg)
     ckpt = tmp_path / "checkpoints" / "last.ckpt"
     raw = torch.load(ckpt, weights_only=True)
-    assert raw["ruig_kind"] == "ruig.RestorationGAN" and raw["hyper_parameters"]["num_downs"] == 6
+    assert raw["ruig_kind"] == "ruig.Restorer" and raw["hyper_parameters"]["net"] == {
+        "_target_": "ruig.nn.UNetGenerator", "num_downs": 6, "ngf": 8, "norm": "batch", "dropout": 0.5}
     model = load_restorer(ckpt)
     assert not model.training
     twin = load_restorer(ckpt)
@@ -146,38 +147,57 @@ def test_ddp_two_processes_disjoint_samples_one_checkpoint(tmp_path):
 @pytest.mark.slow
 def test_multirun_two_jobs_two_folders(tmp_path):
     sweep = tmp_path / "sweep"
-    res = subprocess.run([EXE, "-m", "experiment=smoke", "model.lambda_l1=10,100", "train_steps=2",
+    res = subprocess.run([EXE, "-m", "experiment=smoke", "model.losses.l1=10,100", "train_steps=2",
                           "callbacks.progress_bar=null", f"hydra.sweep.dir={sweep}"],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     jobs = sorted(p for p in sweep.iterdir() if p.is_dir() and not p.name.startswith("."))
-    assert len(jobs) == 2 and all("model.lambda_l1=" in p.name for p in jobs)
+    assert len(jobs) == 2 and all("model.losses.l1=" in p.name for p in jobs)
     for job in jobs:
         assert (job / "checkpoints" / "last.ckpt").is_file() and (job / "metrics.json").is_file()
 
 
-@pytest.mark.parametrize("arg,message", [("physics.water_types=[I,IV]", "unknown water type 'IV'"),
-                                         ("ckpt_path=/nonexistent/run.ckpt", "no such checkpoint to resume from"),
-                                         ("data=nyu", "data source 'nyu' needs source_kwargs.path"),
-                                         ("data.batch_size=0", "data.batch_size must be an integer >= 1"),
-                                         ("data.grey_balance=[0.9,0.1]", "data.grey_balance must be [low, high]"),
-                                         ("data.grey_balance=abc", "data.grey_balance must be [low, high]"),
-                                         ("data.render_backend=fast", "unknown render backend 'fast'"),
-                                         ("physics.depth_m=abc", "physics.depth_m must be [lo, hi] with 0 <= lo <= hi"),
-                                         ("physics.exposure_target=[0.3,0.1]", "physics.exposure_target must be [lo, hi]"),
-                                         ("data.flip=maybe", "data.flip must be true or false"),
-                                         ("data.crop_size=72", "not a multiple of the generator's downsample_factor"),
-                                         ("data.grey_balance_scope=photo", "data.grey_balance_scope must be one of crop"),
-                                         ("data.stretch=2", "data.stretch must be a number in [0, 1]"),
-                                         ("model.gan_mode=bad", "unknown gan_mode 'bad'"),
-                                         ("model=affine model.lambda_gan=1 model.lambda_veil=1",
-                                          "model.lambda_veil needs model.generator=affine")])
-def test_bad_config_value_one_line_error(tmp_path, arg, message):
-    res = subprocess.run([EXE, "experiment=smoke", *arg.split(), f"hydra.run.dir={tmp_path}"], capture_output=True, text=True,
-                         timeout=120)
+BAD_CONFIGS = [("physics.water_types=[I,IV]", "unknown water type 'IV'"),
+               ("ckpt_path=/nonexistent/run.ckpt", "no such checkpoint to resume from"),
+               ("data=nyu", "data source 'nyu' needs source_kwargs.path"),
+               ("data.batch_size=0", "data.batch_size must be an integer >= 1"),
+               ("data.grey_balance=[0.9,0.1]", "data.grey_balance must be [low, high]"),
+               ("data.grey_balance=abc", "data.grey_balance must be [low, high]"),
+               ("data.render_backend=fast", "unknown render backend 'fast'"),
+               ("physics.depth_m=abc", "physics.depth_m must be [lo, hi] with 0 <= lo <= hi"),
+               ("physics.exposure_target=[0.3,0.1]", "physics.exposure_target must be [lo, hi]"),
+               ("data.flip=maybe", "data.flip must be true or false"),
+               ("data.crop_size=72", "not a multiple of the network's downsample_factor"),
+               ("data.grey_balance_scope=photo", "data.grey_balance_scope must be one of crop"),
+               ("data.stretch=2", "data.stretch must be a number in [0, 1]"),
+               ("model.gan_mode=bad", "unknown gan_mode 'bad'"),
+               ("+model.losses.veil=1", "model.losses.veil needs a network with a global branch"),
+               ("model.discriminator=null", "model.losses.gan and model.discriminator go together"),
+               ("model.net._target_=os.system", "model.net: unknown network 'os.system'"),
+               ("+model.losses.l2=1", "model.losses: unknown term 'l2'"),
+               ("model.optimizer._target_=torch.optim.Nope", "model.optimizer {'_target_': 'torch.optim.Nope'")]
+
+
+@pytest.mark.parametrize("arg,message", BAD_CONFIGS)
+def test_bad_config_value_one_line_error(tmp_path, capsys, arg, message):
+    # in-process: what ruig-train runs after Hydra composed the config (the subprocess test
+    # below runs the program itself)
+    from ruig.cli.app import report_user_errors
+
+    cfg = cfg_for(tmp_path, "experiment=smoke", "logger=none", "callbacks.progress_bar=null", *arg.split())
+    with pytest.raises(SystemExit) as exit_:
+        report_user_errors("ruig-train")(train)(cfg)
+    assert exit_.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines[-1].startswith("ruig-train: error: ") and message in lines[-1]
+
+
+def test_bad_config_value_one_line_error_from_the_program(tmp_path):
+    res = subprocess.run([EXE, "experiment=smoke", "model.gan_mode=bad", f"hydra.run.dir={tmp_path}"],
+                         capture_output=True, text=True, timeout=120)
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
-    assert message in lines[-1] and "Traceback" not in res.stderr
+    assert "unknown gan_mode 'bad'" in lines[-1] and "Traceback" not in res.stderr
 
 
 def test_misspelt_key_fails_at_composition(tmp_path):

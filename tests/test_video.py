@@ -106,7 +106,7 @@ def test_kernel_fallback_is_the_torch_reference(monkeypatch):
 
 
 def test_shipped_restorer_fast_path_matches_forward_within_one_level():
-    net = load_restorer().generator
+    net = load_restorer().net
     image = frames_of(1, 90, 130)[0]
     ref = (net(u8_to_tensor(image))[0].clamp(0, 1).permute(1, 2, 0).detach().numpy() * 255 + 0.5).astype(np.uint8)
     diff = np.abs(net.restore_u8(image).astype(int) - ref.astype(int))
@@ -215,7 +215,7 @@ def test_video_frames_match_the_photo_path_when_not_smoothed(tmp_path):
     clip = frames_of(4, 48, 64)
     make_clip(tmp_path / "c.mkv", clip, rate=10)
     frames = [f for f, _, _ in decode_all(tmp_path / "c.mkv")[0]]
-    net = load_restorer().generator
+    net = load_restorer().net
     out = [f for _, f in restored_frames(net, iter(enumerate(frames)), rate=10, smooth_s=0)]
     assert all(np.array_equal(o, net.restore_u8(f)) for o, f in zip(out, frames))
 

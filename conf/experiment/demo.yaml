@@ -19,7 +19,8 @@ data:
   num_workers: 1
   train_length: 320    # samples per epoch (40 batches)
 model:
-  width: 16
+  net:
+    width: 16
   epochs_constant: 4
   epochs_decay: 3
 train_steps: 240

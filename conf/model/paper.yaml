@@ -2,4 +2,5 @@
 defaults:
   - pix2pix
   - _self_
-lr: 0.0001
+optimizer:
+  lr: 0.0001

@@ -2,9 +2,11 @@
 defaults:
   - pix2pix
   - _self_
-num_downs: 6
-ngf: 8
-ndf: 8
-n_layers_d: 2
+net:
+  num_downs: 6
+  ngf: 8
+discriminator:
+  ndf: 8
+  n_layers: 2
 epochs_constant: 5
 epochs_decay: 5

@@ -101,7 +101,7 @@ def restore_photo(model, src: Path, dst: Path, cfg: RestoreConfig) -> None:
 
     rgb, bits = read_photo(src)
     if bits == 8 and model.whole_image and not cfg.train_mode and next(model.parameters()).device.type == "cpu":
-        write_image(dst, model.generator.restore_u8((rgb * 255 + 0.5).astype(np.uint8)))  # 8-bit levels as they are
+        write_image(dst, model.net.restore_u8((rgb * 255 + 0.5).astype(np.uint8)))  # 8-bit levels as they are
         return
     image = torch.from_numpy(rgb).permute(2, 0, 1)
     out = restore_tensor(model, image, tile=cfg.tile, overlap=cfg.overlap, tiles_per_batch=cfg.tiles_per_batch,
@@ -121,7 +121,7 @@ def restore_video(model, src: Path, dst: Path, cfg: RestoreConfig, progress) -> 
     info = probe(src)
     if model.whole_image and not cfg.train_mode:
         def transform(frames):
-            return restored_frames(model.generator, frames, rate=float(info.rate), smooth_s=cfg.smooth_s,
+            return restored_frames(model.net, frames, rate=float(info.rate), smooth_s=cfg.smooth_s,
                                    network_every=cfg.network_every, cut_threshold=cfg.cut_threshold)
     else:  # a pixel-predicting network: frame by frame, no smoothing
         def transform(frames):

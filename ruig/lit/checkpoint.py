@@ -1,17 +1,29 @@
 """Safe loading of restoration checkpoints: tensors and plain values only. The one loader is
-:func:`load_restorer` (Lightning checkpoints and exported safetensors weights)."""
+:func:`load_restorer` (Lightning checkpoints and exported safetensors weights). It returns a
+:class:`ruig.nn.Restorer`, built from the network's stored settings through the allow-list
+:data:`ruig.nn.NETWORKS`; it does not import Lightning.
+
+Files written before the network became its own setting (``ruig_kind``
+``ruig.RestorationGAN``: flat pix2pix-style hyperparameters, the network under
+``generator.``) load too: :func:`legacy_net_spec` translates their settings."""
 
 from __future__ import annotations
 
-import inspect
 import pickle
 import zipfile
 from pathlib import Path
 
 import torch
 
-from ruig.errors import InputFileError
-from ruig.lit.module import CHECKPOINT_KIND, RestorationGAN
+from ruig.errors import InputFileError, InvalidParameterError
+from ruig.nn.registry import Restorer, build_network, check_spec
+
+#: The ``ruig_kind`` a training checkpoint carries (:class:`ruig.lit.module.RestorerModule`).
+CHECKPOINT_KIND = "ruig.Restorer"
+#: The ``ruig_kind`` of exported weights: the network's tensors, its settings in the header.
+WEIGHTS_KIND = "ruig.Restorer.net"
+#: The kinds of files written by earlier versions (flat hyperparameters, ``generator.`` keys).
+LEGACY_CHECKPOINT_KIND, LEGACY_WEIGHTS_KIND = "ruig.RestorationGAN", "ruig.RestorationGAN.generator"
 
 
 def read_checkpoint(path: str | Path, map_location="cpu") -> dict:
@@ -29,7 +41,6 @@ def read_checkpoint(path: str | Path, map_location="cpu") -> dict:
     return ckpt
 
 
-WEIGHTS_KIND = "ruig.RestorationGAN.generator"
 #: The restorer shipped inside the package (see ruig/weights/MODEL_CARD.md).
 SHIPPED_WEIGHTS = "restorer.safetensors"
 
@@ -45,33 +56,52 @@ def shipped_weights() -> Path:
 
 
 def save_weights(model, path: str | Path) -> Path:
-    """The generator of a trained model as safetensors, with its hyperparameters (JSON) in
-    the header metadata: all that inference needs, no optimizer or discriminator."""
+    """The network of a trained model (a :class:`ruig.nn.Restorer` or a training module) as
+    safetensors, with its settings (JSON) in the header metadata: all that inference needs,
+    no optimizer or discriminator."""
     import json
 
     from safetensors.torch import save_file
 
     from ruig.io import atomic_output
 
-    hp = dict(model.hparams)
-    hp["lambda_gan"] = 0.0  # rebuilt without a discriminator ...
-    hp["lambda_veil"] = 0.0  # ... and without the training-only open-water head
-    state = {k: v.detach().cpu().contiguous() for k, v in model.generator.state_dict().items()}
+    spec = model.spec if isinstance(model, Restorer) else dict(model.hparams["net"])
+    state = {k: v.detach().cpu().contiguous() for k, v in model.net.state_dict().items()}
     path = Path(path)
     with atomic_output(path) as tmp:
-        save_file(state, str(tmp), metadata={"ruig_kind": WEIGHTS_KIND, "hyper_parameters": json.dumps(hp)})
+        save_file(state, str(tmp), metadata={"ruig_kind": WEIGHTS_KIND, "net": json.dumps(spec)})
         tmp.chmod(0o644)  # safetensors creates the file private to its owner
     return path
 
 
-def load_weights_file(path: Path, map_location="cpu"):
+def legacy_net_spec(hp: dict) -> dict:
+    """The network settings of an earlier version's flat hyperparameters (``generator``:
+    ``affine`` with ``width``/``work_size``, else pix2pix's U-Net with ``num_downs``, ``ngf``,
+    ``norm``, ``dropout``)."""
+    if hp.get("generator", "unet") == "affine":
+        return {"_target_": "ruig.nn.AffineRestorer", "width": hp.get("width", 32), "work_size": hp.get("work_size", 128)}
+    return {"_target_": "ruig.nn.UNetGenerator", "num_downs": hp.get("num_downs", 8), "ngf": hp.get("ngf", 64),
+            "norm": hp.get("norm", "batch"), "dropout": hp.get("dropout", 0.5)}
+
+
+def load_weights_file(path: Path, map_location="cpu") -> Restorer:
     """Exported safetensors weights at ``path``, whatever its name ends in (a temporary)."""
     return _load_weights(Path(path), map_location)
 
 
-def _load_weights(path: Path, map_location):
+def _json_header(path: Path, meta: dict, key: str):
     import json
 
+    try:
+        value = json.loads(meta[key])
+    except ValueError:
+        raise InputFileError(path, f"corrupt {key} settings in the weights' header (not JSON)") from None
+    if not isinstance(value, dict):
+        raise InputFileError(path, f"corrupt {key} settings in the weights' header (not a mapping)")
+    return value
+
+
+def _load_weights(path: Path, map_location) -> Restorer:
     from safetensors import SafetensorError
     from safetensors.torch import load_file, safe_open
 
@@ -81,70 +111,68 @@ def _load_weights(path: Path, map_location):
         state = load_file(str(path), device=str(map_location))
     except (SafetensorError, OSError, ValueError) as err:
         raise InputFileError(path, f"corrupt or not a safetensors file ({str(err).splitlines()[0][:160]})") from None
-    if meta.get("ruig_kind") != WEIGHTS_KIND or "hyper_parameters" not in meta:
-        raise InputFileError(path, "not RUIG restorer weights (no ruig_kind / hyper_parameters metadata)")
+    if meta.get("ruig_kind") == WEIGHTS_KIND and "net" in meta:
+        spec = _json_header(path, meta, "net")
+    elif meta.get("ruig_kind") == LEGACY_WEIGHTS_KIND and "hyper_parameters" in meta:
+        spec = legacy_net_spec(_json_header(path, meta, "hyper_parameters"))
+    else:
+        raise InputFileError(path, "not RUIG restorer weights (no ruig_kind / net settings in the header)")
+    return _restorer(path, spec, state)
+
+
+def _restorer(path: Path, spec: dict, state: dict) -> Restorer:
+    """The network of ``spec`` with ``state`` loaded, after checking the settings against the
+    allow-list and their bounds, and the tensors' shapes against a network built on the meta
+    device (no memory), so that no header of a few bytes can make the loader build a network
+    of gigabytes before the weights are compared."""
     try:
-        hp = json.loads(meta["hyper_parameters"])
-    except ValueError:
-        raise InputFileError(path, "corrupt hyperparameters in the weights' header (not JSON)") from None
-    if not isinstance(hp, dict):
-        raise InputFileError(path, "corrupt hyperparameters in the weights' header (not a mapping)")
-    model = _build(path, hp, RestorationGAN, state, "generator")
+        check_spec(spec, "the stored network")
+        with torch.device("meta"):
+            probe = build_network(spec, "the stored network")
+    except InvalidParameterError as err:
+        raise InputFileError(path, str(err)) from None
+    want = {k: tuple(v.shape) for k, v in probe.state_dict().items()}
+    have = {k: tuple(v.shape) for k, v in state.items() if isinstance(v, torch.Tensor)}
+    if want != have:
+        diff = sorted(set(want) ^ set(have)) or sorted(k for k in want if want[k] != have[k])
+        k = diff[0]
+        raise InputFileError(path, f"weights do not fit the stored architecture ({k}: stored "
+                                   f"{have.get(k, 'absent')}, the settings give {want.get(k, 'absent')})")
+    net = build_network(spec, "the stored network")
     try:
-        model.generator.load_state_dict(state, strict=True)
+        net.load_state_dict(state, strict=True)
     except RuntimeError as err:
         raise InputFileError(path, f"weights do not fit the stored architecture ({str(err).splitlines()[0]})") from None
-    return model.eval()
+    return Restorer(net, spec).eval()
 
 
-#: Bounds of the architecture's integer hyperparameters in a file being loaded: far beyond any
-#: trained restorer, and small enough that no header of a few bytes can make the loader build
-#: a network of gigabytes before the weights are compared.
-HP_BOUNDS = {"num_downs": (1, 12), "ngf": (1, 1024), "ndf": (1, 1024), "n_layers_d": (0, 8), "width": (1, 512),
-             "work_size": (16, 4096)}
+def checkpoint_net(path: Path, ckpt: dict) -> tuple[dict, dict]:
+    """The network settings and tensors of a training checkpoint (either kind)."""
+    hp = ckpt.get("hyper_parameters") or {}
+    if not isinstance(hp, dict):
+        raise InputFileError(path, "corrupt hyperparameters in the checkpoint (not a mapping)")
+    if ckpt.get("ruig_kind") == CHECKPOINT_KIND:
+        spec, prefix = hp.get("net"), "net."
+        if not isinstance(spec, dict):
+            raise InputFileError(path, "the checkpoint stores no network settings (hyper_parameters.net)")
+    else:
+        spec, prefix = legacy_net_spec(hp), "generator."
+    state = {k[len(prefix):]: v for k, v in ckpt["state_dict"].items() if k.startswith(prefix)}
+    return dict(spec), state
 
 
-def _build(path, hp: dict, cls, state: dict | None = None, part: str | None = None):
-    """``cls(**hp)`` from a file's stored hyperparameters, after checking them: names this
-    version knows, integers within :data:`HP_BOUNDS`, and (``state`` given) parameter shapes
-    equal to the file's tensors, compared on a network built on the meta device (no memory);
-    ``part``: the submodule ``state`` belongs to (``generator`` for exported weights)."""
-    accepted = set(inspect.signature(cls.__init__).parameters) - {"self"}
-    unknown = sorted(set(hp) - accepted)
-    if unknown:
-        raise InputFileError(path, f"checkpoint hyperparameters not understood by this RUIG version: {unknown}")
-    for key, (low, high) in HP_BOUNDS.items():
-        if key in hp and (isinstance(hp[key], bool) or not isinstance(hp[key], int) or not low <= hp[key] <= high):
-            raise InputFileError(path, f"stored hyperparameter {key}={hp[key]!r} is outside [{low}, {high}]")
-    if state is not None:
-        with torch.device("meta"):
-            probe = cls(**hp)
-        probe = getattr(probe, part) if part else probe
-        want = {k: tuple(v.shape) for k, v in probe.state_dict().items()}
-        have = {k: tuple(v.shape) for k, v in state.items() if isinstance(v, torch.Tensor)}
-        if want != have:
-            diff = sorted(set(want) ^ set(have)) or sorted(k for k in want if want[k] != have[k])
-            k = diff[0]
-            raise InputFileError(path, f"weights do not fit the stored architecture ({k}: stored "
-                                       f"{have.get(k, 'absent')}, the hyperparameters give {want.get(k, 'absent')})")
-    return cls(**hp)
-
-
-def load_restorer(path: str | Path | None = None, map_location="cpu"):
-    """Rebuild a :class:`~ruig.lit.module.RestorationGAN` from a Lightning checkpoint or from
-    exported ``.safetensors`` weights; ``None`` loads the shipped restorer."""
+def load_restorer(path: str | Path | None = None, map_location="cpu") -> Restorer:
+    """The restorer of a Lightning checkpoint or of exported ``.safetensors`` weights, as a
+    :class:`ruig.nn.Restorer` ([0, 1] in and out); ``None`` loads the shipped restorer."""
     path = shipped_weights() if path is None else Path(path)
     if path.suffix == ".safetensors":
         if not path.is_file():
             raise InputFileError(path, "no such weights file")
         return _load_weights(path, map_location)
     ckpt = read_checkpoint(path, map_location)
-    if ckpt.get("ruig_kind") != CHECKPOINT_KIND or "state_dict" not in ckpt:
+    if ckpt.get("ruig_kind") not in (CHECKPOINT_KIND, LEGACY_CHECKPOINT_KIND) or not isinstance(
+            ckpt.get("state_dict"), dict):
         keys = ", ".join(sorted(map(str, ckpt))[:6])
         raise InputFileError(path, f"not a RUIG restoration checkpoint (keys: {keys})")
-    model = _build(path, dict(ckpt.get("hyper_parameters", {})), RestorationGAN, ckpt["state_dict"])
-    try:
-        model.load_state_dict(ckpt["state_dict"], strict=True)
-    except RuntimeError as err:
-        raise InputFileError(path, f"weights do not fit the stored architecture ({str(err).splitlines()[0]})") from None
-    return model.eval()
+    spec, state = checkpoint_net(path, ckpt)
+    return _restorer(path, spec, state)

@@ -1,17 +1,25 @@
-"""The restoration GAN as a LightningModule (manual optimisation, paper Eq. 9 + L1).
+"""The restorer's training as a LightningModule (manual optimisation).
 
-Loss (Desai et al. 2021, Eq. 9; Isola et al. 2017): the conditional GAN objective
-``E[log D(x, y)] + E[log(1 - D(x, G(x)))]`` plus ``lambda_l1 * |y - G(x)|_1``; the
-discriminator loss is halved. One D step on the detached fake, then one G step per batch.
-Under manual optimisation Lightning's ``global_step`` counts both optimizers' steps, so it
-is twice the number of batches trained.
+The network, the optimizer and the discriminator are given as plain settings
+(``model.net: {_target_: ruig.nn.AffineRestorer, ...}``, ``model.optimizer: {_target_:
+torch.optim.Adam, ...}``), stored in the checkpoint as they are and built by the module: the
+networks through :data:`ruig.nn.NETWORKS`. The loss is a weighted list of terms
+(``model.losses``, :mod:`ruig.lit.losses`).
+
+With ``model.discriminator`` set it is the RUIG paper's conditional GAN (Desai et al. 2021,
+Eq. 9; Isola et al. 2017): ``E[log D(x, y)] + E[log(1 - D(x, G(x)))]`` plus the weighted
+pixel terms (pix2pix: ``100 * |y - G(x)|_1``); the discriminator loss is halved. One D step
+on the detached fake, then one G step per batch. Under manual optimisation Lightning's
+``global_step`` counts both optimizers' steps, so it is then twice the number of batches.
+Without a discriminator it is a plain regression restorer.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
-import kornia
+import hydra
 import lightning as L
 import numpy as np
 import torch
@@ -21,26 +29,14 @@ from torchmetrics.functional.image import peak_signal_noise_ratio, structural_si
 from torchmetrics.image import PeakSignalNoiseRatio, StructuralSimilarityIndexMeasure
 
 from ruig.errors import InvalidParameterError, UnknownNameError
-from ruig.metrics.common import lab_statistics
-from ruig.nn import AffineRestorer, PatchDiscriminator, UNetGenerator, init_weights
+from ruig.lit.checkpoint import CHECKPOINT_KIND
+from ruig.lit.losses import check_losses, pixel_loss
+from ruig.nn.registry import build_network, from_network_range, plain_spec, to_network_range
 from ruig.optics.spectra import WATER_TYPES
 
-#: The ``ruig_kind`` a RestorationGAN's Lightning checkpoint carries.
-CHECKPOINT_KIND = "ruig.RestorationGAN"
-
 GAN_MODES = ("vanilla", "lsgan")
-#: ``unet``: pix2pix's U-Net (pixels out); ``affine``: :class:`~ruig.nn.AffineRestorer`
-#: (smooth per-pixel colour transforms out).
-GENERATORS = ("unet", "affine")
-
-
-def build_generator(hp) -> torch.nn.Module:
-    """The generator network named by the hyperparameters (a mapping or namespace)."""
-    get = hp.get if hasattr(hp, "get") else lambda k, d=None: getattr(hp, k, d)
-    if get("generator", "unet") == "affine":
-        return AffineRestorer(get("width", 32), get("work_size", 128))
-    return init_weights(UNetGenerator(3, 3, get("num_downs", 8), get("ngf", 64), get("norm", "batch"),
-                                      get("dropout", 0.5)))
+#: The optimizer when ``model.optimizer`` is not given (the affine restorer's settings).
+DEFAULT_OPTIMIZER = {"_target_": "torch.optim.Adam", "lr": 5e-4, "betas": [0.9, 0.999]}
 
 
 class PerWaterTypeMean(Metric):
@@ -80,35 +76,47 @@ def constant_then_linear(epochs_constant: int, epochs_decay: int):
     return factor
 
 
-class RestorationGAN(L.LightningModule):
-    """pix2pix-style restorer: degraded underwater sRGB -> clean sRGB (both in [0, 1]).
+class RestorerModule(L.LightningModule):
+    """Trains a restorer: degraded underwater sRGB -> clean sRGB (both in [0, 1]).
 
-    Every constructor argument is a plain value stored in the checkpoint's hyperparameters;
-    the networks are rebuilt from them (:func:`ruig.lit.checkpoint.load_restorer`).
+    ``net``, ``discriminator`` (``None``: no adversarial term) and ``optimizer`` are plain
+    settings with a ``_target_``; ``losses`` maps term names to weights. Every argument is
+    stored in the checkpoint's hyperparameters, and :func:`ruig.lit.load_restorer` rebuilds
+    the network from ``net`` alone.
     """
 
-    def __init__(self, num_downs: int = 8, ngf: int = 64, ndf: int = 64, n_layers_d: int = 3, norm: str = "batch",
-                 dropout: float = 0.5, gan_mode: str = "vanilla", lambda_l1: float = 100.0, lr: float = 1e-4,
-                 beta1: float = 0.5, beta2: float = 0.999, epochs_constant: int = 100, epochs_decay: int = 100,
-                 grad_clip: float | None = None, sample_grid: int = 4, generator: str = "unet",
-                 width: int = 32, work_size: int = 128, lambda_gan: float = 1.0, lambda_ssim: float = 0.0,
-                 lambda_lab: float = 0.0, lambda_stats: float = 0.0, lambda_veil: float = 0.0):
+    def __init__(self, net: Mapping, losses: Mapping, optimizer: Mapping | None = None,
+                 discriminator: Mapping | None = None, gan_mode: str = "vanilla", epochs_constant: int = 100,
+                 epochs_decay: int = 100, grad_clip: float | None = None, sample_grid: int = 4):
         super().__init__()
+        net = plain_spec(net)
+        discriminator = plain_spec(discriminator) if discriminator is not None else None
+        optimizer = plain_spec(optimizer) if optimizer is not None else dict(DEFAULT_OPTIMIZER)
+        losses = plain_spec(losses)
         if gan_mode not in GAN_MODES:
             raise UnknownNameError("gan_mode", gan_mode, GAN_MODES)
-        if generator not in GENERATORS:
-            raise UnknownNameError("generator", generator, GENERATORS)
-        self.save_hyperparameters()
+        weights = check_losses(losses)
+        if ("gan" in weights) != (discriminator is not None):
+            raise InvalidParameterError("model.losses.gan and model.discriminator go together: set both "
+                                        "(a conditional GAN) or neither (a regression restorer)")
+        if not isinstance(optimizer, Mapping) or "_target_" not in optimizer:
+            raise InvalidParameterError(f"model.optimizer must be a mapping with a _target_, got {optimizer!r}")
+        self.save_hyperparameters({"net": net, "losses": losses, "optimizer": optimizer,
+                                   "discriminator": discriminator, "gan_mode": gan_mode,
+                                   "epochs_constant": epochs_constant, "epochs_decay": epochs_decay,
+                                   "grad_clip": grad_clip, "sample_grid": sample_grid})
         self.automatic_optimization = False
-        self.generator = build_generator(self.hparams)
-        # lambda_gan = 0: a plain regression restorer, trained without a discriminator.
-        self.discriminator = init_weights(PatchDiscriminator(6, ndf, n_layers_d, norm)) if lambda_gan > 0 else None
-        # lambda_veil > 0: a head on the affine restorer's global features predicts the colour of
+        self.weights = weights
+        self.net = build_network(net, "model.net")
+        self.discriminator = build_network(discriminator, "model.discriminator") if discriminator else None
+        # losses.veil: a head on the affine restorer's global features predicts the colour of
         # open water in the input (the render knows it exactly: batch["veil"]); training only.
-        if lambda_veil > 0 and (generator != "affine" or lambda_gan > 0):
-            raise InvalidParameterError("model.lambda_veil needs model.generator=affine (its global branch) "
-                                        "and model.lambda_gan=0")
-        self.veil_head = torch.nn.Linear(8 * width, 3) if lambda_veil > 0 else None
+        self.veil_head = None
+        if "veil" in weights:
+            if not hasattr(self.net, "global_width") or discriminator is not None:
+                raise InvalidParameterError("model.losses.veil needs a network with a global branch "
+                                            "(ruig.nn.AffineRestorer) and no discriminator")
+            self.veil_head = torch.nn.Linear(self.net.global_width, 3)
         self.val_restored = _image_metrics()
         self.val_input = _image_metrics()
         self.val_type_psnr, self.val_type_ssim = PerWaterTypeMean(), PerWaterTypeMean()
@@ -117,18 +125,16 @@ class RestorationGAN(L.LightningModule):
     # ------------------------------------------------------------------ inference
     def forward(self, degraded: torch.Tensor) -> torch.Tensor:
         """[0, 1] in, [0, 1] out; (B, 3, H, W) with H, W multiples of ``downsample_factor``."""
-        if self.hparams.get("generator", "unet") == "affine":
-            return self.generator(degraded)
-        return (self.generator(degraded * 2 - 1) + 1) / 2
+        return from_network_range(self.net, self.net(to_network_range(self.net, degraded)))
 
     @property
     def downsample_factor(self) -> int:
-        return self.generator.downsample_factor
+        return int(getattr(self.net, "downsample_factor", 1))
 
     @property
     def whole_image(self) -> bool:
-        """True when the generator restores any image size in one pass (no tiling)."""
-        return isinstance(self.generator, AffineRestorer)
+        """True when the network restores any image size in one pass (no tiling)."""
+        return bool(getattr(self.net, "whole_image", False))
 
     # ------------------------------------------------------------------- training
     def _gan_loss(self, logits: torch.Tensor, real: bool) -> torch.Tensor:
@@ -137,14 +143,22 @@ class RestorationGAN(L.LightningModule):
             return F.mse_loss(logits, target)
         return F.binary_cross_entropy_with_logits(logits, target)
 
+    def _optimizer(self, params) -> torch.optim.Optimizer:
+        try:
+            return hydra.utils.instantiate(self.hparams.optimizer, params=params, _convert_="all")
+        except Exception as err:  # Hydra wraps the import or the constructor's error
+            cause = err.__cause__ or err
+            raise InvalidParameterError(f"model.optimizer {dict(self.hparams.optimizer)!r} cannot be built: "
+                                        f"{str(cause).splitlines()[0][:200]}") from None
+
     def configure_optimizers(self):
         hp = self.hparams
-        g_params = list(self.generator.parameters()) + (list(self.veil_head.parameters()) if self.veil_head else [])
-        opt_g = torch.optim.Adam(g_params, lr=hp.lr, betas=(hp.beta1, hp.beta2))
+        g_params = list(self.net.parameters()) + (list(self.veil_head.parameters()) if self.veil_head else [])
+        opt_g = self._optimizer(g_params)
         rule = constant_then_linear(hp.epochs_constant, hp.epochs_decay)
         if self.discriminator is None:
             return [opt_g], [torch.optim.lr_scheduler.LambdaLR(opt_g, rule)]
-        opt_d = torch.optim.Adam(self.discriminator.parameters(), lr=hp.lr, betas=(hp.beta1, hp.beta2))
+        opt_d = self._optimizer(self.discriminator.parameters())
         return [opt_g, opt_d], [torch.optim.lr_scheduler.LambdaLR(opt_g, rule), torch.optim.lr_scheduler.LambdaLR(opt_d, rule)]
 
     @property
@@ -157,46 +171,28 @@ class RestorationGAN(L.LightningModule):
         """Optimizer steps per batch (Lightning's ``global_step`` counts each)."""
         return 1 if self.discriminator is None else 2
 
-    def _regression_loss(self, fake: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, dict]:
-        hp = self.hparams
-        loss_l1 = F.l1_loss(fake, y)
-        parts = {"loss_l1": loss_l1}
-        loss = hp.lambda_l1 * loss_l1
-        if hp.get("lambda_ssim", 0.0) > 0:
-            parts["loss_ssim"] = kornia.losses.ssim_loss(fake, y, window_size=11)
-            loss = loss + hp.lambda_ssim * parts["loss_ssim"]
-        if hp.get("lambda_lab", 0.0) > 0 or hp.get("lambda_stats", 0.0) > 0:
-            lab_fake, lab_y = (kornia.color.rgb_to_lab(v.clamp(0, 1)) for v in (fake, y))  # D65
-        if hp.get("lambda_lab", 0.0) > 0:
-            # Mean absolute CIELab difference over 100: colour errors weighted as the eye (and
-            # CIEDE2000) weighs them, where sRGB L1 underweights casts in dark areas.
-            parts["loss_lab"] = F.l1_loss(lab_fake, lab_y) / 100.0
-            loss = loss + hp.lambda_lab * parts["loss_lab"]
-        if hp.get("lambda_stats", 0.0) > 0:
-            # Per-image colourfulness and contrast: a per-pixel loss lets a restorer that is
-            # unsure of the cast hedge towards grey and flat; this one does not.
-            parts["loss_stats"] = (lab_statistics(lab_fake) - lab_statistics(lab_y)).abs().mean() / 100.0
-            loss = loss + hp.lambda_stats * parts["loss_stats"]
-        return loss, parts
+    def _step(self, opt, loss: torch.Tensor) -> None:
+        opt.zero_grad(set_to_none=True)
+        self.manual_backward(loss)
+        if self.hparams.grad_clip:
+            self.clip_gradients(opt, gradient_clip_val=self.hparams.grad_clip, gradient_clip_algorithm="norm")
+        opt.step()
 
     def training_step(self, batch: dict, batch_idx: int) -> None:
         x, y = batch["degraded"], batch["clean"]
+        w = self.weights
         if self.discriminator is None:
             opt_g = self.optimizers()
             if self.veil_head is not None:
-                coeffs, g = self.generator.coefficients(x, with_global=True)
-                loss_g, parts = self._regression_loss(self.generator.apply_coefficients(x, coeffs), y)
+                coeffs, g = self.net.coefficients(x, with_global=True)
+                loss_g, parts = pixel_loss(w, self.net.apply_coefficients(x, coeffs), y)
                 # the water's colour as the input records it, in sRGB: an estimate of the cast that
                 # the global branch must carry (the render's exact value as the target)
                 parts["loss_veil"] = F.l1_loss(torch.sigmoid(self.veil_head(g)), batch["veil"])
-                loss_g = loss_g + self.hparams.lambda_veil * parts["loss_veil"]
+                loss_g = loss_g + w["veil"] * parts["loss_veil"]
             else:
-                loss_g, parts = self._regression_loss(self(x), y)
-            opt_g.zero_grad(set_to_none=True)
-            self.manual_backward(loss_g)
-            if self.hparams.grad_clip:
-                self.clip_gradients(opt_g, gradient_clip_val=self.hparams.grad_clip, gradient_clip_algorithm="norm")
-            opt_g.step()
+                loss_g, parts = pixel_loss(w, self(x), y)
+            self._step(opt_g, loss_g)
             self._log_losses({"loss_g": loss_g, **parts}, x.shape[0])
             return
         opt_g, opt_d = self.optimizers()
@@ -205,22 +201,14 @@ class RestorationGAN(L.LightningModule):
         self.toggle_optimizer(opt_d)
         loss_d = 0.5 * (self._gan_loss(self.discriminator(x, y), True)
                         + self._gan_loss(self.discriminator(x, fake.detach()), False))
-        opt_d.zero_grad(set_to_none=True)
-        self.manual_backward(loss_d)
-        if self.hparams.grad_clip:
-            self.clip_gradients(opt_d, gradient_clip_val=self.hparams.grad_clip, gradient_clip_algorithm="norm")
-        opt_d.step()
+        self._step(opt_d, loss_d)
         self.untoggle_optimizer(opt_d)
 
         self.toggle_optimizer(opt_g)
         loss_gan = self._gan_loss(self.discriminator(x, fake), True)
-        loss_reg, parts = self._regression_loss(fake, y)
-        loss_g = self.hparams.get("lambda_gan", 1.0) * loss_gan + loss_reg
-        opt_g.zero_grad(set_to_none=True)
-        self.manual_backward(loss_g)
-        if self.hparams.grad_clip:
-            self.clip_gradients(opt_g, gradient_clip_val=self.hparams.grad_clip, gradient_clip_algorithm="norm")
-        opt_g.step()
+        loss_reg, parts = pixel_loss(w, fake, y)
+        loss_g = w["gan"] * loss_gan + loss_reg
+        self._step(opt_g, loss_g)
         self.untoggle_optimizer(opt_g)
 
         self._log_losses({"loss_d": loss_d, "loss_g": loss_g, "loss_g_gan": loss_gan, **parts}, x.shape[0])

@@ -23,7 +23,7 @@ from ruig.errors import InputFileError, InvalidParameterError, RUIGError
 from ruig.io import write_text_atomic
 from ruig.lit.callbacks import DatasetEpoch
 from ruig.lit.checkpoint import read_checkpoint
-from ruig.lit.module import RestorationGAN
+from ruig.lit.module import RestorerModule
 from ruig.render.functional import Stages
 
 
@@ -32,7 +32,7 @@ def sampler_config(physics: DictConfig) -> SamplerConfig:
     return SamplerConfig.from_mapping(OmegaConf.to_container(physics, resolve=True))
 
 
-def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trainer]:
+def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorerModule, L.Trainer]:
     """Instantiate every part of a training run from its config (no training)."""
     sampler = sampler_config(cfg.physics)
     stages = Stages(**OmegaConf.to_container(cfg.physics.stages))
@@ -52,8 +52,8 @@ def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorationGAN, L.Trai
                                                                      with_veil=model.wants_veil)
     if cfg.data.crop_size % model.downsample_factor:
         raise InvalidParameterError(
-            f"data.crop_size {cfg.data.crop_size} is not a multiple of the generator's downsample_factor "
-            f"{model.downsample_factor} (model.num_downs={cfg.model.num_downs})")
+            f"data.crop_size {cfg.data.crop_size} is not a multiple of the network's downsample_factor "
+            f"{model.downsample_factor} (model.net: {dict(cfg.model.net)})")
     callbacks = [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
     callbacks.append(DatasetEpoch())
     loggers = [hydra.utils.instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
@@ -85,7 +85,7 @@ def check_resume_checkpoint(cfg: DictConfig) -> None:
 
 
 def train(cfg: DictConfig) -> float | None:
-    """Fit the restoration GAN; returns ``cfg.monitor`` from the last validation."""
+    """Fit the restorer; returns ``cfg.monitor`` from the last validation."""
     if cfg.ckpt_path not in (None, "last") and not Path(cfg.ckpt_path).is_file():
         raise InputFileError(cfg.ckpt_path, "no such checkpoint to resume from (use a path or ckpt_path=last)")
     check_resume_checkpoint(cfg)

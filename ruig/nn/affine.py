@@ -85,6 +85,7 @@ class AffineRestorer(nn.Module):
             raise InvalidParameterError(f"width must be >= 1 and work_size >= 16, got {width}, {work_size}")
         self.width, self.work_size = int(width), int(work_size)
         w = self.width
+        self.global_width = 8 * w  # features of the global branch (coefficients(with_global=True))
         self.enc = nn.ModuleList([_block(3, w, 2), _block(w, 2 * w, 2), _block(2 * w, 4 * w, 2), _block(4 * w, 8 * w, 2)])
         self.global_mlp = nn.Sequential(nn.Linear(8 * w, 8 * w), nn.LeakyReLU(0.2, True), nn.Linear(8 * w, 8 * w))
         self.dec3 = _block(8 * w + 4 * w, 4 * w, 1)  # at 1/8
@@ -93,7 +94,9 @@ class AffineRestorer(nn.Module):
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
 
-    downsample_factor = 1  # any input size (the working copy is resized internally)
+    downsample_factor = 1  # any input size (the working copy is resized internally) ...
+    whole_image = True  # ... in one pass, never tiled
+    io_range = (0.0, 1.0)  # sRGB in and out as they are (ruig.nn.registry.Restorer)
 
     def coefficients(self, x: torch.Tensor, with_global: bool = False):
         """The 3x4 transforms (B, 3, 4, h, w) on the quarter-resolution grid of the working copy;

@@ -60,6 +60,9 @@ class UNetGenerator(nn.Module):
                     layers.append(nn.Dropout(dropout))
             self.ups.append(nn.Sequential(*layers))
 
+    io_range = (-1.0, 1.0)  # pix2pix's Tanh range (ruig.nn.registry.Restorer maps [0, 1] to it)
+    whole_image = False  # large images are restored in tiles (ruig.lit.inference)
+
     @property
     def downsample_factor(self) -> int:
         return 2**self.num_downs

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
 
-import colour
 import numpy as np
 
 from ruig.errors import UnknownNameError
@@ -39,12 +38,26 @@ KD_SOURCES: tuple[str, ...] = ("jerlov1976", "austin_petzold1986")
 _KD_FILES = {"jerlov1976": "jerlov_kd.csv", "austin_petzold1986": "jerlov_kd_austin_petzold1986.csv"}
 
 #: The integration grid: 400..700 nm every 5 nm (10 nm changes coefficients by < 1 %).
-SPECTRAL_SHAPE = colour.SpectralShape(400, 700, 5)
+SPECTRAL_START, SPECTRAL_END, SPECTRAL_INTERVAL = 400, 700, 5
+
+
+def _colour():
+    """colour-science, imported on first use: it takes seconds to import, and programs that
+    only restore photographs never need it."""
+    import colour
+
+    return colour
+
+
+def __getattr__(name: str):
+    if name == "SPECTRAL_SHAPE":  # the grid as a colour.SpectralShape
+        return _colour().SpectralShape(SPECTRAL_START, SPECTRAL_END, SPECTRAL_INTERVAL)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def wavelengths_nm() -> np.ndarray:
     """The integration grid in nm, shape (61,)."""
-    return np.asarray(SPECTRAL_SHAPE.wavelengths, dtype=np.float64)
+    return np.arange(SPECTRAL_START, SPECTRAL_END + SPECTRAL_INTERVAL / 2, SPECTRAL_INTERVAL, dtype=np.float64)
 
 
 def check_water_type(name: str) -> str:
@@ -71,8 +84,9 @@ def _read_table(filename: str) -> tuple[np.ndarray, dict[str, list[str]]]:
 
 def _resample(wl: np.ndarray, values: np.ndarray, labels: list[str]) -> np.ndarray:
     """Linear interpolation onto :data:`SPECTRAL_SHAPE` with colour-science; (len(labels), 61)."""
+    colour = _colour()
     wl = np.asarray(wl, dtype=np.float64)
-    lo, hi = SPECTRAL_SHAPE.start, SPECTRAL_SHAPE.end
+    lo, hi = SPECTRAL_START, SPECTRAL_END
     if not (np.isin(lo, wl) and np.isin(hi, wl)):
         raise ValueError(f"table {labels} has no samples at {lo:g} and {hi:g} nm")
     # Rows outside 400..700 nm never enter a linear interpolation on that span; dropping
@@ -81,7 +95,8 @@ def _resample(wl: np.ndarray, values: np.ndarray, labels: list[str]) -> np.ndarr
     msds = colour.MultiSpectralDistributions(
         dict(zip(wl[keep], np.asarray(values)[keep])), labels=labels, interpolator=colour.LinearInterpolator
     )
-    msds = msds.copy().interpolate(SPECTRAL_SHAPE, interpolator=colour.LinearInterpolator)
+    grid = colour.SpectralShape(SPECTRAL_START, SPECTRAL_END, SPECTRAL_INTERVAL)
+    msds = msds.copy().interpolate(grid, interpolator=colour.LinearInterpolator)
     return np.ascontiguousarray(msds.values.T, dtype=np.float64)
 
 
@@ -146,6 +161,7 @@ def iop_flags(name: str) -> dict[str, dict[float, str]]:
 @lru_cache(maxsize=None)
 def camera_sensitivity(name: str) -> np.ndarray:
     """Spectral sensitivity S_c of a camera, rows R, G, B, shape (3, 61), read-only."""
+    colour = _colour()
     check_camera(name)
     if name in _CAMSPEC_FILES:
         wl, cols = _read_table(_CAMSPEC_FILES[name])
@@ -161,6 +177,7 @@ def camera_sensitivity(name: str) -> np.ndarray:
 @lru_cache(maxsize=None)
 def illuminant_d65() -> np.ndarray:
     """CIE D65 spectral power (colour-science), shape (61,), read-only."""
+    colour = _colour()
     sd = colour.SDS_ILLUMINANTS["D65"]
     (out,) = _resample(sd.wavelengths, sd.values[:, None], ["D65"])
     out.setflags(write=False)
@@ -174,6 +191,7 @@ def mallett_basis() -> np.ndarray:
     The three spectra sum to one at every wavelength, so white (1, 1, 1) is a perfect
     grey reflector.
     """
+    colour = _colour()
     msds = colour.recovery.MSDS_BASIS_FUNCTIONS_sRGB_MALLETT2019
     out = _resample(msds.wavelengths, msds.values, list(msds.labels))
     out.setflags(write=False)
@@ -182,6 +200,6 @@ def mallett_basis() -> np.ndarray:
 
 def trapezoid_weights() -> np.ndarray:
     """Trapezoid-rule quadrature weights of the 5 nm grid (nm), shape (61,)."""
-    q = np.full(len(wavelengths_nm()), float(SPECTRAL_SHAPE.interval))
+    q = np.full(len(wavelengths_nm()), float(SPECTRAL_INTERVAL))
     q[[0, -1]] *= 0.5
     return q

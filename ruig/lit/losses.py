@@ -1,0 +1,76 @@
+"""The restorer's loss terms: ``model.losses`` maps a term's name to its weight.
+
+A pixel term is a function ``(restored, clean) -> scalar`` of two (B, 3, H, W) sRGB batches
+in [0, 1], registered in :data:`PIXEL_TERMS`; adding one is a function here and its name in
+a config. Two terms need more than the two images and are computed by the module
+(:class:`ruig.lit.module.RestorerModule`): ``gan`` (the conditional GAN's generator term,
+which needs ``model.discriminator``) and ``veil`` (an auxiliary head that predicts the
+render's open-water colour, which needs the affine restorer's global branch).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+
+import kornia
+import torch
+import torch.nn.functional as F
+
+from ruig.errors import InvalidParameterError
+from ruig.metrics.common import lab_statistics
+
+
+def l1(fake: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Mean absolute sRGB difference (pix2pix's L1 term)."""
+    return F.l1_loss(fake, y)
+
+
+def ssim(fake: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """(1 - SSIM) / 2 with an 11 px window (kornia)."""
+    return kornia.losses.ssim_loss(fake, y, window_size=11)
+
+
+def lab(fake: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Mean absolute CIELab (D65) difference over 100: colour errors weighted as the eye (and
+    CIEDE2000) weighs them, where sRGB L1 underweights casts in dark areas."""
+    return F.l1_loss(kornia.color.rgb_to_lab(fake.clamp(0, 1)), kornia.color.rgb_to_lab(y.clamp(0, 1))) / 100.0
+
+
+def stats(fake: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Per-image mean chroma C* and L* spread against the target's, over 100: a per-pixel
+    loss lets a restorer that is unsure of the cast hedge towards grey and flat; this one
+    does not."""
+    lab_fake, lab_y = (kornia.color.rgb_to_lab(v.clamp(0, 1)) for v in (fake, y))
+    return (lab_statistics(lab_fake) - lab_statistics(lab_y)).abs().mean() / 100.0
+
+
+PIXEL_TERMS: dict[str, Callable[[torch.Tensor, torch.Tensor], torch.Tensor]] = {
+    "l1": l1, "ssim": ssim, "lab": lab, "stats": stats}
+#: Terms the module computes itself (see the module docstring).
+MODULE_TERMS = ("gan", "veil")
+
+
+def check_losses(losses: Mapping) -> dict[str, float]:
+    """``losses`` as ``{name: weight}`` with the zero-weight terms dropped, or a one-line
+    error for an unknown name or a weight that is not a finite number >= 0."""
+    if not isinstance(losses, Mapping) or not losses:
+        raise InvalidParameterError(f"model.losses must map loss names to weights, got {losses!r}")
+    out = {}
+    for name, weight in losses.items():
+        if name not in PIXEL_TERMS and name not in MODULE_TERMS:
+            raise InvalidParameterError(f"model.losses: unknown term {name!r}; valid choices: "
+                                        f"{', '.join((*PIXEL_TERMS, *MODULE_TERMS))}")
+        if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not 0 <= weight < float("inf"):
+            raise InvalidParameterError(f"model.losses.{name} must be a weight >= 0, got {weight!r}")
+        if weight > 0:
+            out[name] = float(weight)
+    if not out:
+        raise InvalidParameterError("model.losses: every weight is 0 (nothing to train)")
+    return out
+
+
+def pixel_loss(losses: Mapping[str, float], fake: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, dict]:
+    """The weighted sum of the pixel terms in ``losses`` (checked), and each term by name."""
+    parts = {f"loss_{name}": PIXEL_TERMS[name](fake, y) for name in losses if name in PIXEL_TERMS}
+    total = sum((losses[k[5:]] * v for k, v in parts.items()), torch.zeros((), device=fake.device))
+    return total, parts
