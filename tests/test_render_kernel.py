@@ -33,9 +33,9 @@ def _case(b=3, h=37, w=53, seed=3, smooth=False):
     # no key of these cases, so these tests keep testing the kernel
     items = [{k: v for k, v in ParameterSampler().sample(0, 0, 11 + i, 2.0).items() if k in kernel_module.KNOWN_PARAMS}
              for i in range(b)]
-    for it, water in zip(items, ["I", "IB", "9C", "II", "5C"]):
+    for k, (it, water) in enumerate(zip(items, ["I", "IB", "9C", "II", "5C"])):
         it["water"] = water
-        it["medium_sigma"] = 0.3
+        it["medium_sigma"], it["medium_seed"] = 0.3, 1000 + k  # an optional parameter, off in the default sampler
     return clean, range_m, RenderParams.collate(items)
 
 

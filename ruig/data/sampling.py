@@ -21,6 +21,12 @@ from ruig.errors import InvalidParameterError
 from ruig.optics.lut import get_lut
 from ruig.optics.spectra import WATER_TYPES, check_camera, check_water_type, water_spectra
 
+#: ``metadata`` of an optional sampled parameter (a range field of :class:`SamplerConfig`):
+#: the sampler emits its key only where its range is not (0, 0), so a run that leaves it
+#: off carries no such key and renders as before (the CPU kernel included). Its value is
+#: drawn either way, so switching it on changes no other parameter of any sample.
+OPTIONAL = {"optional": True}
+
 #: A grid of 20 discrete vertical depths (1-20 m, 1 m apart) for the paper-style 10 x 20 set.
 PAPER_DEPTHS_M = tuple(float(d) for d in range(1, 21))
 
@@ -44,8 +50,15 @@ class SamplerConfig:
     wb_log_sigma: float = 0.05
     noise_shot: tuple[float, float] = (0.0, 0.002)
     noise_read: tuple[float, float] = (0.0, 0.004)
-    medium_sigma: tuple[float, float] = (0.0, 0.0)  # log-std of the nonuniform-medium field
-    forward_scatter_px_per_m: tuple[float, float] = (0.0, 0.0)  # blur width per metre of range
+    medium_sigma: tuple[float, float] = field(default=(0.0, 0.0), metadata=OPTIONAL)  # log-std of the medium field
+    forward_scatter_px_per_m: tuple[float, float] = field(default=(0.0, 0.0), metadata=OPTIONAL)  # blur per metre of range
+
+    def emits(self, key: str) -> bool:
+        """Whether samples carry ``key``: an optional parameter only where its range is not
+        (0, 0) (``medium_seed`` goes with ``medium_sigma``); every other key always."""
+        name = _COMPANION_OF.get(key, key)
+        f = next((f for f in fields(self) if f.name == name), None)
+        return f is None or not f.metadata.get("optional") or getattr(self, name)[1] > 0
 
     @classmethod
     def from_mapping(cls, values: dict, ignore: tuple[str, ...] = ("stages",)) -> "SamplerConfig":
@@ -87,6 +100,10 @@ class SamplerConfig:
             check_camera(c)
         if self.optical_depth is not None and not 0 < self.optical_depth[0]:
             raise InvalidParameterError(f"optical_depth must be 0 < lo <= hi, got {self.optical_depth}")
+
+
+#: Keys drawn with an optional parameter and emitted with it.
+_COMPANION_OF = {"medium_seed": "medium_sigma"}
 
 
 def _sequence(name: str, value) -> tuple:
@@ -196,7 +213,7 @@ class ParameterSampler:
             tau = math.exp(self._uniform(gen, lo, hi))
             scale = tau / (c_at_550(water) * max(median_range_m, 1e-3))
         gains = torch.exp(cfg.wb_log_sigma * torch.randn(3, generator=gen, dtype=torch.float64))
-        return {
+        draws = {
             "water": water,
             "camera": camera,
             "depth_m": depth,
@@ -212,3 +229,4 @@ class ParameterSampler:
             "forward_scatter_px_per_m": self._uniform(gen, *cfg.forward_scatter_px_per_m),
             "seed": int(seed), "epoch": int(epoch), "index": int(index),
         }
+        return {k: v for k, v in draws.items() if cfg.emits(k)}
