@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -41,3 +42,30 @@ def smoke_ckpt(tmp_path_factory) -> Path:
                                           "callbacks.progress_bar=null", "logger=none"])
     train(cfg)
     return out / "checkpoints" / "last.ckpt"
+
+
+def run_cli(prog: str, *args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """``prog args`` run as its Hydra app runs it, but in this process: the config composed
+    from the same files and overrides, then the program's own ``run(cfg)``, with its exit
+    status and its stdout and stderr. It saves the few seconds that a new Python process
+    spends on imports, for the many error cases; every program keeps real subprocess tests
+    (a misspelt key, which fails in Hydra's composition, among them)."""
+    import contextlib
+    import importlib
+    import io
+
+    from hydra import compose, initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    name = prog.removeprefix("ruig-")
+    module = importlib.import_module(f"ruig.cli.{name}")  # registers the program's schema
+    GlobalHydra.instance().clear()
+    with initialize_config_module(config_module="ruig.conf", version_base="1.3"):
+        cfg = compose(name, overrides=list(args))
+    out, err, code = io.StringIO(), io.StringIO(), 0
+    with contextlib.chdir(cwd or Path.cwd()), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            module.run(cfg)
+        except SystemExit as stop:
+            code = stop.code if isinstance(stop.code, int) else 1
+    return subprocess.CompletedProcess([prog, *args], code, out.getvalue(), err.getvalue())

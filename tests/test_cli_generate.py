@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from conftest import run_cli
+
 EXE = str(Path(sys.executable).parent / "ruig-generate")
 
 
@@ -110,6 +112,6 @@ def test_ctrl_c_writes_the_manifest_of_the_frames_done_and_the_rerun_goes_on(tmp
                                          ("noise_read=-0.1", "noise_read must be >= 0 (linear units), got -0.1")])
 def test_bad_settings_are_one_line_and_write_nothing(tmp_path, arg, message):
     out = tmp_path / "out"
-    res = subprocess.run([EXE, arg, f"output_dir={out}"], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    res = run_cli("ruig-generate", arg, f"output_dir={out}", cwd=tmp_path)
     assert res.returncode == 2 and res.stderr.strip().splitlines()[-1] == f"ruig-generate: error: {message}"
     assert not (out / "manifest.jsonl").exists() and not (out / "underwater").exists()

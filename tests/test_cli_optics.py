@@ -9,6 +9,8 @@ import sys
 
 import pytest
 
+from conftest import run_cli
+
 EXE = shutil.which("ruig-optics") or str((__import__("pathlib").Path(sys.executable).parent / "ruig-optics"))
 
 
@@ -36,7 +38,7 @@ def test_writes_csv_and_png(tmp_path):
     ("depth_m=-2", "depth_m must be >= 0"),
 ])
 def test_bad_argument_one_line_error(tmp_path, arg, message):
-    res = run(arg, f"output_dir={tmp_path}", cwd=tmp_path)
+    res = run_cli("ruig-optics", arg, f"output_dir={tmp_path}", cwd=tmp_path)
     assert res.returncode != 0
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0] and "Traceback" not in res.stderr

@@ -2,13 +2,9 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
 import pytest
 
-BIN = Path(sys.executable).parent
+from conftest import run_cli
 
 
 @pytest.mark.parametrize("prog,args,key,what", [
@@ -24,7 +20,7 @@ BIN = Path(sys.executable).parent
     ("ruig-evaluate", ["output_dir="], "output_dir", "empty value"),
 ])
 def test_missing_or_empty_required_value(tmp_path, prog, args, key, what):
-    res = subprocess.run([str(BIN / prog), *args], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    res = run_cli(prog, *args, cwd=tmp_path)  # in-process: the check runs before anything is read
     lines = res.stderr.strip().splitlines()
     assert res.returncode == 2 and len(lines) == 1, res.stderr[-1500:]
     assert lines[0] == f"{prog}: error: {what} for {key}: pass {key}=..."

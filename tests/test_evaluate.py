@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import run_cli
+
 EXE = str(Path(sys.executable).parent / "ruig-evaluate")
 
 
@@ -173,6 +175,6 @@ def test_evaluate_matches_names_literally_refuses_odd_pairs_and_writes_strict_js
                                          ("real.limit=-5", "real.limit must be null (all) or an integer >= 1")])
 def test_evaluate_bad_real_settings_one_line(tmp_path, arg, message):
     (tmp_path / "p").mkdir()
-    res = subprocess.run([EXE, "ckpt_path=none", "synthetic.enabled=false", f"real.input={tmp_path / 'p'}", arg,
-                          f"output_dir={tmp_path / 'out'}"], capture_output=True, text=True, timeout=120)
+    res = run_cli("ruig-evaluate", "ckpt_path=none", "synthetic.enabled=false", f"real.input={tmp_path / 'p'}", arg,
+                  f"output_dir={tmp_path / 'out'}")
     assert res.returncode == 2 and message in res.stderr.strip().splitlines()[-1] and "Traceback" not in res.stderr

@@ -16,6 +16,8 @@ from ruig.io import read_photo
 from ruig.lit import load_restorer
 from ruig.lit.inference import restore_tensor
 
+from conftest import run_cli
+
 EXE = str(Path(sys.executable).parent / "ruig-restore")
 
 
@@ -123,7 +125,7 @@ def test_bad_input_one_line_errors(tmp_path, smoke_ckpt, case):
         ckpt = tmp_path / "other.ckpt"
         torch.save({"state_dict": {"w": torch.zeros(2)}, "epoch": 1}, ckpt)
         message = "other.ckpt: not a RUIG restoration checkpoint"
-    res = run(f"ckpt_path={ckpt}", f"input={src}", f"output={out}", *extra)
+    res = run_cli("ruig-restore", f"ckpt_path={ckpt}", f"input={src}", f"output={out}", *extra)
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], res.stderr

@@ -96,34 +96,29 @@ def test_checkpoint_round_trip(tmp_path):
 
 
 def test_resume_after_sigkill_reaches_the_same_step(tmp_path):
+    # The run kills itself with SIGKILL at global step 10 (tests/train_hooks.py), two steps
+    # after the checkpoint of step 8: no polling, so the outcome does not depend on the
+    # machine's speed. The resumed run must end where an uninterrupted one ends.
     run_dir = tmp_path / "run"
-    args = [EXE, "experiment=smoke", "train_steps=60", "callbacks.model_checkpoint.every_n_train_steps=4",
+    args = [EXE, "experiment=smoke", "train_steps=12", "callbacks.model_checkpoint.every_n_train_steps=4",
             "callbacks.progress_bar=null", f"hydra.run.dir={run_dir}"]
-    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")])}
+    killed = subprocess.run([*args, "+callbacks.kill={_target_:train_hooks.SigkillAt,global_step:10}"], env=env,
+                            capture_output=True, text=True, timeout=300)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr[-2000:]
     last = run_dir / "checkpoints" / "last.ckpt"
-    deadline = time.time() + 120
-    def saved_step():
-        try:
-            return torch.load(last, weights_only=True)["global_step"] if last.is_file() else -1
-        except (RuntimeError, EOFError, OSError):  # caught between write and rename: look again
-            return -1
-
-    while time.time() < deadline and proc.poll() is None:
-        if saved_step() >= 8:
-            break
-        time.sleep(0.2)
-    assert proc.poll() is None, "training finished before it could be interrupted"
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    killed_at = torch.load(last, weights_only=True)["global_step"]
-    assert 8 <= killed_at < 120 and not (run_dir / "metrics.json").exists()
+    assert torch.load(last, weights_only=True)["global_step"] == 8 and not (run_dir / "metrics.json").exists()
     res = subprocess.run([*args, "ckpt_path=last"], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     metrics = json.loads((run_dir / "metrics.json").read_text())
-    assert metrics["global_step"] == 120
-    # 2 batches per epoch: 60 batches end in epoch 29; the schedule (5 + 5 epochs) ran out.
-    assert metrics["lr-Adam"] == pytest.approx(0.0, abs=1e-12)
-    assert torch.load(last, weights_only=True)["epoch"] == 29
+    assert metrics["global_step"] == 24 and metrics["batches_trained"] == 12
+    # 2 batches per epoch: 12 batches end in epoch 5, saved before its own scheduler step, as
+    # an uninterrupted run saves it: the schedule (5 constant epochs, then linear over 6) is
+    # at epoch 5, lr 2e-4 x 5/6. (Resumed from the checkpoint at epoch 1's last batch, it once
+    # lagged one epoch behind.)
+    final = torch.load(last, weights_only=True)
+    assert final["epoch"] == 5 and [s["last_epoch"] for s in final["lr_schedulers"]] == [5, 5]
+    assert final["lr_schedulers"][0]["_last_lr"] == [pytest.approx(2e-4 * 5 / 6, rel=1e-9)]
 
 
 @pytest.mark.slow

@@ -219,9 +219,21 @@ class RestorerModule(L.LightningModule):
                 raise FloatingPointError(f"{name} is {float(value)} at step {self.global_step}")
             self.log(f"train/{name}", value, prog_bar=name in ("loss_d", "loss_l1"), batch_size=batch_size)
 
-    def on_train_epoch_end(self) -> None:
+    def _schedulers(self) -> list:
         scheds = self.lr_schedulers()
-        for sched in scheds if isinstance(scheds, list) else [scheds]:
+        return scheds if isinstance(scheds, list) else [scheds]
+
+    def on_train_start(self) -> None:
+        # A checkpoint written at an epoch's last batch (every_n_train_steps, or at the epoch's
+        # end, where callbacks run before this module's hook) holds the schedulers from before
+        # that epoch's step, and the run resumes at the next epoch: catch up, so that a resumed
+        # schedule is where an uninterrupted one would be.
+        for sched in self._schedulers():
+            while sched.last_epoch < self.current_epoch:
+                sched.step()
+
+    def on_train_epoch_end(self) -> None:
+        for sched in self._schedulers():
             sched.step()  # by hand: manual optimisation does not step schedulers
 
     # ----------------------------------------------------------------- validation
