@@ -24,6 +24,7 @@ render_backend: auto      # auto | kernel | torch (ruig.render.render)
 format: png               # png | jpg
 seed: 0
 num_workers: 2
+shard: null               # [k, n]: render only the frames whose index % n == k (job k of n; README, "On a cluster")
 output_dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
 hydra:                   # Hydra writes nothing of its own (no .hydra/, no log file): only output_dir
   run:

@@ -95,6 +95,7 @@ def upload_and_download(page, upload: Path, save_as: Path) -> tuple[Path, str]:
     return save_as, dl.value.suggested_filename
 
 
+@pytest.mark.slow
 def test_upload_restore_download_equals_ruig_restore(page, tmp_path):
     from hydra import compose, initialize_config_module
     from hydra.core.global_hydra import GlobalHydra

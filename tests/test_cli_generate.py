@@ -16,6 +16,7 @@ from conftest import run_cli
 EXE = str(Path(sys.executable).parent / "ruig-generate")
 
 
+@pytest.mark.slow
 def test_generate_resume_and_corrupt_source(tmp_path):
     src = tmp_path / "pairs"
     src.mkdir()

@@ -18,6 +18,7 @@ def run(*args, cwd):
     return subprocess.run([EXE, *args], cwd=cwd, capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_writes_csv_and_png(tmp_path):
     out = tmp_path / "out"
     res = run("water_types=[I,III,9C]", "depth_m=5", "range_m=5", "plot=true", f"output_dir={out}", cwd=tmp_path)
@@ -45,11 +46,13 @@ def test_bad_argument_one_line_error(tmp_path, arg, message):
     assert not (tmp_path / "wideband.csv").exists()
 
 
+@pytest.mark.slow
 def test_misspelt_key_fails_at_composition(tmp_path):
     res = run("depht_m=5", f"output_dir={tmp_path}", cwd=tmp_path)
     assert res.returncode != 0 and "depht_m" in res.stderr
 
 
+@pytest.mark.slow
 def test_help_works(tmp_path):
     res = run("--help", cwd=tmp_path)
     assert res.returncode == 0 and "water_types" in res.stdout

@@ -149,6 +149,7 @@ def test_embedded_scenes():
 
 
 # ------------------------------------------------------------------------- sampling
+@pytest.mark.slow
 def test_sampler_respects_transmission_floor_and_optical_depth_band():
     cfg = SamplerConfig(optical_depth=(0.2, 3.0), min_t_vertical=0.01, depth_m=(0.5, 20.0))
     s = ParameterSampler(cfg)
@@ -227,6 +228,7 @@ def test_render_later_equals_render_now():
     torch.testing.assert_close(render_batch(batch), torch.stack([now[i]["degraded"] for i in range(3)]), atol=1e-6, rtol=0)
 
 
+@pytest.mark.slow
 def test_datamodule_splits_and_render_on_device_hook():
     from ruig.data.datamodule import UnderwaterDataModule
 

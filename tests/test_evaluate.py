@@ -12,6 +12,7 @@ from conftest import run_cli
 EXE = str(Path(sys.executable).parent / "ruig-evaluate")
 
 
+@pytest.mark.slow
 def test_evaluate_tiny_report(tmp_path, smoke_ckpt, shared_dir):
     args = [EXE, f"ckpt_path={smoke_ckpt}", "synthetic.water_types=[I,9C]", "synthetic.depths_m=[3]",
             "synthetic.source_kwargs.n_test=1", "synthetic.source_kwargs.scene_height=96",
@@ -33,12 +34,14 @@ def test_evaluate_tiny_report(tmp_path, smoke_ckpt, shared_dir):
     assert json.loads((tmp_path / "b" / "results.json").read_text())["synthetic"] == syn  # deterministic
 
 
+@pytest.mark.slow
 def test_evaluate_bad_input(tmp_path):
     res = subprocess.run([EXE, "synthetic.enabled=false", f"real.input={tmp_path / 'nope'}", f"output_dir={tmp_path}"],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "real.input must be a folder" in res.stderr.strip().splitlines()[-1]
 
 
+@pytest.mark.slow
 def test_evaluate_real_with_matlab_canny_and_a_bad_variant(tmp_path, shared_dir):
     base = [EXE, "synthetic.enabled=false", f"real.input={shared_dir / 'data' / 'real_underwater'}", "real.limit=1",
             "real.eval_size=128", "baselines=[]"]
@@ -54,6 +57,7 @@ def test_evaluate_real_with_matlab_canny_and_a_bad_variant(tmp_path, shared_dir)
     assert not (tmp_path / "x").exists()  # failed before writing anything
 
 
+@pytest.mark.slow
 def test_evaluate_reports_unreadable_photographs_and_missing_method_folders(tmp_path, shared_dir):
     import shutil
 
@@ -81,6 +85,7 @@ def test_evaluate_reports_unreadable_photographs_and_missing_method_folders(tmp_
     assert missing.returncode == 2 and "real.methods.other must be a folder" in missing.stderr.strip().splitlines()[-1]
 
 
+@pytest.mark.slow
 def test_evaluate_scores_the_shipped_restorer_unless_told_none(tmp_path, shared_dir):
     # As ruig-restore: no ckpt_path means the shipped restorer; ckpt_path=none scores no model.
     base = [EXE, "synthetic.enabled=false", f"real.input={shared_dir / 'data' / 'real_underwater'}", "real.limit=1",
@@ -134,6 +139,7 @@ def _png(path, arr):
     Image.fromarray(arr).save(path)
 
 
+@pytest.mark.slow
 def test_evaluate_matches_names_literally_refuses_odd_pairs_and_writes_strict_json(tmp_path):
     # x[12]_input.png has its own reference (the input, slightly changed); a stem used as a
     # glob pattern would match x1_reference.png (noise) instead. y's reference has another

@@ -16,6 +16,7 @@ from ruig.lit import load_restorer
 EXE = str(Path(sys.executable).parent / "ruig-export")
 
 
+@pytest.mark.slow
 def test_export_dynamic_sizes_match_torch(tmp_path, smoke_ckpt):
     out = tmp_path / "restorer.onnx"
     res = subprocess.run([EXE, f"ckpt_path={smoke_ckpt}", f"output={out}"], capture_output=True, text=True, timeout=180)
@@ -30,6 +31,7 @@ def test_export_dynamic_sizes_match_torch(tmp_path, smoke_ckpt):
         assert np.abs(session.run(None, {"degraded": x.numpy()})[0] - expected).max() < 1e-4
 
 
+@pytest.mark.slow
 def test_export_bad_output_name(tmp_path, smoke_ckpt):
     res = subprocess.run([EXE, f"ckpt_path={smoke_ckpt}", f"output={tmp_path / 'model.pt'}"], capture_output=True,
                          text=True, timeout=180)
@@ -51,6 +53,7 @@ def _unet_checkpoint(tmp_path, num_downs):
     return path
 
 
+@pytest.mark.slow
 def test_export_of_a_deep_unet_checks_with_an_input_it_accepts_before_writing(tmp_path):
     # num_downs=7 needs sides that are multiples of 128: the old check fed 64x96 after the
     # file was written. Now the export succeeds; and a failing check leaves the old file.

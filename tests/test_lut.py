@@ -12,6 +12,7 @@ from ruig.optics.wideband import reflectance_matrix
 from ruig.optics.lut import backscatter_at, interp_range, transmission_at
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("water", WATER_TYPES)
 def test_lut_matches_direct_integral_off_grid(water):
     rng = np.random.default_rng(WATER_TYPES.index(water))

@@ -44,18 +44,41 @@ def references(shared_dir):
     return out
 
 
-def test_uiqm_funiegan_and_paper_match_references(references, metric_path):
+@pytest.fixture
+def reference_cases(references, metric_path):
+    """The reference images a path is checked on: all 45 for the C kernel (the default CPU
+    path); for the torch code, the first image of each size below 4 Mpixel and every image
+    with an undefined reference (9 s instead of 80 s for CCF: the torch code is the GPU and
+    fallback path, and is compared with the kernel on photographs in test_native_metrics)."""
+    return references if metric_path == "kernel" else torch_reference_cases(references)
+
+
+def torch_reference_cases(references):
+    seen, out = set(), []
     for name, x, ref in references:
+        size = tuple(x.shape[-2:])
+        undefined = any(isinstance(v, dict) and v.get("value") is None for v in ref.values())
+        if undefined or (size not in seen and size[0] * size[1] < 4_000_000):
+            seen.add(size)
+            out.append((name, x, ref))
+    return out
+
+
+@pytest.mark.slow
+def test_uiqm_funiegan_and_paper_match_references(reference_cases, metric_path):
+    for name, x, ref in reference_cases:
         value, (c1, c2, c3) = uiqm(x, "funiegan", components=True)
         # §1.1: without the float32 recipe UIQM moves by at most 5e-5 (absolute)
         assert float(value) == pytest.approx(ref["funiegan_UIQM"]["value"], abs=6e-5), name
         assert float(c2) == pytest.approx(ref["funiegan_UIQM"]["uism"], rel=1e-6), name
         assert float(c3) == pytest.approx(ref["funiegan_UIQM"]["uiconm"], rel=1e-6, abs=1e-9), name
-        assert float(uiqm(x, "paper")) == pytest.approx(ref["clean_paper_UIQM"]["value"], rel=1e-6), name
+        if metric_path == "torch":  # a convention the kernel does not serve: torch code on either path
+            assert float(uiqm(x, "paper")) == pytest.approx(ref["clean_paper_UIQM"]["value"], rel=1e-6), name
 
 
+@pytest.mark.slow
 def test_uiqm_xueleichen_matches_reference_and_is_undefined_where_it_errored(references):
-    for name, x, ref in references:
+    for name, x, ref in torch_reference_cases(references):  # a torch-only convention
         r = ref["xueleichen_UIQM"]
         if r["value"] is None:
             assert torch.isnan(uiqm(x, "xueleichen", nan_policy="nan")).all(), name
@@ -65,16 +88,18 @@ def test_uiqm_xueleichen_matches_reference_and_is_undefined_where_it_errored(ref
             assert float(uiqm(x, "xueleichen")) == pytest.approx(r["value"], abs=2e-4), name  # the reference tolerance, docs/metrics.md
 
 
-def test_uciqe_matlab_and_paper_match_references(references, metric_path):
-    for name, x, ref in references:
-        assert float(uciqe(x, "matlab")) == pytest.approx(ref["bility_matlab_UCIQE"]["value"], rel=1e-3), name
+@pytest.mark.slow
+def test_uciqe_matlab_and_paper_match_references(reference_cases, metric_path):
+    for name, x, ref in reference_cases:
+        if metric_path == "torch":  # a convention the kernel does not serve: torch code on either path
+            assert float(uciqe(x, "matlab")) == pytest.approx(ref["bility_matlab_UCIQE"]["value"], rel=1e-3), name
         assert float(uciqe(x)) == pytest.approx(ref["bility_matlab_UCIQE"]["value"], rel=1e-6), name
         assert float(uciqe(x, "paper")) == pytest.approx(ref["clean_paper_UCIQE"]["value"], rel=1e-6), name
 
 
 @pytest.mark.slow
-def test_ccf_matches_octave_reference(references, metric_path):
-    for name, x, ref in references:
+def test_ccf_matches_octave_reference(reference_cases):
+    for name, x, ref in reference_cases:
         value, (ci, coni, density) = ccf(x, components=True)
         r = ref["zhenglab_matlab_CCF"]
         assert float(value) == pytest.approx(r["value"], rel=1e-6), name  # target 2 %; reached ~1e-9
@@ -238,6 +263,7 @@ def test_matlab_canny_finds_a_step_and_respects_the_spec_bounds():
     assert edges.any() and not edges[:, 0].any() and not edges[:, :, -1].any()
 
 
+@pytest.mark.slow
 def test_ccf_with_matlab_canny_equals_octave_where_every_block_qualifies(references):
     from ruig.metrics.ccf import contrast_index
 

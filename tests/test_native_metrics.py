@@ -68,6 +68,7 @@ def test_kernel_was_built_here():
         assert k.level == native.x86_level() and native.x86_level().replace("-", "_") in k.path.name
 
 
+@pytest.mark.slow
 @needs_cc
 @pytest.mark.parametrize("metric", ["uiqm", "uciqe", "ccf"])
 def test_kernel_equals_torch_code_on_photographs(monkeypatch, photos, metric):
@@ -230,6 +231,7 @@ def test_switch_off(monkeypatch):
         mk.kernel.cache_clear()
 
 
+@pytest.mark.slow
 @needs_cc
 def test_baseline_build_gives_the_same_values(tmp_path, monkeypatch, photos):
     """The default-target build (what a CPU without AVX runs) gives the metrics of the build

@@ -78,6 +78,7 @@ def test_depth_to_range_equals_kornia_back_projection():
     torch.testing.assert_close(depth_to_range(depth, intr), points.norm(dim=-1), rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_gradcheck_float64():
     gen = torch.Generator().manual_seed(1)
     clean = torch.rand(2, 3, 3, 4, dtype=torch.float64, generator=gen).mul(0.8).add(0.1).requires_grad_()
@@ -290,6 +291,7 @@ def test_retain_freed_memory_applies_on_glibc():
     assert retain_freed_memory() is (platform.libc_ver()[0] == "glibc")
 
 
+@pytest.mark.slow
 def test_device_check_script_runs_and_agrees_on_the_cpu():
     import json
     import subprocess

@@ -253,6 +253,7 @@ def test_bindings_come_from_the_c_prototypes(module):
         native.entry_points("size_t ruig_bad(size_t n) {\n")
 
 
+@pytest.mark.slow
 @needs_cc
 def test_baseline_build_equals_the_torch_stages(tmp_path):
     """The default-target build (what a CPU without AVX runs) gives the same images."""

@@ -32,6 +32,7 @@ def photo(path, h=57, w=71, mode="RGB"):
     return arr
 
 
+@pytest.mark.slow
 def test_odd_size_round_trip(smoke_ckpt):
     model = load_restorer(smoke_ckpt)
     x = torch.rand(3, 257, 311)
@@ -51,6 +52,7 @@ def test_tiled_equals_untiled(smoke_ckpt):
     assert float((whole - tiled).abs().mean()) < 1e-4
 
 
+@pytest.mark.slow
 def test_folder_run_exif_modes_bad_files_and_resume(tmp_path, smoke_ckpt):
     src, out = tmp_path / "in", tmp_path / "out"
     (src / "sub").mkdir(parents=True)
@@ -180,6 +182,7 @@ def test_16bit_orientation_matches_pillow_for_every_exif_value():
     np.testing.assert_array_equal(_orient(base, 1), base)
 
 
+@pytest.mark.slow
 def test_restore_writes_16bit_output_for_16bit_input(tmp_path, smoke_ckpt):
     import cv2
 

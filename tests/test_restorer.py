@@ -173,6 +173,7 @@ def _affine_ckpt(tmp_path) -> Path:
     return tmp_path / "checkpoints" / "last.ckpt"
 
 
+@pytest.mark.slow
 def test_affine_training_export_and_reload(tmp_path):
     ckpt = _affine_ckpt(tmp_path / "run")
     model = load_restorer(ckpt)
@@ -203,6 +204,7 @@ def test_affine_training_export_and_reload(tmp_path):
     assert (tmp_path / "again.safetensors").stat().st_size < 1_000_000
 
 
+@pytest.mark.slow
 def test_shipped_restorer_is_small_and_used_by_default(tmp_path):
     path = shipped_weights()
     assert path.stat().st_size <= 12 * 2**20
@@ -235,6 +237,7 @@ def _pairs(folder: Path, n: int = 3) -> Path:
     return folder
 
 
+@pytest.mark.slow
 def test_real_pairs_report_full_reference_metrics_scenes_and_grid(tmp_path):
     from ruig.evaluate import ciede2000, read_scenes
 

@@ -37,6 +37,7 @@ NEEDS_SHARED = {("data", "nyu"), ("data", "folder"), ("data", "mix"), ("experime
                 ("experiment", "restorer")}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("group,option", [(g, o) for g in ("data", "physics", "model", "trainer", "callbacks",
                                                           "logger", "experiment", "debug") for o in options(g)])
 def test_every_option_composes_and_instantiates(tmp_path, request, group, option):
@@ -65,6 +66,7 @@ def test_every_option_composes_and_instantiates(tmp_path, request, group, option
     assert len(dm.train_set) > 0 and model.downsample_factor == (1 if affine else 2 ** cfg.model.net.num_downs)
 
 
+@pytest.mark.slow
 def test_smoke_fit_writes_checkpoint_and_finite_losses(tmp_path):
     cfg = cfg_for(tmp_path, "experiment=smoke", "callbacks.progress_bar=null")
     value = train(cfg)
@@ -80,6 +82,7 @@ def test_smoke_fit_writes_checkpoint_and_finite_losses(tmp_path):
     assert [json.loads(x)["epoch"] for x in ledger] == [0] * 4 + [1] * 4 + [2] * 4
 
 
+@pytest.mark.slow
 def test_checkpoint_round_trip(tmp_path):
     cfg = cfg_for(tmp_path, "experiment=smoke", "train_steps=2", "callbacks.progress_bar=null")
     train(cfg)
@@ -95,6 +98,7 @@ def test_checkpoint_round_trip(tmp_path):
         assert torch.equal(model(x), twin(x))
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill_reaches_the_same_step(tmp_path):
     # The run kills itself with SIGKILL at global step 10 (tests/train_hooks.py), two steps
     # after the checkpoint of step 8: no polling, so the outcome does not depend on the
@@ -187,6 +191,7 @@ def test_bad_config_value_one_line_error(tmp_path, capsys, arg, message):
     assert lines[-1].startswith("ruig-train: error: ") and message in lines[-1]
 
 
+@pytest.mark.slow
 def test_bad_config_value_one_line_error_from_the_program(tmp_path):
     res = subprocess.run([EXE, "experiment=smoke", "model.gan_mode=bad", f"hydra.run.dir={tmp_path}"],
                          capture_output=True, text=True, timeout=120)
@@ -207,6 +212,7 @@ def test_logger_none_keeps_validation_grids_in_the_run_folder(smoke_ckpt):
     assert not (Path.cwd() / "val_samples").exists()
 
 
+@pytest.mark.slow
 def test_last_checkpoint_is_the_final_state_even_without_a_new_best(tmp_path):
     """Monitoring the input's PSNR, which is the same every epoch (fixed validation samples),
     no epoch after the first is a new best, so Lightning's own ModelCheckpoint would leave
@@ -230,6 +236,7 @@ class _Payload:
         return (Path.touch, (Path(self.target),))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["payload", "truncated", "weights"])
 def test_resume_reads_the_checkpoint_weights_only_whatever_the_environment(tmp_path, smoke_ckpt, kind):
     # A crafted checkpoint must not run code even with TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD=1;
@@ -252,6 +259,7 @@ def test_resume_reads_the_checkpoint_weights_only_whatever_the_environment(tmp_p
     assert str(bad) in last and "Traceback" not in res.stderr
 
 
+@pytest.mark.slow
 def test_resume_refuses_a_corrupt_last_checkpoint_in_one_line(tmp_path):
     (tmp_path / "checkpoints").mkdir()
     (tmp_path / "checkpoints" / "last.ckpt").write_bytes(b"PK\x03\x04 not really a zip")

@@ -182,6 +182,7 @@ def restore(tmp_path, *overrides):
     return run(cfg)
 
 
+@pytest.mark.slow
 def test_video_keeps_rate_count_size_rotation_audio_and_timestamps(tmp_path):
     clip = frames_of(15, 48, 64)
     src = tmp_path / "in"
@@ -220,6 +221,7 @@ def test_video_frames_match_the_photo_path_when_not_smoothed(tmp_path):
     assert all(np.array_equal(o, net.restore_u8(f)) for o, f in zip(out, frames))
 
 
+@pytest.mark.slow
 def test_bad_truncated_existing_and_interrupted_videos(tmp_path):
     src, out = tmp_path / "in", tmp_path / "out"
     src.mkdir()

@@ -1,4 +1,4 @@
-# SLURM cluster launcher (optional dependency: pip install hydra-submitit-launcher).
+# SLURM cluster launcher (optional dependency: pip install 'ruig[cluster]').
 # Use: ruig-train -m hydra=submitit_slurm trainer=ddp trainer.devices=4 ...
 defaults:
   - default

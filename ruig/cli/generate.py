@@ -44,6 +44,7 @@ class GenerateConfig:
     format: str = "png"
     seed: int = 0
     num_workers: int = 2
+    shard: Optional[list] = None
     output_dir: str = MISSING
 
 
@@ -63,6 +64,25 @@ _STATE: dict = {}
 _PREVIOUS: dict = {}
 
 MANIFEST, JOURNAL = "manifest.jsonl", ".manifest.partial.jsonl"
+
+
+def shard_files(shard: tuple[int, int] | None) -> tuple[str, str]:
+    """The manifest and journal names of one shard (``shard=[k, n]``), or of the whole set."""
+    if shard is None:
+        return MANIFEST, JOURNAL
+    k, n = shard
+    return f"manifest.shard{k}of{n}.jsonl", f".manifest.shard{k}of{n}.partial.jsonl"
+
+
+def check_shard(shard) -> tuple[int, int] | None:
+    """``shard`` as (k, n) with 0 <= k < n, or a one-line error."""
+    if shard is None:
+        return None
+    pair = list(shard) if isinstance(shard, (list, tuple)) or hasattr(shard, "__len__") else []
+    if (len(pair) != 2 or any(isinstance(v, bool) or not isinstance(v, int) for v in pair)
+            or not 0 <= pair[0] < pair[1]):
+        raise InvalidParameterError(f"shard must be [k, n] with 0 <= k < n (job k of n), got {shard!r}")
+    return int(pair[0]), int(pair[1])
 
 
 def _init_worker(cfg: dict, previous: dict) -> None:
@@ -163,24 +183,32 @@ def run(cfg: GenerateConfig) -> int:
         raise InvalidParameterError("depths_m must not be empty")
     if cfg.limit is not None and (isinstance(cfg.limit, bool) or not isinstance(cfg.limit, int) or cfg.limit < 1):
         raise InvalidParameterError(f"limit must be null (all) or an integer >= 1, got {cfg.limit!r}")
+    shard = check_shard(cfg.shard)
     n = len(_open_source(plain))
     if cfg.limit is not None:
         n = min(n, int(cfg.limit))
+    # A shard renders the frames whose index is k modulo n: shards never overlap, and each
+    # writes and resumes its own manifest. A run without shard= over the same folder renders
+    # what no shard did and merges the shards' manifests into manifest.jsonl.
+    frames = [i for i in range(n) if shard is None or i % shard[1] == shard[0]]
+    manifest_name, journal_name = shard_files(shard)
     out = Path(plain["output_dir"])
     out.mkdir(parents=True, exist_ok=True)
+    merged = [] if shard is not None else sorted(
+        p.name for p in out.glob("*manifest.shard*of*.jsonl") if p.is_file())
     _PREVIOUS.clear()
-    _PREVIOUS.update(read_manifest(out))
+    _PREVIOUS.update(read_manifest(out, [*merged, manifest_name, journal_name]))
     failures, rendered, rows = [], 0, []
-    journal = _Journal(out / JOURNAL)  # each finished frame's rows at once: a killed run loses none
+    journal = _Journal(out / journal_name)  # each finished frame's rows at once: a killed run loses none
     ctx = mp.get_context("spawn" if sys.platform == "darwin" else "fork")
     workers = max(1, int(cfg.num_workers))
     columns = (TextColumn("[progress.description]{task.description}"), BarColumn(), TaskProgressColumn(),
                TextColumn("{task.completed}/{task.total} frames"), TextColumn("{task.fields[rate]}"), TimeRemainingColumn())
     with Progress(*columns, transient=False) as progress, ctx.Pool(workers, _init_worker, (plain, dict(_PREVIOUS))) as pool:
-        task = progress.add_task("rendering", total=n, rate="")
+        task = progress.add_task("rendering", total=len(frames), rate="")
         start = time.perf_counter()
         try:
-            for res in pool.imap_unordered(_process, range(n)):
+            for res in pool.imap_unordered(_process, frames):
                 if "fatal" in res:
                     raise RUIGError(res["fatal"])  # the pool stops with the block
                 if "error" in res:
@@ -195,13 +223,15 @@ def run(cfg: GenerateConfig) -> int:
         except KeyboardInterrupt:
             pool.terminate()
             journal.close()
-            listed = _write_manifest(out, rows)
-            print(f"ruig-generate: interrupted: {listed} images listed in {out / MANIFEST} "
+            listed = _write_manifest(out, rows, manifest_name, journal_name)
+            print(f"ruig-generate: interrupted: {listed} images listed in {out / manifest_name} "
                   f"({rendered} rendered now); run the same command again to go on", file=sys.stderr)
             sys.exit(130)
     journal.close()
-    listed = _write_manifest(out, rows)
-    print(f"{listed} images listed in {out / MANIFEST} ({rendered} rendered now, "
+    listed = _write_manifest(out, rows, manifest_name, journal_name)
+    for name in merged:  # now listed in manifest.jsonl
+        (out / name).unlink(missing_ok=True)
+    print(f"{listed} images listed in {out / manifest_name} ({rendered} rendered now, "
           f"{len(rows) - rendered} already there); {len(failures)} source(s) failed")
     exit_if_failed("ruig-generate", failures, "source(s)")
     return rendered
@@ -235,12 +265,13 @@ class _Journal:
             pass
 
 
-def read_manifest(out: Path) -> dict:
-    """The rows of ``out``'s manifest and of an interrupted run's journal, by file, for the
-    files still on disk (a later row wins). A line that is not a JSON row is refused in one
-    line naming the file, except a journal's last line, which a kill may have cut short."""
+def read_manifest(out: Path, names: list[str] | None = None) -> dict:
+    """The rows of ``out``'s manifest and of an interrupted run's journal (or of the files
+    ``names``), by file, for the files still on disk (a later row wins). A line that is not a
+    JSON row is refused in one line naming the file, except a journal's last line, which a
+    kill may have cut short."""
     rows = {}
-    for name in (MANIFEST, JOURNAL):
+    for name in names or (MANIFEST, JOURNAL):
         path = out / name
         if not path.is_file():
             continue
@@ -251,7 +282,7 @@ def read_manifest(out: Path) -> dict:
                 if not isinstance(row, dict) or not isinstance(row.get("file"), str):
                     raise ValueError("not a manifest row")
             except ValueError:
-                if name == JOURNAL and n == len(lines):
+                if name.endswith(".partial.jsonl") and n == len(lines):
                     continue
                 raise InputFileError(path, f"line {n} is not a manifest row; move the file away to start afresh")
             if (out / row["file"]).is_file():
@@ -259,7 +290,7 @@ def read_manifest(out: Path) -> dict:
     return rows
 
 
-def _write_manifest(out: Path, rows: list[dict]) -> int:
+def _write_manifest(out: Path, rows: list[dict], manifest_name: str = MANIFEST, journal_name: str = JOURNAL) -> int:
     """The manifest of every file on disk: this run's rows, and the earlier rows of files this
     run did not plan (another grid's water types or depths), which stay on disk; then the
     journal goes. Returns the number of rows."""
@@ -268,8 +299,8 @@ def _write_manifest(out: Path, rows: list[dict]) -> int:
     mine = {r["file"] for r in rows}
     kept = [r for f, r in _PREVIOUS.items() if f not in mine and (out / f).is_file()]
     every = sorted(rows + kept, key=lambda r: (r["source_index"], r["water"], r["depth_m"], r["file"]))
-    write_text_atomic(out / MANIFEST, "".join(json.dumps(r) + "\n" for r in every))
-    (out / JOURNAL).unlink(missing_ok=True)
+    write_text_atomic(out / manifest_name, "".join(json.dumps(r) + "\n" for r in every))
+    (out / journal_name).unlink(missing_ok=True)
     return len(every)
 
 
