@@ -31,7 +31,7 @@ from torchmetrics.image import PeakSignalNoiseRatio, StructuralSimilarityIndexMe
 from ruig.errors import InvalidParameterError, UnknownNameError
 from ruig.lit.checkpoint import CHECKPOINT_KIND
 from ruig.lit.losses import check_losses, pixel_loss
-from ruig.nn.registry import build_network, from_network_range, plain_spec, to_network_range
+from ruig.nn.registry import RangedNet, build_network, plain_spec
 from ruig.optics.spectra import WATER_TYPES
 
 GAN_MODES = ("vanilla", "lsgan")
@@ -76,13 +76,14 @@ def constant_then_linear(epochs_constant: int, epochs_decay: int):
     return factor
 
 
-class RestorerModule(L.LightningModule):
+class RestorerModule(RangedNet, L.LightningModule):
     """Trains a restorer: degraded underwater sRGB -> clean sRGB (both in [0, 1]).
 
     ``net``, ``discriminator`` (``None``: no adversarial term) and ``optimizer`` are plain
     settings with a ``_target_``; ``losses`` maps term names to weights. Every argument is
     stored in the checkpoint's hyperparameters, and :func:`ruig.lit.load_restorer` rebuilds
-    the network from ``net`` alone.
+    the network from ``net`` alone. ``forward``, ``downsample_factor`` and ``whole_image``
+    are :class:`~ruig.nn.registry.RangedNet`'s ([0, 1] in and out).
     """
 
     def __init__(self, net: Mapping, losses: Mapping, optimizer: Mapping | None = None,
@@ -121,20 +122,6 @@ class RestorerModule(L.LightningModule):
         self.val_input = _image_metrics()
         self.val_type_psnr, self.val_type_ssim = PerWaterTypeMean(), PerWaterTypeMean()
         self._grid_batch: dict | None = None
-
-    # ------------------------------------------------------------------ inference
-    def forward(self, degraded: torch.Tensor) -> torch.Tensor:
-        """[0, 1] in, [0, 1] out; (B, 3, H, W) with H, W multiples of ``downsample_factor``."""
-        return from_network_range(self.net, self.net(to_network_range(self.net, degraded)))
-
-    @property
-    def downsample_factor(self) -> int:
-        return int(getattr(self.net, "downsample_factor", 1))
-
-    @property
-    def whole_image(self) -> bool:
-        """True when the network restores any image size in one pass (no tiling)."""
-        return bool(getattr(self.net, "whole_image", False))
 
     # ------------------------------------------------------------------- training
     def _gan_loss(self, logits: torch.Tensor, real: bool) -> torch.Tensor:

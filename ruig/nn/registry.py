@@ -103,7 +103,27 @@ def from_network_range(net: nn.Module, y: torch.Tensor) -> torch.Tensor:
     return y if (lo, hi) == (0.0, 1.0) else (y - lo) / (hi - lo)
 
 
-class Restorer(nn.Module):
+class RangedNet:
+    """What a holder of a network (``self.net``) is for inference: [0, 1] images in and out
+    whatever range the network works in, with its size rules. Shared by :class:`Restorer`
+    and the training module."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """[0, 1] in, [0, 1] out; (B, 3, H, W) with H, W multiples of ``downsample_factor``."""
+        return from_network_range(self.net, self.net(to_network_range(self.net, x)))
+
+    @property
+    def downsample_factor(self) -> int:
+        """Input sizes must be multiples of this (1: any size)."""
+        return int(getattr(self.net, "downsample_factor", 1))
+
+    @property
+    def whole_image(self) -> bool:
+        """True when the network restores any image size in one pass (no tiling)."""
+        return bool(getattr(self.net, "whole_image", False))
+
+
+class Restorer(RangedNet, nn.Module):
     """A restoration network for inference: [0, 1] sRGB in, [0, 1] sRGB out, whatever range
     the network works in. What :func:`ruig.lit.load_restorer` returns.
 
@@ -118,16 +138,3 @@ class Restorer(nn.Module):
         super().__init__()
         self.net = net
         self.spec = dict(spec) if spec is not None else None
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return from_network_range(self.net, self.net(to_network_range(self.net, x)))
-
-    @property
-    def downsample_factor(self) -> int:
-        """Input sizes must be multiples of this (1: any size)."""
-        return int(getattr(self.net, "downsample_factor", 1))
-
-    @property
-    def whole_image(self) -> bool:
-        """True when the network restores any image size in one pass (no tiling)."""
-        return bool(getattr(self.net, "whole_image", False))
