@@ -10,6 +10,8 @@
 # hue kept), so the restorer learns to lift the haze to the full range as restored
 # photographs have it. On the LSUI pairs (two seeds) the stretch took SSIM from 0.854/0.860
 # to 0.869/0.870 and contrast_vs_reference from 0.77/0.75 to 0.89/0.81.
+# The weights are averaged over training (EMA, decay 0.99: about the last 100 batches), and
+# the checkpoint holds the average: the two seeds then land on nearly the same model.
 defaults:
   - override /data: mix
   - override /model: affine
@@ -28,6 +30,10 @@ train_steps: 700
 model:
   epochs_constant: 4    # then the learning rate falls linearly to 0 over 3 epochs
   epochs_decay: 3
+callbacks:
+  ema:
+    _target_: lightning.pytorch.callbacks.EMAWeightAveraging
+    decay: 0.99
 trainer:
   max_epochs: 1000
   log_every_n_steps: 20
