@@ -316,7 +316,7 @@ class RenderParams:
     """Per-sample parameters of one batch (every tensor has length B).
 
     ``water`` and ``camera`` are lists of names; ``exposure_target`` is the mean linear
-    luminance after auto-exposure; ``wb_gains`` (B, 3); ``noise_shot``/``noise_read`` in
+    grey level (BT.601 weights, :func:`camera_gains`) after auto-exposure; ``wb_gains`` (B, 3); ``noise_shot``/``noise_read`` in
     linear units; ``noise_seed`` int64; ``medium_sigma``/``medium_seed`` the log-std and
     seed of the nonuniform-medium field (None: uniform water). A parameter added to a stage
     is one more field here (float32 unless its ``_values`` says otherwise): the sampler's

@@ -48,7 +48,7 @@ def _kernel_for(clean: torch.Tensor, params: RenderParams, stages: Stages, backe
 
 #: Per-sample parameters that must be finite and >= 0 (> 0 for the last two), with their meaning.
 _NONNEGATIVE = (("k_veil", "a factor of the backscatter"), ("noise_shot", "a factor"), ("noise_read", "a linear std"))
-_POSITIVE = (("exposure_target", "a mean linear luminance"), ("wb_gains", "gains"))
+_POSITIVE = (("exposure_target", "a mean linear grey level (BT.601 weights)"), ("wb_gains", "gains"))
 
 
 def check_params(params: RenderParams) -> None:
