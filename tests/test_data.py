@@ -413,3 +413,15 @@ def test_stretch_moves_the_frames_percentiles_to_black_and_white_and_keeps_colou
     for bad in (1.5, -0.1, "abc", True):
         with pytest.raises(InvalidParameterError, match=re.escape("data.stretch must be a number in [0, 1]")):
             Augment(stretch=bad)
+
+
+def test_optional_parameters_are_emitted_only_when_switched_on():
+    from ruig.data import ParameterSampler, SamplerConfig
+
+    off = ParameterSampler().sample(0, 0, 5, 2.0)
+    assert SamplerConfig().omitted_keys == {"medium_sigma", "medium_seed", "forward_scatter_px_per_m"}
+    assert not SamplerConfig().omitted_keys & {"noise_shot", "wb_gains", "water"}
+    on = ParameterSampler(SamplerConfig(medium_sigma=(0.1, 0.3))).sample(0, 0, 5, 2.0)
+    assert 0.1 <= on["medium_sigma"] <= 0.3 and isinstance(on["medium_seed"], int)  # the seed goes with it
+    assert "forward_scatter_px_per_m" not in on
+    assert {k: v for k, v in on.items() if k not in ("medium_sigma", "medium_seed")} == off  # no other draw moved

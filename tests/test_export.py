@@ -10,7 +10,7 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from ruig.errors import InputFileError, RUIGError
+from ruig.errors import InputFileError, InvalidParameterError, RUIGError
 from ruig.lit import load_restorer
 
 EXE = str(Path(sys.executable).parent / "ruig-export")
@@ -126,3 +126,12 @@ def test_weights_of_an_earlier_version_load_as_they_did(tmp_path):
     x = torch.rand(1, 3, 40, 56, generator=torch.Generator().manual_seed(3))
     with torch.no_grad():
         assert torch.equal(then(x), now(x))
+
+
+def test_save_weights_refuses_a_restorer_without_its_settings(tmp_path):
+    from ruig.lit.checkpoint import save_weights
+    from ruig.nn import AffineRestorer, Restorer
+
+    with pytest.raises(InvalidParameterError, match="needs the network's settings"):
+        save_weights(Restorer(AffineRestorer(width=4, work_size=32)), tmp_path / "w.safetensors")
+    assert not (tmp_path / "w.safetensors").exists()

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 import torch
@@ -53,12 +53,12 @@ class SamplerConfig:
     medium_sigma: tuple[float, float] = field(default=(0.0, 0.0), metadata=OPTIONAL)  # log-std of the medium field
     forward_scatter_px_per_m: tuple[float, float] = field(default=(0.0, 0.0), metadata=OPTIONAL)  # blur per metre of range
 
-    def emits(self, key: str) -> bool:
-        """Whether samples carry ``key``: an optional parameter only where its range is not
-        (0, 0) (``medium_seed`` goes with ``medium_sigma``); every other key always."""
-        name = _COMPANION_OF.get(key, key)
-        f = next((f for f in fields(self) if f.name == name), None)
-        return f is None or not f.metadata.get("optional") or getattr(self, name)[1] > 0
+    @cached_property
+    def omitted_keys(self) -> frozenset[str]:
+        """The keys samples do not carry: each optional parameter whose range is (0, 0), with
+        its companions (``medium_seed`` goes with ``medium_sigma``). Worked out once per config."""
+        off = {f.name for f in fields(self) if f.metadata.get("optional") and getattr(self, f.name)[1] <= 0}
+        return frozenset(off | {k for k, owner in _COMPANION_OF.items() if owner in off})
 
     @classmethod
     def from_mapping(cls, values: dict, ignore: tuple[str, ...] = ("stages",)) -> "SamplerConfig":
@@ -229,4 +229,5 @@ class ParameterSampler:
             "forward_scatter_px_per_m": self._uniform(gen, *cfg.forward_scatter_px_per_m),
             "seed": int(seed), "epoch": int(epoch), "index": int(index),
         }
-        return {k: v for k, v in draws.items() if cfg.emits(k)}
+        omitted = cfg.omitted_keys
+        return {k: v for k, v in draws.items() if k not in omitted} if omitted else draws

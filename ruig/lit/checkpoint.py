@@ -16,7 +16,7 @@ from pathlib import Path
 import torch
 
 from ruig.errors import InputFileError, InvalidParameterError
-from ruig.nn.registry import Restorer, build_network, check_spec
+from ruig.nn.registry import Restorer, build_network
 
 #: The ``ruig_kind`` a training checkpoint carries (:class:`ruig.lit.module.RestorerModule`).
 CHECKPOINT_KIND = "ruig.Restorer"
@@ -66,6 +66,8 @@ def save_weights(model, path: str | Path) -> Path:
     from ruig.io import atomic_output
 
     spec = model.spec if isinstance(model, Restorer) else dict(model.hparams["net"])
+    if spec is None:  # a Restorer made by hand: the file could not be loaded again
+        raise InvalidParameterError("save_weights needs the network's settings: Restorer(net, spec={...})")
     state = {k: v.detach().cpu().contiguous() for k, v in model.net.state_dict().items()}
     path = Path(path)
     with atomic_output(path) as tmp:
@@ -126,8 +128,7 @@ def _restorer(path: Path, spec: dict, state: dict) -> Restorer:
     device (no memory), so that no header of a few bytes can make the loader build a network
     of gigabytes before the weights are compared."""
     try:
-        check_spec(spec, "the stored network")
-        with torch.device("meta"):
+        with torch.device("meta"):  # build_network checks the settings first
             probe = build_network(spec, "the stored network")
     except InvalidParameterError as err:
         raise InputFileError(path, str(err)) from None

@@ -71,6 +71,6 @@ def check_losses(losses: Mapping) -> dict[str, float]:
 
 def pixel_loss(losses: Mapping[str, float], fake: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, dict]:
     """The weighted sum of the pixel terms in ``losses`` (checked), and each term by name."""
-    parts = {f"loss_{name}": PIXEL_TERMS[name](fake, y) for name in losses if name in PIXEL_TERMS}
-    total = sum((losses[k[5:]] * v for k, v in parts.items()), torch.zeros((), device=fake.device))
-    return total, parts
+    terms = {name: PIXEL_TERMS[name](fake, y) for name in losses if name in PIXEL_TERMS}
+    total = sum((losses[name] * value for name, value in terms.items()), torch.zeros((), device=fake.device))
+    return total, {f"loss_{name}": value for name, value in terms.items()}

@@ -107,7 +107,7 @@ class RestorerModule(RangedNet, L.LightningModule):
                                    "epochs_constant": epochs_constant, "epochs_decay": epochs_decay,
                                    "grad_clip": grad_clip, "sample_grid": sample_grid})
         self.automatic_optimization = False
-        self.weights = weights
+        self.loss_weights = weights  # {term: weight}, the zero-weight terms dropped
         self.net = build_network(net, "model.net")
         self.discriminator = build_network(discriminator, "model.discriminator") if discriminator else None
         # losses.veil: a head on the affine restorer's global features predicts the colour of
@@ -167,7 +167,7 @@ class RestorerModule(RangedNet, L.LightningModule):
 
     def training_step(self, batch: dict, batch_idx: int) -> None:
         x, y = batch["degraded"], batch["clean"]
-        w = self.weights
+        w = self.loss_weights
         if self.discriminator is None:
             opt_g = self.optimizers()
             if self.veil_head is not None:

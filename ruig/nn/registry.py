@@ -81,14 +81,10 @@ def build_network(spec: Mapping, what: str = "model.net") -> nn.Module:
 
 
 def plain_spec(spec: Mapping) -> dict:
-    """``spec`` as plain Python values (an OmegaConf node or lists become dicts/lists)."""
-    try:
-        from omegaconf import DictConfig, OmegaConf
-    except ImportError:  # pragma: no cover - omegaconf comes with hydra-core
-        DictConfig = ()
-    if DictConfig and isinstance(spec, DictConfig):
-        return OmegaConf.to_container(spec, resolve=True)
-    return dict(spec)
+    """``spec`` as plain Python values (an OmegaConf node becomes dicts and lists)."""
+    from omegaconf import DictConfig, OmegaConf
+
+    return OmegaConf.to_container(spec, resolve=True) if isinstance(spec, DictConfig) else dict(spec)
 
 
 def to_network_range(net: nn.Module, x: torch.Tensor) -> torch.Tensor:
