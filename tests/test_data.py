@@ -419,7 +419,8 @@ def test_optional_parameters_are_emitted_only_when_switched_on():
     from ruig.data import ParameterSampler, SamplerConfig
 
     off = ParameterSampler().sample(0, 0, 5, 2.0)
-    assert SamplerConfig().omitted_keys == {"medium_sigma", "medium_seed", "forward_scatter_px_per_m"}
+    # a subset: a parameter added later as optional is omitted too (docs/extending.md)
+    assert {"medium_sigma", "medium_seed", "forward_scatter_px_per_m"} <= SamplerConfig().omitted_keys
     assert not SamplerConfig().omitted_keys & {"noise_shot", "wb_gains", "water"}
     on = ParameterSampler(SamplerConfig(medium_sigma=(0.1, 0.3))).sample(0, 0, 5, 2.0)
     assert 0.1 <= on["medium_sigma"] <= 0.3 and isinstance(on["medium_seed"], int)  # the seed goes with it
