@@ -1,4 +1,5 @@
-"""The C kernels, compiled when the package is built or installed (metadata: pyproject.toml).
+"""The package layout and the C kernels, compiled when the package is built or installed
+(metadata: pyproject.toml).
 
 Each kernel is one C source, built into plain C shared libraries beside it that ruig.native
 loads with ctypes (they are not Python modules): one for the compiler's default target, and on
@@ -19,7 +20,7 @@ import runpy
 import tempfile
 from pathlib import Path
 
-from setuptools import Extension, setup
+from setuptools import Extension, find_namespace_packages, setup
 from setuptools.command.build_ext import build_ext
 
 HERE = Path(__file__).resolve().parent
@@ -70,4 +71,23 @@ class BuildKernels(build_ext):
         return cache[key]
 
 
-setup(ext_modules=extensions(), cmdclass={"build_ext": BuildKernels})
+def config_packages() -> dict[str, list[str]]:
+    """``conf/`` ships as ``ruig.conf``, each folder of YAML (a config group) as a package of
+    it, found here so that a new group cannot be left out of the wheel."""
+    groups = sorted({p.parent for p in (HERE / "conf").rglob("*.yaml")})
+    return {".".join(("ruig", "conf") + p.relative_to(HERE / "conf").parts): ["*.yaml"] for p in groups}
+
+
+# data files shipped inside the ruig packages (the C sources are built, and also shipped)
+PACKAGE_DATA = {
+    "ruig.optics.data": ["*.csv", "*.md"],
+    "ruig.metrics.data": ["*.json", "*.txt", "*.md"],
+    "ruig.render": ["*.c"],
+    "ruig.weights": ["*.safetensors", "*.md"],
+    "ruig.metrics": ["*.c"],
+    "ruig.nn": ["*.c"],
+}
+CONF = config_packages()
+setup(package_dir={"ruig": "ruig", "ruig.conf": "conf"},
+      packages=find_namespace_packages(include=["ruig", "ruig.*"], exclude=["*.__pycache__", "ruig.conf*"]) + list(CONF),
+      package_data=PACKAGE_DATA | CONF, ext_modules=extensions(), cmdclass={"build_ext": BuildKernels})

@@ -1,15 +1,12 @@
 # ruig-app [ckpt_path=CKPT or weights.safetensors] [port=7860]: a local page to try the restorer
+# The settings, their defaults and what they mean: ruig.cli.webapp.AppConfig (the one place
+# they are written); `ruig-app --cfg job` prints them. This file sets only Hydra's own behaviour.
 defaults:
   - app_schema
   - _self_
-  - override hydra/job_logging: stdout   # no app.log left in the working folder
+  - override hydra/job_logging: stdout   # no log file left in the working folder
 
-ckpt_path: null         # null: the restorer shipped in the package (ruig/weights/)
-host: 127.0.0.1         # only this computer can open the page
-port: 7860              # 0: any free port
-open_browser: true      # open the page in the default browser
-max_upload_mb: 512      # larger uploads are refused with a message on the page
-hydra:
+hydra:                   # Hydra writes nothing of its own (no .hydra/, no log file)
   run:
     dir: .
   output_subdir: null

@@ -1,13 +1,11 @@
 # ruig-export ckpt_path=CKPT output=restorer.onnx  (needs: pip install "ruig[onnx]")
+# The settings, their defaults and what they mean: ruig.cli.export.ExportConfig (the one place
+# they are written); `ruig-export --cfg job` prints them. This file sets only Hydra's own behaviour.
 defaults:
   - export_schema
   - _self_
-  - override hydra/job_logging: stdout   # no export.log left in the working folder
+  - override hydra/job_logging: stdout   # no log file left in the working folder
 
-ckpt_path: ???
-output: ???
-opset: 17
-check: true        # compare with the PyTorch output in onnxruntime when it is installed
 hydra:
   run:
     dir: .

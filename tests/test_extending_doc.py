@@ -1,5 +1,6 @@
 """docs/extending.md's worked example, applied as written to a copy of the package: the three
-files it names change, and the sampler, render and kernel tests pass on the copy."""
+files it names change, a training config takes the new key, and the sampler, render and kernel
+tests pass on the copy."""
 
 from __future__ import annotations
 
@@ -21,7 +22,6 @@ DOC = REPO / "docs" / "extending.md"
 #: replaces that line.
 PLACES = [("ruig/data/sampling.py", "forward_scatter_px_per_m: tuple[float, float]", "after"),
           ("ruig/data/sampling.py", '"forward_scatter_px_per_m": self._uniform(', "after"),
-          ("conf/physics/all.yaml", "forward_scatter_px_per_m:", "after"),
           ("ruig/render/functional.py", "forward_scatter_px_per_m: torch.Tensor | None = _values(optional=True)", "after"),
           ("ruig/render/functional.py", "    return linear + sigma * noise", "replace"),
           ("ruig/render/functional.py", "x = sensor_noise(x, params.noise_shot.to(dev)", "replace")]
@@ -79,6 +79,14 @@ without = render(clean.float() / 255, rng, RenderParams.collate([{**p, "noise_ro
                  backend="torch")
 d = with_rows - without
 assert float(d.std(dim=-1).max()) < 1e-6 and float(d.mean(dim=-1).std()) > 1e-4, "not one offset per row"
+# the config group has the key without a line of YAML: a training config sets it
+from hydra import compose, initialize_config_module
+from ruig.lit.train import sampler_config
+with initialize_config_module(config_module="ruig.conf", version_base="1.3"):
+    train = compose("train", overrides=["experiment=restorer", "physics.noise_row=[0,0.002]"])
+    plain = compose("train", overrides=["physics=ocean"])
+assert sampler_config(train.physics).noise_row == (0.0, 0.002)
+assert list(plain.physics.noise_row) == [0.0, 0.0]
 print("ok")
 '''
 
@@ -94,7 +102,7 @@ def test_the_worked_example_of_extending_md_works_as_written(tmp_path):
         elif src.is_file():
             shutil.copy2(src, root / part)
     changed = apply_example(root)
-    assert changed == {"ruig/data/sampling.py", "conf/physics/all.yaml", "ruig/render/functional.py"}
+    assert changed == {"ruig/data/sampling.py", "ruig/render/functional.py"}
     shutil.rmtree(root / "ruig" / "conf", ignore_errors=True)
     shutil.copytree(root / "conf", root / "ruig" / "conf")  # pkg://ruig.conf, as the wheel ships it
     env = {**os.environ, "PYTHONPATH": str(root), "RUIG_SHARED": str(SHARED)}

@@ -14,33 +14,40 @@ from ruig.cli.app import CONFIG_PATH, exit_if_failed, report_user_errors
 
 @dataclass
 class SyntheticConfig:
+    """The synthetic benchmark: held-out scenes rendered per water type and depth."""
+
     enabled: bool = True
-    source: str = "embedded"
-    source_kwargs: dict = field(default_factory=dict)
+    source: str = "embedded"  # embedded (held-out test scenes) | nyu (official test split)
+    source_kwargs: dict = field(default_factory=lambda: {"n_test": 8, "scene_height": 240, "scene_width": 320})
     water_types: Any = "all"
     depths_m: list = field(default_factory=lambda: [2.0, 5.0, 10.0])
     crop_size: int = 224
-    optical_depth: Optional[float] = 1.0
+    optical_depth: Optional[float] = 1.0  # median c(550) * range of each scene; null = unscaled depth
 
 
 @dataclass
 class RealConfig:
-    input: Optional[str] = None
-    eval_size: Optional[int] = 256
-    limit: Optional[int] = None
-    methods: dict = field(default_factory=dict)
-    canny: str = "octave"
-    no_reference_metrics: bool = True
-    scenes: Optional[str] = None
-    grids: Optional[str] = None
-    grid_files: list = field(default_factory=list)
-    grid_tile: int = 256
+    """Real photographs: full-reference metrics where a reference exists, no-reference ones."""
+
+    input: Optional[str] = None        # folder of real underwater photographs
+    eval_size: Optional[int] = 256     # metrics and restoration at this square size (bicubic); null = native
+    limit: Optional[int] = None        # at most this many photographs
+    methods: dict = field(default_factory=dict)  # other methods' outputs, +real.methods.NAME=FOLDER; matched by stem
+    canny: str = "octave"              # Canny inside CCF's CONI: octave (validated) | matlab (§3.3.a)
+    no_reference_metrics: bool = True  # UCIQE, UIQM and CCF too (false: full-reference metrics only)
+    scenes: Optional[str] = None       # CSV `name,scene`: photographs of one scene (benchmarks/lsui_scenes.csv)
+    grids: Optional[str] = "${output_dir}"  # folder for real_pairs_grid.png (null: none)
+    grid_files: list = field(default_factory=list)  # stems to show; [] = best, median and worst by PSNR gain
+    grid_tile: int = 256               # tile height (pixels) in the grids
 
 
 @dataclass
 class EvaluateConfig:
-    ckpt_path: Optional[str] = None
-    output_dir: str = "evaluation"
+    """The settings of ``ruig-evaluate`` and their defaults (``conf/evaluate.yaml`` sets only
+    Hydra's own)."""
+
+    ckpt_path: Optional[str] = None  # null: the shipped restorer (as ruig-restore); none: input and baselines only
+    output_dir: str = "evaluation"   # report.md, results.json and figures go here
     seed: int = 0
     baselines: list = field(default_factory=lambda: ["gray_world", "clahe", "udcp"])
     synthetic: SyntheticConfig = field(default_factory=SyntheticConfig)

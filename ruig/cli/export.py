@@ -21,11 +21,13 @@ from ruig.errors import InputFileError, RUIGError
 
 @dataclass
 class ExportConfig:
-    ckpt_path: str = MISSING
-    output: str = MISSING
-    opset: int = 17
-    check: bool = True
+    """The settings of ``ruig-export`` and their defaults (``conf/export.yaml`` sets only
+    Hydra's own)."""
 
+    ckpt_path: str = MISSING  # a checkpoint or .safetensors weights
+    output: str = MISSING     # the .onnx file to write
+    opset: int = 17
+    check: bool = True        # compare with the PyTorch output in onnxruntime when it is installed
 
 ConfigStore.instance().store(name="export_schema", node=ExportConfig)
 

@@ -19,7 +19,6 @@ from typing import Any, Optional
 
 import hydra
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
 
 from ruig.cli.app import CONFIG_PATH, exit_if_failed, report_user_errors
 from ruig.errors import InputFileError, InvalidParameterError, OutputFileError, RUIGError, UnknownNameError
@@ -27,26 +26,28 @@ from ruig.errors import InputFileError, InvalidParameterError, OutputFileError, 
 
 @dataclass
 class GenerateConfig:
-    source: str = "embedded"
-    source_path: Optional[str] = None
-    splits_path: Optional[str] = None
-    split: Optional[str] = None
-    limit: Optional[int] = 8
-    water_types: Any = "all"
+    """The settings of ``ruig-generate`` and their defaults (``conf/generate.yaml`` sets only
+    Hydra's own)."""
+
+    source: str = "embedded"           # embedded | nyu | folder
+    source_path: Optional[str] = None  # .mat file (nyu) or folder of pairs (folder)
+    splits_path: Optional[str] = None  # NYU splits.mat (official split)
+    split: Optional[str] = None        # train | test (NYU with splits_path)
+    limit: Optional[int] = 8           # number of source frames (embedded: procedural count; null = all)
+    water_types: Any = "all"           # all | ocean | coastal | one type | list
     depths_m: list = field(default_factory=lambda: [1.0, 5.0, 10.0])
     camera: str = "nikon_d90"
     k_veil: float = 1.0
-    optical_depth: Optional[float] = None
-    camera_stages: bool = False
-    noise_shot: float = 0.001
-    noise_read: float = 0.002
-    render_backend: str = "auto"
-    format: str = "png"
+    optical_depth: Optional[float] = None  # e.g. 1.0 scales each scene's range to this median c(550) r; null = unscaled
+    camera_stages: bool = False        # auto-exposure, white balance, noise and 8-bit output stages
+    noise_shot: float = 0.001          # with camera_stages: shot-noise factor (linear units)
+    noise_read: float = 0.002          # with camera_stages: read-noise std (linear units)
+    render_backend: str = "auto"       # auto | kernel | torch (ruig.render.render)
+    format: str = "png"                # png | jpg
     seed: int = 0
     num_workers: int = 2
-    shard: Optional[list] = None
-    output_dir: str = MISSING
-
+    shard: Optional[list] = None       # [k, n]: only the frames whose index % n == k (job k of n; README, "On a cluster")
+    output_dir: str = "outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}"
 
 ConfigStore.instance().store(name="generate_schema", node=GenerateConfig)
 

@@ -8,7 +8,6 @@ from typing import Any
 
 import hydra
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
 
 from ruig.cli.app import CONFIG_PATH, report_user_errors
 from ruig.optics.report import format_table, parse_water_types, plot_figure3, wideband_table, write_csv
@@ -16,15 +15,17 @@ from ruig.optics.report import format_table, parse_water_types, plot_figure3, wi
 
 @dataclass
 class OpticsConfig:
-    water_types: Any = "all"
-    depth_m: float = 5.0
-    range_m: float = 5.0
-    camera: str = "nikon_d90"
-    kd_source: str = "jerlov1976"
-    plot: bool = False
-    output_dir: str = MISSING
-    csv_name: str = "wideband.csv"
+    """The settings of ``ruig-optics`` and their defaults (``conf/optics.yaml`` sets only
+    Hydra's own)."""
 
+    water_types: Any = "all"      # all | ocean | coastal | one type | a list such as [I,III,9C]
+    depth_m: float = 5.0          # vertical depth of the scene below the surface (m)
+    range_m: float = 5.0          # camera-object range along the line of sight (m)
+    camera: str = "nikon_d90"     # nikon_d90 | canon_5d_mark_ii | nikon_d5100 | nikon_5100_npl
+    kd_source: str = "jerlov1976"  # jerlov1976 | austin_petzold1986
+    plot: bool = False            # also write the Figure-3 style PNG
+    output_dir: str = "outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}"
+    csv_name: str = "wideband.csv"
 
 ConfigStore.instance().store(name="optics_schema", node=OpticsConfig)
 

@@ -28,21 +28,25 @@ from ruig.errors import InputFileError, InvalidParameterError, OutputFileError, 
 
 @dataclass
 class RestoreConfig:
-    ckpt_path: Optional[str] = None
-    input: str = MISSING
-    output: str = MISSING
-    recursive: bool = False
-    overwrite: bool = False
-    tile: int = 512
-    overlap: int = 64
+    """The settings of ``ruig-restore`` and their defaults (``conf/restore.yaml`` sets only
+    Hydra's own)."""
+
+    ckpt_path: Optional[str] = None  # null: the restorer shipped in the package (ruig/weights/)
+    input: str = MISSING             # a photograph, a video or a folder of them
+    output: str = MISSING            # folder for the restored files (names mirror the inputs)
+    recursive: bool = False          # also the input folder's subfolders
+    overwrite: bool = False          # replace existing outputs (inputs are never overwritten)
+    tile: int = 512                  # tile size (pixels) for large images; memory is bounded by it
+    overlap: int = 64                # blended overlap between tiles
     tiles_per_batch: int = 4
-    device: str = "auto"
-    train_mode: bool = False
-    crf: float = 18.0
-    preset: str = "veryfast"
-    smooth_s: float = 0.5
-    network_every: int = 2
-    cut_threshold: float = 0.15
+    device: str = "auto"             # auto | cpu | cuda
+    train_mode: bool = False         # pix2pix's test-time behaviour (batch statistics, dropout); default eval
+    # Videos (mp4, mov, mkv, avi, flv, m4v): H.264 out, same rate, frame count, size, rotation, audio.
+    crf: float = 18.0                # x264 quality, 0-51, lower is better (18: visually lossless for most footage)
+    preset: str = "veryfast"         # x264 speed preset (ultrafast ... veryslow): slower presets give smaller files
+    smooth_s: float = 0.5            # the restorer's transforms averaged over this many seconds (Gaussian sigma; 0: off)
+    network_every: int = 2           # the network on every n-th frame (the smoothing fills the rest; 1: every frame)
+    cut_threshold: float = 0.15      # scene cut: mean thumbnail change (sRGB, 0-1) above this restarts the smoothing
 
 
 ConfigStore.instance().store(name="restore_schema", node=RestoreConfig)

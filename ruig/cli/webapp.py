@@ -39,12 +39,13 @@ from ruig.errors import InputFileError, InvalidParameterError, RUIGError
 
 @dataclass
 class AppConfig:
-    ckpt_path: Optional[str] = None
-    host: str = "127.0.0.1"
-    port: int = 7860
-    open_browser: bool = True
-    max_upload_mb: int = 512
+    """The settings of ``ruig-app`` and their defaults (``conf/app.yaml`` sets only Hydra's own)."""
 
+    ckpt_path: Optional[str] = None  # null: the restorer shipped in the package (ruig/weights/)
+    host: str = "127.0.0.1"          # only this computer can open the page
+    port: int = 7860                 # 0: any free port
+    open_browser: bool = True        # open the page in the default browser
+    max_upload_mb: int = 512         # larger uploads are refused with a message on the page
 
 ConfigStore.instance().store(name="app_schema", node=AppConfig)
 

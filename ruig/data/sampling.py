@@ -11,7 +11,7 @@ Set both to ``None`` to reproduce the paper's plain grid on unscaled depth.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 from functools import cached_property, lru_cache
 
 import numpy as np
@@ -64,8 +64,9 @@ class SamplerConfig:
     def from_mapping(cls, values: dict, ignore: tuple[str, ...] = ("stages",)) -> "SamplerConfig":
         """A config from plain values (a Hydra ``physics`` group): every field from the key of
         its name (defaults for the others; :meth:`__post_init__` checks and normalises them);
-        a key that is no field (nor in ``ignore``) is an error naming it. A new sampled parameter is then one field here and one key in
-        ``conf/physics/all.yaml``, with no list of keys to keep in step."""
+        a key that is no field (nor in ``ignore``) is an error naming it. A new sampled
+        parameter is then one field here: the config group takes its key and default from
+        :func:`physics_defaults`."""
         names = {f.name: f for f in fields(cls)}
         unknown = sorted(set(values) - set(names) - set(ignore))
         if unknown:
@@ -104,6 +105,20 @@ class SamplerConfig:
 
 #: Keys drawn with an optional parameter and emitted with it.
 _COMPANION_OF = {"medium_seed": "medium_sigma"}
+
+
+def physics_defaults() -> dict:
+    """The base of the Hydra ``physics`` group (``physics/sampler_defaults``, stored by
+    ``ruig.conf`` and listed first by ``conf/physics/all.yaml``): every field of
+    :class:`SamplerConfig` at its default and ``stages`` at :class:`~ruig.render.Stages`'
+    defaults, as plain values. The two dataclasses are the one place these defaults are written."""
+    from ruig.render.functional import Stages
+
+    def plain(value):
+        return [plain(v) for v in value] if isinstance(value, (tuple, list)) else value
+
+    base = SamplerConfig()
+    return {**{f.name: plain(getattr(base, f.name)) for f in fields(SamplerConfig)}, "stages": asdict(Stages())}
 
 
 def _sequence(name: str, value) -> tuple:
