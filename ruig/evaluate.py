@@ -23,7 +23,7 @@ from torchmetrics.functional.image import peak_signal_noise_ratio, structural_si
 
 from ruig.baselines import apply_baseline, invert_revised_model
 from ruig.data.dataset import Augment, UnderwaterDataset
-from ruig.data.datamodule import make_sources
+from ruig.data.splits import make_sources
 from ruig.data.sampling import ParameterSampler, SamplerConfig
 from ruig.errors import InputFileError, InvalidParameterError, RUIGError
 from ruig.io import PHOTO_SUFFIXES, atomic_output, label_tile, read_photo, write_image, write_text_atomic

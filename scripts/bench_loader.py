@@ -22,7 +22,7 @@ from torch.utils.data import DataLoader
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ruig.data.datamodule import make_sources  # noqa: E402
+from ruig.data.splits import make_sources  # noqa: E402
 from ruig.data.dataset import Augment, EpochSampler, UnderwaterDataset, collate, worker_init_fn  # noqa: E402
 from ruig.native import cpu_name  # noqa: E402
 

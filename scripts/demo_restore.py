@@ -17,7 +17,7 @@ import torch
 from torchmetrics.functional.image import peak_signal_noise_ratio
 
 from ruig.data import Augment, EmbeddedScenes, ParameterSampler, SamplerConfig, UnderwaterDataset
-from ruig.data.datamodule import EMBEDDED_TEST_OFFSET
+from ruig.data.splits import EMBEDDED_TEST_OFFSET
 from ruig.io import label_tile, write_image
 from ruig.lit import load_restorer
 from ruig.lit.inference import restore_tensor

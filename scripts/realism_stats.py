@@ -27,7 +27,7 @@ import torch.nn.functional as F
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ruig.data.dataset import Augment, UnderwaterDataset  # noqa: E402
-from ruig.data.datamodule import make_sources  # noqa: E402
+from ruig.data.splits import make_sources  # noqa: E402
 from ruig.data.sampling import ParameterSampler, SamplerConfig  # noqa: E402
 from ruig.io import PHOTO_SUFFIXES, atomic_output, read_photo  # noqa: E402
 from ruig.render import Stages  # noqa: E402

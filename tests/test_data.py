@@ -249,7 +249,7 @@ def test_datamodule_splits_and_render_on_device_hook():
 def test_nyu_official_split_is_one_based(tmp_path, rgbd_dir):
     from scipy.io import savemat
 
-    from ruig.data.datamodule import make_sources
+    from ruig.data.splits import make_sources
 
     mat = rgbd_dir / "nyu_depth_v2_labeled_TINY_CONSTRUCTED.mat"
     savemat(tmp_path / "splits.mat", {"trainNdxs": np.array([[2]]), "testNdxs": np.array([[1]])})

@@ -91,7 +91,7 @@ def test_photo_scenes_priors_are_deterministic_and_plausible(tmp_path):
 
 
 def test_mix_source_holds_out_every_tenth_frame(tmp_path):
-    from ruig.data.datamodule import make_sources
+    from ruig.data.splits import make_sources
 
     train, val, test = make_sources("mix", photo_dirs=[str(_photos(tmp_path / "ph", n=12))], variants=2)
     assert len(train) == 10 * 2 and len(val) == 2 and len(test) == 2
@@ -102,7 +102,7 @@ def test_mix_source_holds_out_every_tenth_frame(tmp_path):
 
 
 def test_open_water_goes_to_the_far_range_of_underwater_photographs(tmp_path):
-    from ruig.data.datamodule import make_sources
+    from ruig.data.splits import make_sources
     from ruig.data.photos import PhotoScenes, open_water_mask
 
     # Smooth blue water above, a textured reddish reef below.

@@ -53,7 +53,7 @@ ConfigStore.instance().store(name="generate_schema", node=GenerateConfig)
 
 
 def _open_source(cfg: dict):
-    from ruig.data.datamodule import open_source
+    from ruig.data.splits import open_source
 
     return open_source(cfg["source"], cfg["source_path"], split=cfg["split"], splits_path=cfg["splits_path"],
                        limit=cfg["limit"])
