@@ -34,10 +34,8 @@ def test_evaluate_tiny_report(tmp_path, smoke_ckpt, shared_dir):
     assert json.loads((tmp_path / "b" / "results.json").read_text())["synthetic"] == syn  # deterministic
 
 
-@pytest.mark.slow
 def test_evaluate_bad_input(tmp_path):
-    res = subprocess.run([EXE, "synthetic.enabled=false", f"real.input={tmp_path / 'nope'}", f"output_dir={tmp_path}"],
-                         capture_output=True, text=True, timeout=120)
+    res = run_cli("ruig-evaluate", "synthetic.enabled=false", f"real.input={tmp_path / 'nope'}", f"output_dir={tmp_path}")
     assert res.returncode == 2 and "real.input must be a folder" in res.stderr.strip().splitlines()[-1]
 
 
@@ -51,8 +49,7 @@ def test_evaluate_real_with_matlab_canny_and_a_bad_variant(tmp_path, shared_dir)
     real = json.loads((tmp_path / "m" / "results.json").read_text())["real"]
     assert real["canny"] == "matlab" and "CCF[matlab, MATLAB Canny]" in real["mean"]["input"]
     assert "(MATLAB Canny)" in (tmp_path / "m" / "report.md").read_text()
-    bad = subprocess.run([*base, "real.canny=sobel", f"output_dir={tmp_path / 'x'}"], capture_output=True, text=True,
-                         timeout=120)
+    bad = run_cli("ruig-evaluate", *base[1:], "real.canny=sobel", f"output_dir={tmp_path / 'x'}")
     assert bad.returncode == 2 and "sobel" in bad.stderr.strip().splitlines()[-1]
     assert not (tmp_path / "x").exists()  # failed before writing anything
 
@@ -80,8 +77,8 @@ def test_evaluate_reports_unreadable_photographs_and_missing_method_folders(tmp_
     # that vectorised float64 sums may change with the buffers' memory alignment
     assert scores["other"].keys() == scores["input"].keys()
     assert scores["other"] == {k: pytest.approx(v, rel=1e-9) for k, v in scores["input"].items()}
-    missing = subprocess.run([*base, f"+real.methods.other={tmp_path / 'nowhere'}", f"output_dir={tmp_path / 'x'}"],
-                             capture_output=True, text=True, timeout=120)
+    missing = run_cli("ruig-evaluate", *base[1:], f"+real.methods.other={tmp_path / 'nowhere'}",
+                      f"output_dir={tmp_path / 'x'}")
     assert missing.returncode == 2 and "real.methods.other must be a folder" in missing.stderr.strip().splitlines()[-1]
 
 
@@ -96,8 +93,7 @@ def test_evaluate_scores_the_shipped_restorer_unless_told_none(tmp_path, shared_
     assert results["ckpt_path"].startswith("shipped restorer (") and results["ckpt_path"].endswith("restorer.safetensors)")
     assert "model" in results["real"]["mean"]
     assert "Model: `shipped restorer" in (tmp_path / "s" / "report.md").read_text()
-    none = subprocess.run([*base, "ckpt_path=none", f"output_dir={tmp_path / 'n'}"], capture_output=True, text=True,
-                          timeout=300)
+    none = run_cli("ruig-evaluate", *base[1:], "ckpt_path=none", f"output_dir={tmp_path / 'n'}")
     assert none.returncode == 0, none.stderr[-2000:]
     results = json.loads((tmp_path / "n" / "results.json").read_text())
     assert results["ckpt_path"] is None and set(results["real"]["mean"]) == {"input", "gray_world"}
@@ -139,7 +135,6 @@ def _png(path, arr):
     Image.fromarray(arr).save(path)
 
 
-@pytest.mark.slow
 def test_evaluate_matches_names_literally_refuses_odd_pairs_and_writes_strict_json(tmp_path):
     # x[12]_input.png has its own reference (the input, slightly changed); a stem used as a
     # glob pattern would match x1_reference.png (noise) instead. y's reference has another
@@ -160,9 +155,8 @@ def test_evaluate_matches_names_literally_refuses_odd_pairs_and_writes_strict_js
     _png(photos / "g_input.png", x)
     _png(photos / "g_reference.png", np.full_like(x, 128))
     out = tmp_path / "out"
-    res = subprocess.run([EXE, "ckpt_path=none", "synthetic.enabled=false", f"real.input={photos}", "real.eval_size=null",
-                          "baselines=[]", "real.no_reference_metrics=false", f"output_dir={out}"],
-                         capture_output=True, text=True, timeout=300)
+    res = run_cli("ruig-evaluate", "ckpt_path=none", "synthetic.enabled=false", f"real.input={photos}",
+                  "real.eval_size=null", "baselines=[]", "real.no_reference_metrics=false", f"output_dir={out}")
     assert res.returncode == 1, res.stderr[-2000:]
     text = (out / "results.json").read_text()
     assert "NaN" not in text and "Infinity" not in text

@@ -108,9 +108,7 @@ def _refusing(code: int) -> str:
             "mod.main()\n")
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("tool", ["restore", "generate", "evaluate"])
-def test_tools_on_a_full_disk_stop_with_one_line(tmp_path, smoke_ckpt, tool):
+def _full_disk_case(tmp_path, smoke_ckpt, tool) -> tuple:
     src = tmp_path / "in"
     src.mkdir()
     rgb = np.random.default_rng(0).integers(0, 255, (48, 64, 3), dtype=np.uint8)
@@ -118,20 +116,44 @@ def test_tools_on_a_full_disk_stop_with_one_line(tmp_path, smoke_ckpt, tool):
     Image.fromarray(np.full((48, 64), 1500, np.uint16)).save(src / "a_depth_mm.png")
     out = tmp_path / "out"
     if tool == "restore":
-        args = ["ruig.cli.restore", f"input={src / 'a_rgb.png'}", f"output={out}", f"ckpt_path={smoke_ckpt}"]
-    elif tool == "evaluate":
-        args = ["ruig.cli.evaluate", "ckpt_path=none", "synthetic.enabled=false", f"real.input={src}", "baselines=[]",
-                "real.no_reference_metrics=false", f"output_dir={out}"]
-    else:
-        args = ["ruig.cli.generate", "source=folder", f"source_path={src}", "water_types=[I]", "depths_m=[2]",
-                "num_workers=1", f"output_dir={out}", "hydra.run.dir=" + str(tmp_path / "hydra")]
-    res = subprocess.run([sys.executable, "-c", _refusing(errno.ENOSPC), *args], capture_output=True, text=True,
-                         timeout=180, cwd=tmp_path)
+        return out, [f"input={src / 'a_rgb.png'}", f"output={out}", f"ckpt_path={smoke_ckpt}"]
+    if tool == "evaluate":
+        return out, ["ckpt_path=none", "synthetic.enabled=false", f"real.input={src}", "baselines=[]",
+                     "real.no_reference_metrics=false", f"output_dir={out}"]
+    return out, ["source=folder", f"source_path={src}", "water_types=[I]", "depths_m=[2]", "num_workers=1",
+                 f"output_dir={out}", "hydra.run.dir=" + str(tmp_path / "hydra")]
+
+
+def _check_full_disk(res, out):
     last = res.stderr.strip().splitlines()[-1]
     assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr[-1500:]
     assert f"cannot write ({os.strerror(errno.ENOSPC)})" in last and str(out) in last
     # nothing half-written left (ruig-generate's journal of finished frames is its resume record)
     assert not [p for p in out.rglob("*") if p.is_file() and p.name != ".manifest.partial.jsonl"]
+
+
+@pytest.mark.slow
+def test_generate_on_a_full_disk_stops_with_one_line(tmp_path):
+    # a real process (its worker pool is forked): every rename into place fails
+    out, args = _full_disk_case(tmp_path, None, "generate")
+    res = subprocess.run([sys.executable, "-c", _refusing(errno.ENOSPC), "ruig.cli.generate", *args],
+                         capture_output=True, text=True, timeout=180, cwd=tmp_path)
+    _check_full_disk(res, out)
+
+
+@pytest.mark.parametrize("tool", ["restore", "evaluate"])
+def test_tools_on_a_full_disk_stop_with_one_line(tmp_path, smoke_ckpt, tool, monkeypatch):
+    from conftest import run_cli
+
+    out, args = _full_disk_case(tmp_path, smoke_ckpt, tool)
+
+    def refuse(*a, **k):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(os, "replace", refuse)
+    res = run_cli(f"ruig-{tool}", *args, cwd=tmp_path)
+    monkeypatch.undo()
+    _check_full_disk(res, out)
 
 
 def test_file_errors_survive_pickling_across_worker_processes():

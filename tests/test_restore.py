@@ -81,7 +81,7 @@ def test_folder_run_exif_modes_bad_files_and_resume(tmp_path, smoke_ckpt):
 
     kept = (out / "a.png").read_bytes()
     (out / "grey.png").unlink()
-    res = run(f"ckpt_path={smoke_ckpt}", f"input={src}", f"output={out}", "recursive=true")
+    res = run_cli("ruig-restore", f"ckpt_path={smoke_ckpt}", f"input={src}", f"output={out}", "recursive=true")
     assert "restored 1, kept 5 existing" in res.stdout and (out / "a.png").read_bytes() == kept
 
 
@@ -182,7 +182,6 @@ def test_16bit_orientation_matches_pillow_for_every_exif_value():
     np.testing.assert_array_equal(_orient(base, 1), base)
 
 
-@pytest.mark.slow
 def test_restore_writes_16bit_output_for_16bit_input(tmp_path, smoke_ckpt):
     import cv2
 
@@ -190,7 +189,7 @@ def test_restore_writes_16bit_output_for_16bit_input(tmp_path, smoke_ckpt):
     src.mkdir()
     cv2.imwrite(str(src / "deep.png"), _rgb16(40, 52)[..., ::-1])
     Image.fromarray(np.full((40, 52, 3), 90, np.uint8)).save(src / "plain.png")
-    res = run(f"ckpt_path={smoke_ckpt}", f"input={src}", f"output={out}")
+    res = run_cli("ruig-restore", f"ckpt_path={smoke_ckpt}", f"input={src}", f"output={out}")
     assert res.returncode == 0, res.stderr
     deep = cv2.imread(str(out / "deep.png"), cv2.IMREAD_UNCHANGED)
     assert deep.dtype == np.uint16 and deep.shape == (40, 52, 3)
