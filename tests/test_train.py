@@ -235,9 +235,21 @@ class _Payload:
         return (Path.touch, (Path(self.target),))
 
 
-@pytest.mark.slow
+def _train_error(tmp_path, capsys, *overrides) -> str:
+    """ruig-train's one-line error for ``overrides``, in-process (as test_bad_config_value_one_line_error)."""
+    from ruig.cli.app import report_user_errors
+
+    cfg = cfg_for(tmp_path, "experiment=smoke", "logger=none", "callbacks.progress_bar=null", *overrides)
+    with pytest.raises(SystemExit) as exit_:
+        report_user_errors("ruig-train")(train)(cfg)
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and "Traceback" not in err, err[-1500:]
+    return err.strip().splitlines()[-1]
+
+
 @pytest.mark.parametrize("kind", ["payload", "truncated", "weights"])
-def test_resume_reads_the_checkpoint_weights_only_whatever_the_environment(tmp_path, smoke_ckpt, kind):
+def test_resume_reads_the_checkpoint_weights_only_whatever_the_environment(tmp_path, smoke_ckpt, kind, capsys,
+                                                                           monkeypatch):
     # A crafted checkpoint must not run code even with TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD=1;
     # a truncated one or exported weights are refused in one line naming the file.
     marker = tmp_path / "pwned"
@@ -249,19 +261,13 @@ def test_resume_reads_the_checkpoint_weights_only_whatever_the_environment(tmp_p
         bad.write_bytes(Path(smoke_ckpt).read_bytes()[:5000])
     else:
         torch.save({"state_dict": {}, "hyper_parameters": {}}, bad)  # not a training checkpoint
-    env = dict(os.environ, TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD="1")
-    res = subprocess.run([EXE, "experiment=smoke", f"ckpt_path={bad}", f"hydra.run.dir={tmp_path / 'out'}"],
-                         capture_output=True, text=True, timeout=120, env=env)
-    assert res.returncode == 2, res.stderr[-1500:]
+    monkeypatch.setenv("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
+    last = _train_error(tmp_path / "out", capsys, f"ckpt_path={bad}")
     assert not marker.exists()
-    last = res.stderr.strip().splitlines()[-1]
-    assert str(bad) in last and "Traceback" not in res.stderr
+    assert str(bad) in last
 
 
-@pytest.mark.slow
-def test_resume_refuses_a_corrupt_last_checkpoint_in_one_line(tmp_path):
+def test_resume_refuses_a_corrupt_last_checkpoint_in_one_line(tmp_path, capsys):
     (tmp_path / "checkpoints").mkdir()
     (tmp_path / "checkpoints" / "last.ckpt").write_bytes(b"PK\x03\x04 not really a zip")
-    res = subprocess.run([EXE, "experiment=smoke", "ckpt_path=last", f"hydra.run.dir={tmp_path}"],
-                         capture_output=True, text=True, timeout=120)
-    assert res.returncode == 2 and "last.ckpt" in res.stderr.strip().splitlines()[-1] and "Traceback" not in res.stderr
+    assert "last.ckpt" in _train_error(tmp_path, capsys, "ckpt_path=last")
