@@ -31,11 +31,12 @@ def test_export_dynamic_sizes_match_torch(tmp_path, smoke_ckpt):
         assert np.abs(session.run(None, {"degraded": x.numpy()})[0] - expected).max() < 1e-4
 
 
-@pytest.mark.slow
 def test_export_bad_output_name(tmp_path, smoke_ckpt):
-    res = subprocess.run([EXE, f"ckpt_path={smoke_ckpt}", f"output={tmp_path / 'model.pt'}"], capture_output=True,
-                         text=True, timeout=180)
-    assert res.returncode == 2 and "output must end in .onnx" in res.stderr
+    from conftest import run_cli
+
+    res = run_cli("ruig-export", f"ckpt_path={smoke_ckpt}", f"output={tmp_path / 'model.pt'}")
+    assert res.returncode == 2 and "output must end in .onnx" in res.stderr.strip().splitlines()[-1]
+    assert not (tmp_path / "model.pt").exists()
 
 
 def _unet_checkpoint(tmp_path, num_downs):
@@ -59,7 +60,9 @@ def test_export_of_a_deep_unet_checks_with_an_input_it_accepts_before_writing(tm
     # file was written. Now the export succeeds; and a failing check leaves the old file.
     ckpt = _unet_checkpoint(tmp_path, 7)
     out = tmp_path / "w.safetensors"
-    res = subprocess.run([EXE, f"ckpt_path={ckpt}", f"output={out}"], capture_output=True, text=True, timeout=180)
+    from conftest import run_cli
+
+    res = run_cli("ruig-export", f"ckpt_path={ckpt}", f"output={out}")
     assert res.returncode == 0, res.stderr[-2000:]
     assert load_restorer(out).downsample_factor == 128
     from ruig.cli import export as export_cli
