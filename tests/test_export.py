@@ -39,6 +39,30 @@ def test_export_bad_output_name(tmp_path, smoke_ckpt):
     assert not (tmp_path / "model.pt").exists()
 
 
+def test_float16_weights_are_half_the_file_and_load_as_float32(tmp_path, smoke_ckpt):
+    from safetensors import safe_open
+
+    from conftest import run_cli
+    from ruig.cli.export import export_safetensors
+
+    full = export_safetensors(smoke_ckpt, tmp_path / "full.safetensors")
+    half = export_safetensors(smoke_ckpt, tmp_path / "half.safetensors", "float16")
+    assert 0.45 < half["bytes"] / full["bytes"] < 0.55 and 0 < half["max_abs_diff"] <= 1e-3
+    with safe_open(str(tmp_path / "half.safetensors"), "pt") as f:
+        dtypes = {f.get_tensor(k).dtype for k in f.keys()}
+    assert torch.float16 in dtypes and not dtypes & {torch.float32, torch.float64}  # counters stay integers
+    model = load_restorer(tmp_path / "half.safetensors")
+    assert {p.dtype for p in model.parameters()} == {torch.float32}
+    x = torch.rand(1, 3, 64, 128, generator=torch.Generator().manual_seed(2))
+    with torch.no_grad():
+        assert float((model(x) - load_restorer(smoke_ckpt)(x)).abs().max()) <= 1e-3
+    with pytest.raises(InvalidParameterError, match="precision must be one of float32, float16, got 'bfloat16'"):
+        export_safetensors(smoke_ckpt, tmp_path / "x.safetensors", "bfloat16")
+    res = run_cli("ruig-export", f"ckpt_path={smoke_ckpt}", f"output={tmp_path / 'm.onnx'}", "precision=float16")
+    assert res.returncode == 2 and "the ONNX export is float32" in res.stderr and not (tmp_path / "m.onnx").exists()
+    assert not (tmp_path / "x.safetensors").exists()
+
+
 def _unet_checkpoint(tmp_path, num_downs):
     """A real Lightning checkpoint of a small U-Net with ``num_downs`` levels (untrained)."""
     import lightning as L

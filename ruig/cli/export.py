@@ -16,7 +16,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
 from ruig.cli.app import CONFIG_PATH, report_user_errors
-from ruig.errors import InputFileError, RUIGError
+from ruig.errors import InputFileError, InvalidParameterError, RUIGError
 
 
 @dataclass
@@ -28,6 +28,8 @@ class ExportConfig:
     output: str = MISSING     # the .onnx file to write
     opset: int = 17
     check: bool = True        # compare with the PyTorch output in onnxruntime when it is installed
+    precision: str = "float32"  # of .safetensors weights: float32 | float16 (half the file)
+
 
 ConfigStore.instance().store(name="export_schema", node=ExportConfig)
 
@@ -76,6 +78,10 @@ def export_onnx(ckpt_path: str | Path, output: str | Path, opset: int = 17, chec
 
 #: Largest |difference| between the exported and the original model's outputs that passes.
 MAX_EXPORT_DIFF = 1e-3
+#: The precisions of ``.safetensors`` weights. float16 rounds every weight to 11 significant
+#: bits: half the file, and outputs that move by about 1e-4 (an 8-bit level now and then),
+#: within the same MAX_EXPORT_DIFF check.
+PRECISIONS = ("float32", "float16")
 
 
 def check_input(factor: int, batch: int = 1):
@@ -94,18 +100,21 @@ def _refuse_if_different(out: Path, diff: float) -> None:
                         f"(more than {MAX_EXPORT_DIFF:g}); nothing written")
 
 
-def export_safetensors(ckpt_path: str | Path, output: str | Path) -> dict:
-    """Generator weights + hyperparameters as safetensors, reloaded and checked before they
-    replace ``output``; returns {"output", "max_abs_diff", "bytes"}."""
+def export_safetensors(ckpt_path: str | Path, output: str | Path, precision: str = "float32") -> dict:
+    """Generator weights + hyperparameters as safetensors (at ``precision``), reloaded and
+    checked before they replace ``output``; returns {"output", "max_abs_diff", "bytes"}."""
     import torch
 
     from ruig.io import atomic_output
     from ruig.lit.checkpoint import load_weights_file, load_restorer, save_weights
 
+    if precision not in PRECISIONS:
+        raise InvalidParameterError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+
     model = load_restorer(ckpt_path).eval()
     out = Path(output)
     with atomic_output(out) as tmp:
-        save_weights(model, tmp)
+        save_weights(model, tmp, dtype=getattr(torch, precision))
         again = load_weights_file(tmp)
         x = check_input(model.downsample_factor)
         with torch.no_grad():
@@ -117,10 +126,12 @@ def export_safetensors(ckpt_path: str | Path, output: str | Path) -> dict:
 @report_user_errors("ruig-export", required=("ckpt_path", "output"))
 def run(cfg: ExportConfig) -> dict:
     if str(cfg.output).lower().endswith(".safetensors"):
-        result = export_safetensors(cfg.ckpt_path, cfg.output)
+        result = export_safetensors(cfg.ckpt_path, cfg.output, cfg.precision)
         print(f"wrote {result['output']} ({result['bytes'] / 2**20:.1f} MiB); reloaded, max |difference| = "
               f"{result['max_abs_diff']:.2e}")
         return result
+    if cfg.precision != "float32":
+        raise InvalidParameterError(f"precision={cfg.precision} is for .safetensors weights; the ONNX export is float32")
     result = export_onnx(cfg.ckpt_path, cfg.output, cfg.opset, cfg.check)
     check = "not checked (onnxruntime not installed)" if result["max_abs_diff"] is None else \
         f"max |onnxruntime - torch| = {result['max_abs_diff']:.2e}"

@@ -55,10 +55,11 @@ def shipped_weights() -> Path:
     return path
 
 
-def save_weights(model, path: str | Path) -> Path:
+def save_weights(model, path: str | Path, dtype: torch.dtype | None = None) -> Path:
     """The network of a trained model (a :class:`ruig.nn.Restorer` or a training module) as
     safetensors, with its settings (JSON) in the header metadata: all that inference needs,
-    no optimizer or discriminator."""
+    no optimizer or discriminator. ``dtype`` (for example ``torch.float16``: half the file)
+    stores the floating-point tensors at that precision; loading makes them float32 again."""
     import json
 
     from safetensors.torch import save_file
@@ -69,6 +70,8 @@ def save_weights(model, path: str | Path) -> Path:
     if spec is None:  # a Restorer made by hand: the file could not be loaded again
         raise InvalidParameterError("save_weights needs the network's settings: Restorer(net, spec={...})")
     state = {k: v.detach().cpu().contiguous() for k, v in model.net.state_dict().items()}
+    if dtype is not None:
+        state = {k: v.to(dtype) if v.is_floating_point() else v for k, v in state.items()}
     path = Path(path)
     with atomic_output(path) as tmp:
         save_file(state, str(tmp), metadata={"ruig_kind": WEIGHTS_KIND, "net": json.dumps(spec)})
