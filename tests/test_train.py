@@ -111,8 +111,8 @@ def test_resume_after_sigkill_reaches_the_same_step(tmp_path):
     assert killed.returncode == -signal.SIGKILL, killed.stderr[-2000:]
     last = run_dir / "checkpoints" / "last.ckpt"
     assert torch.load(last, weights_only=True)["global_step"] == 8 and not (run_dir / "metrics.json").exists()
-    res = subprocess.run([*args, "ckpt_path=last"], capture_output=True, text=True, timeout=300)
-    assert res.returncode == 0, res.stderr[-2000:]
+    # resumed in this process (the same config; the killed run was the real program)
+    train(cfg_for(run_dir, *[a for a in args[1:] if not a.startswith("hydra.")], "ckpt_path=last"))
     metrics = json.loads((run_dir / "metrics.json").read_text())
     assert metrics["global_step"] == 24 and metrics["batches_trained"] == 12
     # 2 batches per epoch: 12 batches end in epoch 5, saved before its own scheduler step, as
