@@ -144,12 +144,12 @@ def test_weights_of_an_earlier_version_load_as_they_did(tmp_path):
     from ruig.lit.checkpoint import LEGACY_WEIGHTS_KIND, shipped_weights
 
     old = tmp_path / "old.safetensors"
-    hp = {"generator": "affine", "width": 32, "work_size": 128, "num_downs": 8, "ngf": 64, "gan_mode": "vanilla",
-          "lambda_gan": 0.0}
+    hp = {"generator": "affine", "width": 48, "work_size": 128, "num_downs": 8, "ngf": 64, "gan_mode": "vanilla",
+          "lambda_gan": 0.0}  # the shipped restorer's settings (ruig/weights/MODEL_CARD.md), as then written
     save_file(load_file(str(shipped_weights())), str(old),
               metadata={"ruig_kind": LEGACY_WEIGHTS_KIND, "hyper_parameters": json.dumps(hp)})
     then, now = load_restorer(old), load_restorer()
-    assert then.spec == now.spec == {"_target_": "ruig.nn.AffineRestorer", "width": 32, "work_size": 128}
+    assert then.spec == now.spec == {"_target_": "ruig.nn.AffineRestorer", "width": 48, "work_size": 128}
     x = torch.rand(1, 3, 40, 56, generator=torch.Generator().manual_seed(3))
     with torch.no_grad():
         assert torch.equal(then(x), now(x))

@@ -1,5 +1,5 @@
 # @package _global_
-# The shipped compact restorer (ruig/weights/MODEL_CARD.md): 700 batches of 16, about 11
+# The shipped compact restorer (ruig/weights/MODEL_CARD.md): 700 batches of 16, about 16
 # minutes on 2 CPU cores.
 #   ruig-train experiment=restorer
 # Scenes: in-air photographs, 670 clean underwater photographs (data=mix) and RGB-D frames.
@@ -12,6 +12,8 @@
 # to 0.869/0.870 and contrast_vs_reference from 0.77/0.75 to 0.89/0.81.
 # The weights are averaged over training (EMA, decay 0.99: about the last 100 batches), and
 # the checkpoint holds the average: the two seeds then land on nearly the same model.
+# The network is 1.5x as wide as model=affine's default (width 48: 4.6 M parameters): on the
+# LSUI pairs it won all 9 leave-one-scene-out splits, in PSNR and in CIEDE2000, against width 32.
 defaults:
   - override /data: mix
   - override /model: affine
@@ -28,6 +30,8 @@ data:
   train_length: 1600     # samples per epoch (100 batches)
 train_steps: 700
 model:
+  net:
+    width: 48
   epochs_constant: 4    # then the learning rate falls linearly to 0 over 3 epochs
   epochs_decay: 3
 callbacks:
