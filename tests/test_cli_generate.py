@@ -80,31 +80,37 @@ def test_rerun_with_other_settings_renders_anew_and_the_manifest_describes_the_d
     assert len(_manifest(out)) == 3 and not (out / ".manifest.partial.jsonl").exists()
 
 
+#: ruig-generate as its entry point runs it, in a process that sends itself SIGINT (what Ctrl-C
+#: sends) as soon as the journal holds its first frame: the interrupt lands mid-run on any
+#: machine, where a test polling the journal from outside could be too late on a fast one.
+_INTERRUPT_AFTER_FIRST_FRAME = (
+    "import os, signal, sys\n"
+    "import ruig.cli.generate as g\n"
+    "add = g._Journal.add\n"
+    "def add_then_interrupt(self, rows):\n"
+    "    add(self, rows)\n"
+    "    os.kill(os.getpid(), signal.SIGINT)\n"
+    "g._Journal.add = add_then_interrupt\n"
+    "sys.argv = ['ruig-generate', *sys.argv[1:]]\n"
+    "g.main()\n")
+
+
 @pytest.mark.slow
 def test_ctrl_c_writes_the_manifest_of_the_frames_done_and_the_rerun_goes_on(tmp_path):
-    import os
-    import signal
-    import time
-
     src, out = tmp_path / "pairs", tmp_path / "out"
-    _pairs(src, [f"f{i:02d}" for i in range(40)], hw=(240, 320))
-    args = [EXE, "source=folder", f"source_path={src}", "limit=null", "water_types=[I,3C,9C]", "depths_m=[1,5,10]",
+    _pairs(src, [f"f{i:02d}" for i in range(6)])
+    args = ["source=folder", f"source_path={src}", "limit=null", "water_types=[I,3C,9C]", "depths_m=[1,5,10]",
             "num_workers=1", f"output_dir={out}"]
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    journal = out / ".manifest.partial.jsonl"
-    deadline = time.time() + 120
-    while time.time() < deadline and (not journal.is_file() or journal.stat().st_size == 0):
-        time.sleep(0.05)
-    os.kill(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err[-2000:]
-    assert "interrupted:" in err.strip().splitlines()[-1] and "Traceback" not in err
+    res = subprocess.run([sys.executable, "-c", _INTERRUPT_AFTER_FIRST_FRAME, *args], capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 130, res.stderr[-2000:]
+    assert "interrupted:" in res.stderr.strip().splitlines()[-1] and "Traceback" not in res.stderr
     rows = _manifest(out)
-    assert 9 <= len(rows) < 360 and all((out / r["file"]).is_file() for r in rows)
-    assert len(list((out / "underwater").rglob("*.png"))) >= len(rows)
-    res = subprocess.run(args, capture_output=True, text=True, timeout=300)
-    assert res.returncode == 0 and f"{len(rows)} already there" in res.stdout, res.stdout
-    assert len(_manifest(out)) == 360
+    assert len(rows) == 9 and all((out / r["file"]).is_file() for r in rows)  # the first frame's 3 x 3 images
+    assert not (out / ".manifest.partial.jsonl").exists()
+    res = subprocess.run([EXE, *args], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0 and "(45 rendered now, 9 already there)" in res.stdout, res.stdout
+    assert len(_manifest(out)) == 54
 
 
 @pytest.mark.parametrize("arg,message", [("depths_m=[abc]", "depths_m must be numbers (metres), got 'abc'"),
