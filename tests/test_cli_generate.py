@@ -83,8 +83,11 @@ def test_rerun_with_other_settings_renders_anew_and_the_manifest_describes_the_d
 #: ruig-generate as its entry point runs it, in a process that sends itself SIGINT (what Ctrl-C
 #: sends) as soon as the journal holds its first frame: the interrupt lands mid-run on any
 #: machine, where a test polling the journal from outside could be too late on a fast one.
+#: A process started in the background inherits SIGINT ignored (and Python then installs no
+#: KeyboardInterrupt handler), so the wrapper restores the handler a terminal's process has.
 _INTERRUPT_AFTER_FIRST_FRAME = (
     "import os, signal, sys\n"
+    "signal.signal(signal.SIGINT, signal.default_int_handler)\n"  # as in a terminal, even if started in the background
     "import ruig.cli.generate as g\n"
     "add = g._Journal.add\n"
     "def add_then_interrupt(self, rows):\n"
