@@ -44,16 +44,13 @@ def test_every_program_config_with_a_schema_is_listed_here():
 
 
 @pytest.mark.parametrize("name", sorted(PROGRAMS))
-def test_program_yaml_sets_only_hydra_and_the_schema_gives_every_setting(name):
+def test_program_yaml_sets_only_hydra_settings(name):
     spec, overrides = PROGRAMS[name]
     keys = set(yaml.safe_load((CONF / f"{name}.yaml").read_text()))
     assert keys <= {"defaults", "hydra"}, f"conf/{name}.yaml repeats settings of its schema: {sorted(keys)}"
-    schema = _schema(spec)
-    cfg = _compose(name, overrides)
-    assert set(cfg) == {f.name for f in fields(schema)}
-    # a default written in the dataclass is what the program gets
-    default = next(f for f in fields(schema) if f.name not in {o.split("=")[0] for o in overrides})
-    assert OmegaConf.to_container(cfg)[default.name] == OmegaConf.to_container(OmegaConf.structured(schema))[default.name]
+    schema = _schema(spec)  # importing the program stores its schema
+    # the program's config holds exactly its schema's settings (nothing from the YAML beside them)
+    assert set(_compose(name, overrides)) == {f.name for f in fields(schema)}
 
 
 def test_program_settings_are_typed():

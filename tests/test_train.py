@@ -176,18 +176,24 @@ BAD_CONFIGS = [("physics.water_types=[I,IV]", "unknown water type 'IV'"),
                ("model.optimizer._target_=torch.optim.Nope", "model.optimizer {'_target_': 'torch.optim.Nope'")]
 
 
+def _train_error(tmp_path, capsys, *overrides) -> str:
+    """ruig-train's one-line error for ``overrides``, in-process (as test_bad_config_value_one_line_error)."""
+    from ruig.cli.app import report_user_errors
+
+    cfg = cfg_for(tmp_path, "experiment=smoke", "logger=none", "callbacks.progress_bar=null", *overrides)
+    with pytest.raises(SystemExit) as exit_:
+        report_user_errors("ruig-train")(train)(cfg)
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and "Traceback" not in err, err[-1500:]
+    return err.strip().splitlines()[-1]
+
+
 @pytest.mark.parametrize("arg,message", BAD_CONFIGS)
 def test_bad_config_value_one_line_error(tmp_path, capsys, arg, message):
     # in-process: what ruig-train runs after Hydra composed the config (the subprocess test
     # below runs the program itself)
-    from ruig.cli.app import report_user_errors
-
-    cfg = cfg_for(tmp_path, "experiment=smoke", "logger=none", "callbacks.progress_bar=null", *arg.split())
-    with pytest.raises(SystemExit) as exit_:
-        report_user_errors("ruig-train")(train)(cfg)
-    assert exit_.value.code == 2
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert lines[-1].startswith("ruig-train: error: ") and message in lines[-1]
+    last = _train_error(tmp_path, capsys, *arg.split())
+    assert last.startswith("ruig-train: error: ") and message in last
 
 
 @pytest.mark.slow
@@ -233,18 +239,6 @@ class _Payload:
 
     def __reduce__(self):
         return (Path.touch, (Path(self.target),))
-
-
-def _train_error(tmp_path, capsys, *overrides) -> str:
-    """ruig-train's one-line error for ``overrides``, in-process (as test_bad_config_value_one_line_error)."""
-    from ruig.cli.app import report_user_errors
-
-    cfg = cfg_for(tmp_path, "experiment=smoke", "logger=none", "callbacks.progress_bar=null", *overrides)
-    with pytest.raises(SystemExit) as exit_:
-        report_user_errors("ruig-train")(train)(cfg)
-    err = capsys.readouterr().err
-    assert exit_.value.code == 2 and "Traceback" not in err, err[-1500:]
-    return err.strip().splitlines()[-1]
 
 
 @pytest.mark.parametrize("kind", ["payload", "truncated", "weights"])

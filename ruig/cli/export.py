@@ -25,7 +25,7 @@ class ExportConfig:
     Hydra's own)."""
 
     ckpt_path: str = MISSING  # a checkpoint or .safetensors weights
-    output: str = MISSING     # the .onnx file to write
+    output: str = MISSING     # the file to write: .onnx (the network) or .safetensors (its weights)
     opset: int = 17
     check: bool = True        # compare with the PyTorch output in onnxruntime when it is installed
     precision: str = "float32"  # of .safetensors weights: float32 | float16 (half the file)
