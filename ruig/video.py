@@ -18,7 +18,10 @@ Speed: three threads, so that decoding, the network and encoding overlap on two 
 decoder (PyAV releases the GIL while FFmpeg decodes and converts), the main thread (the
 network at its working resolution, and the 8-bit kernel, which releases the GIL), and the
 encoder. ``network_every`` runs the network on every n-th frame only; the smoother
-interpolates between them.
+interpolates between them. With ``smooth_s=0.5`` the window (2 sigmas each side: 2 s in all)
+holds ``rate / 2`` network runs at ``network_every=4`` (ruig-restore's default; 12 at 24
+frames/s). On the clips of ``scripts/video_stability.py`` its outputs are within 53-64 dB
+PSNR of those of the network on every frame (1 level of 255 is 48 dB), with the same flicker.
 """
 
 from __future__ import annotations

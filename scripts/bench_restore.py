@@ -3,6 +3,7 @@ checkpoint) against baselines measured in the same run, as JSON.
 
     python scripts/bench_restore.py [--ckpt PATH] [--sizes 1280x720,1920x1080] [--repeat 5]
                                     [--video-sizes 1280x720,1920x1080] [--frames 90]
+                                    [--every 1,2,3,4]
 
 Photographs: the torch path (``restore_tensor``: the network at its working size, the
 upsampled colour transforms applied at full resolution in torch) and the 8-bit path that
@@ -14,7 +15,7 @@ Videos: an H.264 clip of ``--frames`` frames at 30 frames/s (a pan over the embe
 Motorcycle photograph, upscaled), made first and not timed. Then, each timed once, end to
 end: ``transcode`` with no restoring (decoding and encoding only, the baseline), and
 ruig-restore's video path (decode, network, smoothing, kernel, encode) with the network on
-every frame and on every second frame. ``restore_over_codec``: the time that restoring adds,
+every frame and on every n-th frame (``--every``). ``restore_over_codec``: the time that restoring adds,
 over the baseline's time.
 """
 
@@ -73,7 +74,7 @@ def make_clip(path: Path, w: int, h: int, frames: int, rate: int = 30) -> Path:
     return path
 
 
-def bench_video(model, sizes: str, frames: int) -> dict:
+def bench_video(model, sizes: str, frames: int, everies: list[int]) -> dict:
     import tempfile
 
     from ruig.video import restored_frames, transcode
@@ -86,7 +87,7 @@ def bench_video(model, sizes: str, frames: int) -> dict:
             clip = make_clip(Path(tmp) / f"clip_{size}.mp4", w, h, frames)
             copy = transcode(clip, Path(tmp) / "copy.mp4")
             row = {"frames": frames, "decode_encode_fps": round(copy.fps, 1)}
-            for every in (1, 2):
+            for every in everies:
                 res = transcode(clip, Path(tmp) / "out.mp4",
                                 lambda f, e=every: restored_frames(net, f, rate=30.0, network_every=e))
                 row[f"restore_fps_network_every_{every}"] = round(res.fps, 1)
@@ -102,6 +103,8 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--video-sizes", default="1280x720,1920x1080", help="empty: no video timing")
     ap.add_argument("--frames", type=int, default=90)
+    ap.add_argument("--every", type=lambda v: [int(x) for x in v.split(",")], default=[1, 2, 3, 4],
+                    help="network_every values timed on video")
     args = ap.parse_args()
     model = load_restorer(args.ckpt)
     out = {"cpu": cpu_name(), "threads": torch.get_num_threads(), "model": args.ckpt or "shipped",
@@ -119,7 +122,7 @@ def main() -> None:
             row.update({"fast_8bit_s": round(t_fast, 4), "fast_over_torch": round(t_fast / t_model, 3)})
         out["sizes"][size] = row
     if args.video_sizes and model.whole_image:
-        out["video"] = bench_video(model, args.video_sizes, args.frames)
+        out["video"] = bench_video(model, args.video_sizes, args.frames, args.every)
     print(json.dumps(out))
 
 

@@ -1,6 +1,7 @@
 """Temporal stability of video restoration, as JSON: does the restored colour flicker?
 
     python scripts/video_stability.py [--ckpt PATH] [--frames 90] [--max-frames 150] [--out DIR]
+                                    [--every 2,3,4]
 
 1. A synthetic clip with ground truth, rendered by RUIG: a camera panning across the embedded
    Motorcycle RGB-D scene in Jerlov type II water, its vertical depth drifting from 4 to 6 m,
@@ -101,6 +102,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=90, help="frames of the synthetic clip (30 frames/s)")
     ap.add_argument("--max-frames", type=int, default=150, help="frames read from each real clip")
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--every", type=lambda v: [int(x) for x in v.split(",")], default=[2, 3, 4],
+                    help="network_every values to compare with the network on every frame (smooth_s=0.5)")
     args = ap.parse_args()
     net = load_restorer(args.ckpt).net
     report = {"cpu": cpu_name(), "model": args.ckpt or "shipped", "synthetic": {}, "real": {}}
@@ -116,11 +119,13 @@ def main() -> None:
         scores = [psnr(o, r) for o, r in zip(out, ref)]
         syn[NAMES[s]] = {"psnr_mean": round(float(np.mean(scores)), 2), "psnr_min": round(min(scores), 2),
                                   "flicker_over_clean": round(flicker(out) / clean_flicker, 2)}
-    every2, smoothed = restore(net, under, 30.0, 0.5, every=2), outputs[0.5]
-    syn["smooth_0.5s_network_every_2"] = {
-        "psnr_mean": round(float(np.mean([psnr(o, r) for o, r in zip(every2, ref)])), 2),
-        "flicker_over_clean": round(flicker(every2) / clean_flicker, 2),
-        "psnr_against_every_frame": round(float(np.mean([psnr(a, b) for a, b in zip(every2, smoothed)])), 2)}
+    smoothed = outputs[0.5]
+    for every in args.every:  # the network on every n-th frame only, the smoothing filling the rest
+        sparse = restore(net, under, 30.0, 0.5, every=every)
+        syn[f"smooth_0.5s_network_every_{every}"] = {
+            "psnr_mean": round(float(np.mean([psnr(o, r) for o, r in zip(sparse, ref)])), 2),
+            "flicker_over_clean": round(flicker(sparse) / clean_flicker, 2),
+            "psnr_against_every_frame": round(float(np.mean([psnr(a, b) for a, b in zip(sparse, smoothed)])), 2)}
     report["synthetic"] = syn
 
     folder = Path(os.environ.get("RUIG_SHARED", Path(__file__).resolve().parents[2] / "shared")) / "data" / "real_video"
@@ -132,11 +137,11 @@ def main() -> None:
         for s in SMOOTHING:
             out = restore(net, frames, rate, s)
             row[f"{NAMES[s]}_over_input"] = round(flicker(out) / flicker(frames), 2)
-            if s == 0.5:  # ruig-restore's default: the network on every second frame
-                every2 = restore(net, frames, rate, s, every=2)
-                row["smooth_0.5s_network_every_2_over_input"] = round(flicker(every2) / flicker(frames), 2)
-                row["network_every_2_psnr_against_every_frame"] = round(
-                    float(np.mean([psnr(a, b) for a, b in zip(every2, out)])), 2)
+            for every in args.every if s == 0.5 else ():
+                sparse = restore(net, frames, rate, s, every=every)
+                row[f"smooth_0.5s_network_every_{every}_over_input"] = round(flicker(sparse) / flicker(frames), 2)
+                row[f"network_every_{every}_psnr_against_every_frame"] = round(
+                    float(np.mean([psnr(a, b) for a, b in zip(sparse, out)])), 2)
             if args.out is not None and s == 0.5:
                 from ruig.io import write_image
 

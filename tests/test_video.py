@@ -221,6 +221,40 @@ def test_video_frames_match_the_photo_path_when_not_smoothed(tmp_path):
     assert all(np.array_equal(o, net.restore_u8(f)) for o, f in zip(out, frames))
 
 
+def test_default_network_every_is_close_to_the_network_on_every_frame():
+    """ruig-restore's default runs the network on every 4th frame: with the default smoothing,
+    the frames between take nearly the transforms that their own runs would have given. A
+    1 s pan over the embedded Motorcycle photograph at 24 frames/s, 1 px (1 %) a frame; the
+    network's runs are counted (the 1st, 5th, 9th, ... frame)."""
+    import torch.nn.functional as F
+
+    from ruig.cli.restore import RestoreConfig
+    from ruig.data.embedded import motorcycle
+
+    every = RestoreConfig.network_every
+    assert every > 1
+    photo = torch.from_numpy(motorcycle().rgb).permute(2, 0, 1)[None].float()
+    small = F.interpolate(photo, size=(120, 178), mode="area")[0].permute(1, 2, 0).round().to(torch.uint8).numpy()
+    clip = [np.ascontiguousarray(small[:, i : i + 106]) for i in range(24)]
+    net = load_restorer().net
+    runs, real = [], net.coefficients
+
+    def restore(n):
+        runs.clear()
+        net.coefficients = lambda x, with_global=False: runs.append(1) or real(x, with_global)
+        try:
+            out = [f for _, f in restored_frames(net, iter(enumerate(clip)), rate=24, smooth_s=0.5, network_every=n)]
+        finally:
+            del net.coefficients
+        return np.stack(out).astype(np.float64), len(runs)
+
+    (dense, n_dense), (sparse, n_sparse) = restore(1), restore(every)
+    assert (n_dense, n_sparse) == (24, 6)
+    mse = np.mean((sparse - dense) ** 2)
+    assert 10 * np.log10(255**2 / mse) > 45  # RMS under 1.5 levels (51.7 dB measured)
+    assert np.mean(np.abs(sparse - dense) > 2) < 0.02  # 3 levels or more: under 2 % of the values
+
+
 @pytest.mark.slow
 def test_bad_truncated_existing_and_interrupted_videos(tmp_path):
     src, out = tmp_path / "in", tmp_path / "out"

@@ -45,7 +45,7 @@ class RestoreConfig:
     crf: float = 18.0                # x264 quality, 0-51, lower is better (18: visually lossless for most footage)
     preset: str = "veryfast"         # x264 speed preset (ultrafast ... veryslow): slower presets give smaller files
     smooth_s: float = 0.5            # the restorer's transforms averaged over this many seconds (Gaussian sigma; 0: off)
-    network_every: int = 2           # the network on every n-th frame (the smoothing fills the rest; 1: every frame)
+    network_every: int = 4           # the network on every n-th frame (the smoothing fills the rest; 1: every frame)
     cut_threshold: float = 0.15      # scene cut: mean thumbnail change (sRGB, 0-1) above this restarts the smoothing
 
 
