@@ -9,7 +9,9 @@
    frame, PSNR against the clean frame; and the flicker: the mean frame-to-frame change of
    the frame's mean colour (8-bit levels, averaged over R, G, B), over the clean clip's.
 2. The real clips of ``RUIG_SHARED/data/real_video`` (when present; no reference): the
-   output's flicker over the input's.
+   output's flicker over the input's; and the same for the relative flicker (each change over
+   the frames' mean colour), which a constant gain does not change: a restorer that brightens
+   a dark clip multiplies the scene's own changes in levels, not its relative ones.
 
 Each for the restorer with each frame's own transforms (``smooth_s=0``), with the default
 smoothing (``smooth_s=0.5``), and with one transform for the whole clip (the mean of all
@@ -44,6 +46,14 @@ def flicker(frames: list[np.ndarray]) -> float:
     """Mean over consecutive frames of |change of the frame's mean colour| (levels, mean of R, G, B)."""
     means = np.array([f.reshape(-1, 3).mean(0) for f in frames])
     return float(np.abs(np.diff(means, axis=0)).mean())
+
+
+def relative_flicker(frames: list[np.ndarray]) -> float:
+    """:func:`flicker` with each change over the mean colour of its two frames (mean of R, G,
+    B): a constant gain on the whole clip (a brighter restored clip) leaves it unchanged,
+    where :func:`flicker` grows with the gain."""
+    means = np.array([f.reshape(-1, 3).mean(0) for f in frames])
+    return float((np.abs(np.diff(means, axis=0)) / np.maximum(0.5 * (means[1:] + means[:-1]), 1.0)).mean())
 
 
 def psnr(a: np.ndarray, b: np.ndarray) -> float:
@@ -137,9 +147,12 @@ def main() -> None:
         for s in SMOOTHING:
             out = restore(net, frames, rate, s)
             row[f"{NAMES[s]}_over_input"] = round(flicker(out) / flicker(frames), 2)
+            row[f"{NAMES[s]}_relative_over_input"] = round(relative_flicker(out) / relative_flicker(frames), 2)
             for every in args.every if s == 0.5 else ():
                 sparse = restore(net, frames, rate, s, every=every)
                 row[f"smooth_0.5s_network_every_{every}_over_input"] = round(flicker(sparse) / flicker(frames), 2)
+                row[f"smooth_0.5s_network_every_{every}_relative_over_input"] = round(
+                    relative_flicker(sparse) / relative_flicker(frames), 2)
                 row[f"network_every_{every}_psnr_against_every_frame"] = round(
                     float(np.mean([psnr(a, b) for a, b in zip(sparse, out)])), 2)
             if args.out is not None and s == 0.5:
