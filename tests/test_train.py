@@ -265,3 +265,24 @@ def test_resume_refuses_a_corrupt_last_checkpoint_in_one_line(tmp_path, capsys):
     (tmp_path / "checkpoints").mkdir()
     (tmp_path / "checkpoints" / "last.ckpt").write_bytes(b"PK\x03\x04 not really a zip")
     assert "last.ckpt" in _train_error(tmp_path, capsys, "ckpt_path=last")
+
+
+def test_ctrl_c_in_training_leaves_ctrl_c_working(tmp_path, monkeypatch):
+    """A KeyboardInterrupt in fit: Lightning ignores SIGINT during its shutdown, exits with
+    status 1, and its teardown puts the handler back, so that in a notebook, which goes on
+    after the SystemExit, the next Ctrl-C still interrupts."""
+    from ruig.lit.module import RestorerModule
+
+    def interrupted(self, batch, batch_idx):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(RestorerModule, "training_step", interrupted)
+    cfg = cfg_for(tmp_path, "experiment=smoke", "logger=none", "callbacks.progress_bar=null")
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(SystemExit) as exit_:
+            train(cfg)
+        assert exit_.value.code == 1
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, before)
