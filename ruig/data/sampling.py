@@ -52,6 +52,10 @@ class SamplerConfig:
     noise_read: tuple[float, float] = (0.0, 0.004)
     medium_sigma: tuple[float, float] = field(default=(0.0, 0.0), metadata=OPTIONAL)  # log-std of the medium field
     forward_scatter_px_per_m: tuple[float, float] = field(default=(0.0, 0.0), metadata=OPTIONAL)  # blur per metre of range
+    # A lamp at the camera (Stages.artificial_light): with probability lamp_prob a sample is
+    # lit also by it, giving a share drawn from lamp_share of the light; otherwise share 0.
+    lamp_share: tuple[float, float] = field(default=(0.0, 0.0), metadata=OPTIONAL)
+    lamp_prob: float = 1.0
 
     @cached_property
     def omitted_keys(self) -> frozenset[str]:
@@ -99,6 +103,11 @@ class SamplerConfig:
             check_water_type(w)
         for c in self.cameras:
             check_camera(c)
+        if self.lamp_share[1] > 1.0:
+            raise InvalidParameterError(f"lamp_share must be [lo, hi] within [0, 1] (a share of the light), "
+                                        f"got {list(self.lamp_share)}")
+        if self.lamp_prob > 1.0:
+            raise InvalidParameterError(f"lamp_prob must be a probability in [0, 1], got {self.lamp_prob!r}")
         if self.optical_depth is not None and not 0 < self.optical_depth[0]:
             raise InvalidParameterError(f"optical_depth must be 0 < lo <= hi, got {self.optical_depth}")
 
@@ -244,5 +253,8 @@ class ParameterSampler:
             "forward_scatter_px_per_m": self._uniform(gen, *cfg.forward_scatter_px_per_m),
             "seed": int(seed), "epoch": int(epoch), "index": int(index),
         }
+        # drawn after every other parameter, so the lamp changes none of them
+        share = self._uniform(gen, *cfg.lamp_share)
+        draws["lamp_share"] = share if float(torch.rand((), generator=gen, dtype=torch.float64)) < cfg.lamp_prob else 0.0
         omitted = cfg.omitted_keys
         return {k: v for k, v in draws.items() if k not in omitted} if omitted else draws

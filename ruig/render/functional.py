@@ -143,6 +143,64 @@ def constant_coefficient_model(linear: torch.Tensor, range_m: torch.Tensor, opti
     return linear * t_vertical * decay + k * optics.b_inf.to(linear.dtype)[..., None, None] * (1 - decay)
 
 
+
+# ----------------------------------------------------------------------- artificial light
+#: Range (m) inside which a lamp's light no longer grows as 1/r^2: a lamp's beam is no point
+#: source, and a subject closer than this fills the frame with its own glare.
+LAMP_NEAR_M = 0.5
+
+
+def lamp_direct(linear: torch.Tensor, range_m: torch.Tensor, surface: RangeTables,
+                reflectance: bool = False) -> torch.Tensor:
+    """The signal (B, 3, H, W) of a lamp at the camera (an ROV's or a diver's video light):
+    its light travels to the subject and back, ``2 r`` of water, and falls off with the
+    square of the range, ``J T_c(2r; 0) / max(r, LAMP_NEAR_M)^2``. ``surface`` holds the
+    range tables at vertical depth 0 (:func:`ruig.optics.batch_optics`), whose illuminant
+    is D65 unattenuated: a lamp of daylight's spectrum, as white LED video lights are near,
+    that no depth of water above tints. ``reflectance``: the Mallett-basis direct signal
+    (:func:`reflectance_direct`) along the same ``2 r``. The lamp's own backscatter is left
+    out: lamps sit apart from the lens (on arms, on an ROV's frame) so that it stays small
+    next to the subject's return.
+    """
+    range_m = range_m.to(linear.dtype)
+    there_and_back = 2.0 * range_m
+    if reflectance:
+        signal = reflectance_direct(linear, there_and_back, surface)
+    else:
+        signal = linear * transmission_at(surface, there_and_back).to(linear.dtype)
+    return signal / range_m.clamp_min(LAMP_NEAR_M).square().unsqueeze(1)
+
+
+def grey_mean(linear: torch.Tensor) -> torch.Tensor:
+    """Mean linear grey level (B,) of each image, with :func:`camera_gains`' BT.601 weights."""
+    return kornia.color.rgb_to_grayscale(linear.mean(dim=(2, 3))[:, :, None, None])[:, 0, 0, 0]
+
+
+def lamp_weights(ambient: torch.Tensor, lamp: torch.Tensor, share: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-sample weights (B, 1, 1, 1) of the daylight image ``ambient`` and the lamp's
+    ``lamp`` in ``w_a ambient + w_l lamp``: the lamp gives ``share`` (0-1) of the mean grey
+    level and the sum keeps the daylight image's mean (the exposure stage sets the level)."""
+    share = share.to(ambient.dtype).reshape(-1, 1, 1, 1)
+    m_a = grey_mean(ambient).reshape(-1, 1, 1, 1)
+    m_l = grey_mean(lamp).reshape(-1, 1, 1, 1).clamp_min(1e-12)
+    return 1.0 - share, share * m_a / m_l
+
+
+def lamp_lit(linear: torch.Tensor, ambient: torch.Tensor, range_m: torch.Tensor, params: "RenderParams",
+             stages: "Stages") -> tuple[torch.Tensor, torch.Tensor]:
+    """``ambient`` (the daylight render of ``linear``) lit also by a lamp at the camera
+    (:func:`lamp_direct`) with ``params.lamp_share`` of the light, and the weight (B, 1, 1, 1)
+    that the daylight (its veiling light included) keeps. A share of 0 returns ``ambient``."""
+    from ruig.optics.lut import batch_optics  # the per-sample tables at the surface
+
+    surface = batch_optics(params.water, params.camera, torch.zeros(len(params.water), dtype=torch.float64),
+                           with_mallett=stages.reflectance,
+                           dtype=torch.float64 if linear.dtype == torch.float64 else torch.float32,
+                           device=linear.device)
+    lamp = lamp_direct(linear, range_m, surface, stages.reflectance)
+    w_a, w_l = lamp_weights(ambient, lamp, params.lamp_share.to(linear.device))
+    return w_a * ambient + w_l * lamp, w_a
+
 # ----------------------------------------------------------------------- camera stages
 #: Largest auto-exposure gain: a real camera does not record a black frame at 20 m.
 MAX_EXPOSURE_GAIN = 64.0
@@ -318,7 +376,8 @@ class RenderParams:
     ``water`` and ``camera`` are lists of names; ``exposure_target`` is the mean linear
     grey level (BT.601 weights, :func:`camera_gains`) after auto-exposure; ``wb_gains`` (B, 3); ``noise_shot``/``noise_read`` in
     linear units; ``noise_seed`` int64; ``medium_sigma``/``medium_seed`` the log-std and
-    seed of the nonuniform-medium field (None: uniform water). A parameter added to a stage
+    seed of the nonuniform-medium field (None: uniform water); ``lamp_share`` the share (0-1)
+    of a lamp at the camera in the light (:func:`lamp_lit`; None: daylight only). A parameter added to a stage
     is one more field here (float32 unless its ``_values`` says otherwise): the sampler's
     key of the same name fills it (:meth:`collate`).
     """
@@ -335,6 +394,7 @@ class RenderParams:
     medium_sigma: torch.Tensor | None = _values(optional=True)
     medium_seed: torch.Tensor | None = _values(torch.int64, optional=True)
     forward_scatter_px_per_m: torch.Tensor | None = _values(optional=True)
+    lamp_share: torch.Tensor | None = _values(optional=True)
 
     @classmethod
     def plain(cls, water: Sequence[str], depth_m, camera: Sequence[str] | str = "nikon_d90") -> "RenderParams":
@@ -395,6 +455,9 @@ class Stages:
     quantize: bool = True
     #: The classic constant-coefficient model instead of the revised one (ablations only).
     classic: bool = False
+    #: A lamp at the camera lights the scene too, with ``RenderParams.lamp_share`` of the
+    #: light (:func:`lamp_lit`).
+    artificial_light: bool = False
 
     @classmethod
     def physics_only(cls) -> "Stages":
@@ -415,16 +478,25 @@ def veil_colour(clean, range_m, params: RenderParams, stages: Stages, optics: Ra
     dev = clean.device
     if clean.dtype == torch.uint8:
         clean = clean.float() / 255.0
-    x = srgb_to_linear(clean) if stages.decode_srgb else clean
+    x = linear = srgb_to_linear(clean) if stages.decode_srgb else clean
     k = params.k_veil.to(dev, x.dtype)
     if stages.classic:
         x = constant_coefficient_model(x, range_m, optics, k)
     else:
         x = underwater_linear(x, range_m, optics, k, stages.reflectance)
+    daylight = torch.ones_like(k)
+    if lamp_on(params, stages):  # open water returns none of the lamp's light: the daylight's veil alone
+        x, w_a = lamp_lit(linear, x, range_m, params, stages)
+        daylight = w_a.reshape(-1)
     gains = camera_gains(x.mean(dim=(2, 3)), params.exposure_target.to(dev) if stages.exposure else None,
                          params.wb_gains.to(dev) if stages.white_balance else None)
-    veil = (k[:, None] * optics.b_inf.to(dev, x.dtype) * gains).clamp(0, 1)
+    veil = ((k * daylight)[:, None] * optics.b_inf.to(dev, x.dtype) * gains).clamp(0, 1)
     return linear_to_srgb(veil[..., None, None])[..., 0, 0] if stages.encodes else veil
+
+
+def lamp_on(params: RenderParams, stages: Stages) -> bool:
+    """Whether a lamp lights any sample of the batch (the stage on and a share above 0)."""
+    return stages.artificial_light and params.lamp_share is not None and bool((params.lamp_share > 0).any())
 
 
 def render_stages(clean, range_m, params: RenderParams, stages: Stages, optics: RangeTables) -> torch.Tensor:
@@ -435,7 +507,7 @@ def render_stages(clean, range_m, params: RenderParams, stages: Stages, optics: 
     wants_grad = torch.is_grad_enabled() and clean.requires_grad
     if not stages.decode_srgb and clean.dtype == torch.uint8:
         clean = clean.float() / 255.0
-    x = srgb_to_linear(clean) if stages.decode_srgb else clean
+    x = linear = srgb_to_linear(clean) if stages.decode_srgb else clean
     if stages.classic:
         x = constant_coefficient_model(x, range_m, optics, params.k_veil.to(dev))
     elif stages.forward_scatter and params.forward_scatter_px_per_m is not None:
@@ -444,6 +516,8 @@ def render_stages(clean, range_m, params: RenderParams, stages: Stages, optics: 
         x = direct + params.k_veil.to(dev, x.dtype).reshape(-1, 1, 1, 1) * veil
     else:
         x = underwater_linear(x, range_m, optics, params.k_veil.to(dev), stages.reflectance)
+    if lamp_on(params, stages):
+        x = lamp_lit(linear, x, range_m, params, stages)[0]
     if stages.exposure:
         x = auto_exposure(x, params.exposure_target.to(dev))
     if stages.white_balance:

@@ -39,7 +39,8 @@ NAME = "render_kernel"
 #: outside this set that a batch carries (a parameter added to a stage) sends the render to
 #: the torch stages, with one warning naming it, until the kernel learns it.
 KNOWN_PARAMS = frozenset({"water", "camera", "depth_m", "k_veil", "exposure_target", "wb_gains", "noise_shot",
-                          "noise_read", "noise_seed", "medium_sigma", "medium_seed", "forward_scatter_px_per_m"})
+                          "noise_read", "noise_seed", "medium_sigma", "medium_seed", "forward_scatter_px_per_m",
+                          "lamp_share"})  # a lamp that lights a sample is refused by fast_path_refusal
 
 def curve_table(fn: Callable[[torch.Tensor], torch.Tensor], bits: int, octaves: int) -> torch.Tensor:
     """The kernel's table (float32) of a tone curve ``fn`` (a torch function of (1, 3, 1, N)
@@ -144,6 +145,8 @@ def fast_path_refusal(clean: torch.Tensor, params: RenderParams, stages: Stages)
         return f"it reads uint8 or float32 images, not {clean.dtype}"
     if torch.is_grad_enabled() and clean.requires_grad:
         return "it computes no gradients, and the images require them"
+    if functional.lamp_on(params, stages):
+        return "it renders daylight only (a lamp lights a sample: artificial_light)"
     extra = extra_params(params)
     if extra:
         return f"it does not know the parameter(s) {', '.join(extra)} (add them to ruig.render.kernel)"

@@ -62,6 +62,11 @@ def check_params(params: RenderParams) -> None:
                 first = v[bad].flatten()[0].item()
                 raise InvalidParameterError(f"{name} must be finite and {'>' if positive else '>='} 0 ({what}), "
                                             f"got {first!r}")
+    if params.lamp_share is not None:
+        bad = ~torch.isfinite(params.lamp_share) | (params.lamp_share < 0) | (params.lamp_share > 1)
+        if bool(bad.any()):
+            raise InvalidParameterError(f"lamp_share must be in [0, 1] (the lamp's share of the light), "
+                                        f"got {params.lamp_share[bad][0].item()!r}")
 
 
 def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, stages: Stages = Stages(),
