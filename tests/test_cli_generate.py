@@ -80,6 +80,26 @@ def test_rerun_with_other_settings_renders_anew_and_the_manifest_describes_the_d
     assert len(_manifest(out)) == 3 and not (out / ".manifest.partial.jsonl").exists()
 
 
+def test_a_lamp_at_the_camera_keeps_the_reds_that_daylight_at_depth_loses(tmp_path):
+    # a grey wall at 1.5 m, 8 m down in green coastal water: daylight leaves little red, a lamp
+    # at the camera (its light crosses 3 m of water, none from above) brings it back
+    src, out = tmp_path / "pairs", tmp_path / "out"
+    _pairs(src, ["a"])
+    base = [EXE, "source=folder", f"source_path={src}", "limit=null", "depths_m=[8]", "water_types=[3C]",
+            "num_workers=1"]
+    runs = {}
+    for name, extra in (("day", []), ("lamp", ["lamp_share=0.8"])):
+        res = subprocess.run([*base, f"output_dir={out / name}", *extra], capture_output=True, text=True, timeout=180)
+        assert res.returncode == 0, res.stderr
+        rows = _manifest(out / name)
+        assert len(rows) == 1 and rows[0].get("lamp_share") == (0.8 if extra else None)
+        img = np.asarray(Image.open(out / name / rows[0]["file"])).astype(float)
+        runs[name] = img.mean(axis=(0, 1))
+    red_green = {k: v[0] / v[1] for k, v in runs.items()}
+    # (sRGB levels of a noise image whose red and green means are equal)
+    assert red_green["day"] < 0.75 and red_green["lamp"] > 0.9, red_green
+
+
 #: ruig-generate as its entry point runs it, in a process that sends itself SIGINT (what Ctrl-C
 #: sends) as soon as the journal holds its first frame: the interrupt lands mid-run on any
 #: machine, where a test polling the journal from outside could be too late on a fast one.
@@ -119,7 +139,9 @@ def test_ctrl_c_writes_the_manifest_of_the_frames_done_and_the_rerun_goes_on(tmp
 @pytest.mark.parametrize("arg,message", [("depths_m=[abc]", "depths_m must be numbers (metres), got 'abc'"),
                                          ("limit=-5", "limit must be null (all) or an integer >= 1, got -5"),
                                          ("k_veil=-1", "k_veil must be >= 0 (a factor), got -1.0"),
-                                         ("noise_read=-0.1", "noise_read must be >= 0 (linear units), got -0.1")])
+                                         ("noise_read=-0.1", "noise_read must be >= 0 (linear units), got -0.1"),
+                                         ("lamp_share=1.5", "lamp_share must be a number in [0, 1] (the lamp's "
+                                                            "share of the light), got 1.5")])
 def test_bad_settings_are_one_line_and_write_nothing(tmp_path, arg, message):
     out = tmp_path / "out"
     res = run_cli("ruig-generate", arg, f"output_dir={out}", cwd=tmp_path)

@@ -13,7 +13,7 @@ import json
 import multiprocessing as mp
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Optional
 
@@ -39,6 +39,7 @@ class GenerateConfig:
     camera: str = "nikon_d90"
     k_veil: float = 1.0
     optical_depth: Optional[float] = None  # e.g. 1.0 scales each scene's range to this median c(550) r; null = unscaled
+    lamp_share: float = 0.0            # 0-1: a lamp at the camera gives this share of the light (0: daylight only)
     camera_stages: bool = False        # auto-exposure, white balance, noise and 8-bit output stages
     noise_shot: float = 0.001          # with camera_stages: shot-noise factor (linear units)
     noise_read: float = 0.002          # with camera_stages: read-noise std (linear units)
@@ -129,6 +130,9 @@ def _render_frame(cfg: dict, out: Path, index: int, frame) -> dict:
     if not frame.depth_is_range:
         range_m = depth_to_range(range_m[None], torch.tensor([frame.intrinsics]))[0]
     stages = Stages() if cfg["camera_stages"] else Stages.physics_only()
+    lamp = cfg["lamp_share"] > 0.0
+    if lamp:
+        stages = replace(stages, artificial_light=True)
     rows, done = [], 0
     for water in cfg["water_types"]:
         scale = 1.0 if cfg["optical_depth"] is None else cfg["optical_depth"] / (c_at_550(water) * float(range_m.median()))
@@ -139,6 +143,8 @@ def _render_frame(cfg: dict, out: Path, index: int, frame) -> dict:
                    "range_scale": scale, "camera_stages": cfg["camera_stages"], "seed": cfg["seed"]}
             if cfg["camera_stages"]:
                 row |= {"noise_shot": cfg["noise_shot"], "noise_read": cfg["noise_read"]}
+            if lamp:  # daylight rows carry no key, as they did before the lamp existed
+                row["lamp_share"] = cfg["lamp_share"]
             if path.exists() and _PREVIOUS.get(row["file"]) == row:  # made with these very settings
                 rows.append(row)
                 continue
@@ -146,12 +152,21 @@ def _render_frame(cfg: dict, out: Path, index: int, frame) -> dict:
             params.k_veil[:] = cfg["k_veil"]
             if cfg["camera_stages"]:
                 params.noise_shot[:], params.noise_read[:] = cfg["noise_shot"], cfg["noise_read"]
+            if lamp:
+                params.lamp_share = torch.tensor([cfg["lamp_share"]])
             params.noise_seed[:] = int(np.random.SeedSequence([cfg["seed"], index]).generate_state(1)[0])
             img = render(clean[None], (range_m * scale)[None], params, stages, backend=cfg["render_backend"])[0]
             write_image(path, (img.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8))
             rows.append(row)
             done += 1
     return {"index": index, "rows": rows, "rendered": done}
+
+
+def _share(value) -> float:
+    """``lamp_share`` as a float in [0, 1], or a one-line error."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= float(value) <= 1.0:
+        raise InvalidParameterError(f"lamp_share must be a number in [0, 1] (the lamp's share of the light), got {value!r}")
+    return float(value)
 
 
 @report_user_errors("ruig-generate", required=("output_dir",))
@@ -174,6 +189,7 @@ def run(cfg: GenerateConfig) -> int:
         "k_veil": float(check_nonnegative("k_veil", cfg.k_veil, "a factor")),
         "optical_depth": None if cfg.optical_depth is None else float(cfg.optical_depth),
         "camera_stages": bool(cfg.camera_stages),
+        "lamp_share": _share(cfg.lamp_share),
         "noise_shot": float(check_nonnegative("noise_shot", cfg.noise_shot, "a factor")),
         "noise_read": float(check_nonnegative("noise_read", cfg.noise_read, "linear units")),
         "render_backend": check_backend(cfg.render_backend), "format": cfg.format,
