@@ -426,3 +426,27 @@ def test_optional_parameters_are_emitted_only_when_switched_on():
     assert 0.1 <= on["medium_sigma"] <= 0.3 and isinstance(on["medium_seed"], int)  # the seed goes with it
     assert "forward_scatter_px_per_m" not in on
     assert {k: v for k, v in on.items() if k not in ("medium_sigma", "medium_seed")} == off  # no other draw moved
+
+
+def test_relative_exposure_keeps_each_scenes_brightness():
+    # exposure_relative: the render's mean linear grey is the factor times its clean crop's,
+    # so a dark scene stays dark and a bright one bright; the fixed target makes them equal
+    def grey(x):
+        m = srgb_to_linear(x).mean(dim=(1, 2))
+        return float(0.299 * m[0] + 0.587 * m[1] + 0.114 * m[2])
+
+    stages = Stages(noise=False, white_balance=False)
+    frames = EmbeddedScenes(2, height=120, width=160)
+    dark = RGBD((frames[0].rgb * 0.35).astype(np.uint8), frames[0].depth_m, frames[0].intrinsics, "dark")
+    scenes = [dark, frames[1]]
+    fixed = SamplerConfig(exposure_target=(0.15, 0.15), wb_log_sigma=0.0)
+    relative = SamplerConfig(exposure_target=(1.3, 1.3), exposure_relative=True, wb_log_sigma=0.0)
+    for cfg, want in ((fixed, lambda clean: 0.15), (relative, lambda clean: 1.3 * grey(clean))):
+        ds = UnderwaterDataset(scenes, ParameterSampler(cfg), augment=Augment(None, 96, False), stages=stages,
+                               fixed_params=True)
+        for item in (ds[0], ds[1]):
+            # the crop's grey from every 4th pixel; 8-bit levels: a few percent
+            assert grey(item["degraded"]) == pytest.approx(want(item["clean"]), rel=0.05)
+    items = [UnderwaterDataset(scenes, ParameterSampler(relative), augment=Augment(None, 96, False), stages=stages,
+                               fixed_params=True)[i] for i in (0, 1)]
+    assert grey(items[0]["degraded"]) < 0.5 * grey(items[1]["degraded"])

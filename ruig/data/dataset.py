@@ -200,6 +200,15 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
     return img[0].contiguous(), rng_m[0].contiguous()
 
 
+def scene_grey(levels: torch.Tensor) -> float:
+    """Mean linear grey level of a clean crop of 8-bit levels (3, H, W), with the BT.601
+    weights of the renderer's auto-exposure (:func:`ruig.render.functional.camera_gains`),
+    from every 4th pixel of every 4th row; at least 1e-3 (a black crop)."""
+    from ruig.render.functional import grey_mean
+
+    return max(float(grey_mean(srgb_to_linear(levels[None, :, ::4, ::4].float() / 255.0))[0]), 1e-3)
+
+
 def median_range(range_m: torch.Tensor) -> float:
     """Median range of a frame (H, W), from every 4th pixel of every 4th row: the range scale
     only needs a robust statistic of the scene (30x faster than the full median at 256^2)."""
@@ -242,6 +251,8 @@ class UnderwaterDataset(Dataset):
         gen = None if self.fixed_params else generator_for(self.seed + 1, epoch, index)
         levels, range_m = prepare_clean(frame, self.augment, gen)
         params = self.sampler.sample(self.seed, epoch, index, median_range(range_m))
+        if self.sampler.config.exposure_relative:  # a factor of the scene's own mean grey level
+            params["exposure_target"] = params["exposure_target"] * scene_grey(levels)
         range_m = range_m * params["range_scale"]
         item = {"clean": levels.float().div_(255.0), "range_m": range_m, "params": params, "name": frame.name}
         if self.render_now:

@@ -47,6 +47,10 @@ class SamplerConfig:
     optical_depth: tuple[float, float] | None = (0.05, 1.2)
     min_t_vertical: float | None = 0.01
     exposure_target: tuple[float, float] = (0.08, 0.25)
+    # True: exposure_target is a factor of the clean scene's own mean grey level (the
+    # dataset multiplies it in, UnderwaterDataset), so a render keeps about the brightness of
+    # its scene: a camera exposing for the subject rather than for a fixed mean.
+    exposure_relative: bool = False
     wb_log_sigma: float = 0.05
     noise_shot: tuple[float, float] = (0.0, 0.002)
     noise_read: tuple[float, float] = (0.0, 0.004)
@@ -87,6 +91,10 @@ class SamplerConfig:
         for f in fields(self):
             value, kind = getattr(self, f.name), str(f.type)
             if value is None and "None" in kind:
+                continue
+            if kind == "bool":
+                if not isinstance(value, bool):
+                    raise InvalidParameterError(f"{f.name} must be true or false, got {value!r}")
                 continue
             if kind.startswith("tuple[float, float]"):
                 value = _range(f.name, value)
