@@ -413,6 +413,17 @@ def test_stretch_moves_the_frames_percentiles_to_black_and_white_and_keeps_colou
     for bad in (1.5, -0.1, "abc", True):
         with pytest.raises(InvalidParameterError, match=re.escape("data.stretch must be a number in [0, 1]")):
             Augment(stretch=bad)
+    # the black point's own strength: the white point keeps stretch's
+    assert np.allclose(frame_levels(levels, None, 0.5, black=1.0), (lo / 0.5 * 1.0, hi), atol=1e-6)
+    deeper, _ = prepare_clean(frame, Augment(None, 50, False, stretch=0.5, stretch_black=1.0), None)
+    lab_d = kornia.color.rgb_to_lab((deeper.float() / 255)[None])[0]
+    assert float(lab_d[0].min()) < float(lab_y[0].min()) - 3.0  # darker blacks
+    assert float((lab_d[1:] - lab_x[1:]).abs().max()) < 1.5  # a*, b*: still the original's
+    black_only, _ = prepare_clean(frame, Augment(None, 50, False, stretch_black=1.0), None)
+    assert not torch.equal(black_only, same)  # stretch 0 with a black point still moves it
+    for bad in (1.5, -0.1, "abc", True):
+        with pytest.raises(InvalidParameterError, match=re.escape("data.stretch_black must be null or a number in [0, 1]")):
+            Augment(stretch_black=bad)
 
 
 def test_optional_parameters_are_emitted_only_when_switched_on():

@@ -57,6 +57,9 @@ class Augment:
     (:func:`stretch_lightness`). The training targets then fill the display range as
     restored photographs do (the clean scenes' darkest percentile sits at L* 7-11, the
     references of real pairs at L* 2-3). 0, the default, leaves the levels as they are.
+
+    ``stretch_black``: the black point's own strength (0-1), where the 1st percentile goes;
+    None, the default, is ``stretch`` (the white point always takes ``stretch``).
     """
 
     load_size: int | None = 286
@@ -66,6 +69,7 @@ class Augment:
     grey_balance_scope: str = "crop"
     stretch: float = 0.0
     grey_balance_norm: float = 1.0
+    stretch_black: float | None = None
 
     def __post_init__(self):
         if isinstance(self.crop_size, bool) or not isinstance(self.crop_size, int) or self.crop_size < 1:
@@ -94,6 +98,15 @@ class Augment:
         if isinstance(self.stretch, bool) or not 0.0 <= stretch <= 1.0:
             raise InvalidParameterError(f"data.stretch must be a number in [0, 1], got {self.stretch!r}")
         object.__setattr__(self, "stretch", stretch)
+        if self.stretch_black is not None:
+            try:
+                black = float(self.stretch_black)
+            except (TypeError, ValueError):
+                black = -1.0  # not a number: refused below
+            if isinstance(self.stretch_black, bool) or not 0.0 <= black <= 1.0:
+                raise InvalidParameterError(f"data.stretch_black must be null or a number in [0, 1], "
+                                            f"got {self.stretch_black!r}")
+            object.__setattr__(self, "stretch_black", black)
         try:
             norm = float(self.grey_balance_norm)
         except (TypeError, ValueError):
@@ -117,11 +130,13 @@ def frame_grey_gains(levels: torch.Tensor, norm: float = 1.0) -> torch.Tensor:
     return gray_world_gains(srgb_to_linear(levels[..., ::4, ::4].float() / 255.0), norm)
 
 
-def frame_levels(levels: torch.Tensor, gains: torch.Tensor | None, strength: float) -> tuple[float, float]:
+def frame_levels(levels: torch.Tensor, gains: torch.Tensor | None, strength: float,
+                 black: float | None = None) -> tuple[float, float]:
     """The sRGB black and white points (lo, hi) of :class:`Augment`'s ``stretch`` for a frame
     of 8-bit levels (1, 3, H, W), from every 4th pixel of every 4th row, after the linear
     ``gains`` (grey balance) if any: its 1st and 99th luma percentiles (kornia's
-    ``rgb_to_grayscale``, Rec. 601 weights on sRGB), moved ``strength`` of the way to 0 and 1.
+    ``rgb_to_grayscale``, Rec. 601 weights on sRGB), moved ``strength`` of the way to 0 and 1
+    (the black point ``black`` of the way, where given).
     The percentiles are written here: kornia's ``normalize_min_max`` stretches min and max,
     which one specular pixel decides."""
     x = levels[..., ::4, ::4].float() / 255.0
@@ -131,7 +146,7 @@ def frame_levels(levels: torch.Tensor, gains: torch.Tensor | None, strength: flo
     p_lo, p_hi = (float(v) for v in torch.quantile(luma, torch.tensor([0.01, 0.99])))
     if p_hi - p_lo < 0.05:  # a flat frame: stretching would only amplify its noise
         return 0.0, 1.0
-    return strength * p_lo, 1.0 - strength * (1.0 - p_hi)
+    return (strength if black is None else black) * p_lo, 1.0 - strength * (1.0 - p_hi)
 
 
 def stretch_lightness(x: torch.Tensor, lo: float, hi: float) -> torch.Tensor:
@@ -172,8 +187,9 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
     if strength is not None and augment.grey_balance_scope == "frame":
         gains = frame_grey_gains(img, augment.grey_balance_norm)
     black_white = None
-    if augment.stretch > 0.0:
-        black_white = frame_levels(img, None if gains is None else gains.pow(strength), augment.stretch)
+    if augment.stretch > 0.0 or augment.stretch_black:
+        black_white = frame_levels(img, None if gains is None else gains.pow(strength), augment.stretch,
+                                   augment.stretch_black)
     if h < crop or w < crop:
         raise ValueError(f"frame {frame.name} is {w}x{h}, smaller than crop_size {crop}")
     if gen is None:
