@@ -22,7 +22,7 @@ import kornia
 import torch
 
 from ruig.errors import InvalidParameterError
-from ruig.optics.lut import RangeTables, backscatter_at, interp_range, optics_at, transmission_at
+from ruig.optics.lut import RangeTables, backscatter_at, batch_optics, interp_range, optics_at, transmission_at
 
 #: NYU Depth v2 colour camera at 640x480: fx, fy, cx, cy (pixels).
 NYU_INTRINSICS = (518.8579, 519.46961, 325.58245, 253.73617)
@@ -191,8 +191,7 @@ def lamp_lit(linear: torch.Tensor, ambient: torch.Tensor, range_m: torch.Tensor,
     """``ambient`` (the daylight render of ``linear``) lit also by a lamp at the camera
     (:func:`lamp_direct`) with ``params.lamp_share`` of the light, and the weight (B, 1, 1, 1)
     that the daylight (its veiling light included) keeps. A share of 0 returns ``ambient``."""
-    from ruig.optics.lut import batch_optics  # the per-sample tables at the surface
-
+    # the per-sample tables at the surface: the lamp's light, untinted by the water above
     surface = batch_optics(params.water, params.camera, torch.zeros(len(params.water), dtype=torch.float64),
                            with_mallett=stages.reflectance,
                            dtype=torch.float64 if linear.dtype == torch.float64 else torch.float32,
