@@ -12,9 +12,10 @@ Ratios are of images/s measured in this run, interleaved (median of 10 rounds of
 bursts per method). ``render(backend="auto")`` uses the C kernel of ``ruig.render.kernel``
 where it was built (``"kernel_level"`` in the output: the x86-64 level of the build this CPU runs); ``--torch`` adds
 (a), (b) and (e) with ``backend="torch"``; ``--builds`` adds (b) with the default-target build
-(no AVX: what a CPU without AVX runs). The
+(no AVX: what a CPU without AVX runs); ``--lamp`` adds (b) lit by a lamp at the camera
+(``Stages(artificial_light=True)``, share 0.6: the torch stages). The
 CPU is named in the output.
-Usage: python scripts/bench_render.py [--seconds 3] [--torch] [--builds]
+Usage: python scripts/bench_render.py [--seconds 3] [--torch] [--builds] [--lamp]
 """
 
 from __future__ import annotations
@@ -61,6 +62,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=3.0)
     ap.add_argument("--torch", action="store_true", help="also measure backend='torch'")
     ap.add_argument("--builds", action="store_true", help="also measure the baseline build (no AVX)")
+    ap.add_argument("--lamp", action="store_true", help="also measure (b) lit by a lamp at the camera (share 0.6)")
     args = ap.parse_args()
     worker_init_fn(0)  # as in a DataLoader worker: one thread, freed memory kept for reuse
     frames = list(RGBDFolder(SHARED_RGBD)) if SHARED_RGBD.is_dir() else [EmbeddedScenes(5)[i] for i in range(1, 5)]
@@ -78,12 +80,13 @@ def main() -> None:
     sampler = UnderwaterDataset(frames).sampler
     params = [sampler.sample(0, 0, i, median_range(r)) for i, r in enumerate(ranges)]
 
-    def full(backend="auto", floats=False):
+    def full(backend="auto", floats=False, lamp=False):
+        stages = Stages(artificial_light=lamp)
         def run():
             i = next(counter) % len(frames)
-            p = params[i]
+            p = {**params[i], "lamp_share": 0.6} if lamp else params[i]
             image = as_float[i][None] if floats else clean[i]
-            render(image, ranges[i] * p["range_scale"], RenderParams.collate([p]), Stages(), backend=backend)
+            render(image, ranges[i] * p["range_scale"], RenderParams.collate([p]), stages, backend=backend)
         return run
 
     def one(backend="auto"):
@@ -114,6 +117,8 @@ def main() -> None:
            "crude": crude, "floor": floor}
     if args.torch:
         fns.update(train_torch=train_path("torch"), full_torch=full("torch"), render_one_torch=one("torch"))
+    if args.lamp:  # lamp-lit samples render with the torch stages (the kernel renders daylight)
+        fns.update(full_lamp=full(lamp=True))
     portable = None
     if args.builds:
         lib = native.compile_library(native.source_path("ruig.render", kernel.NAME),
@@ -149,6 +154,9 @@ def main() -> None:
         out["torch"] = {k: round(rates[f"{k}_torch"], 2) for k in ("train", "full", "render_one")}
         out["torch"]["kernel_over_torch"] = {k: round(rates[k] / rates[f"{k}_torch"], 2)
                                              for k in ("train", "full", "render_one")}
+    if args.lamp:
+        out["lamp"] = {"b_full_frame_img_s": round(rates["full_lamp"], 2),
+                       "over_daylight": round(rates["full_lamp"] / full_rate, 3)}
     if "full_portable" in rates:
         out["baseline_build"] = {"b_full_frame_img_s": round(rates["full_portable"], 2),
                                  "b_over_c": round(rates["full_portable"] / crude_rate, 3)}
