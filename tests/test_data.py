@@ -242,6 +242,15 @@ def test_datamodule_splits_and_render_on_device_hook():
     assert [p["index"] for p in a["params"]] == [0, 1]
     train_names = {cpu.train_set[i]["name"] for i in range(4)}
     assert not train_names & {cpu.val_set[i]["name"] for i in range(2)}
+    # renders without noise for model.noiseless_loss: the same in the workers and after the
+    # transfer, for training batches only
+    cpu, dev = (UnderwaterDataModule(render_on=where, with_noiseless=True, **kw) for where in ("cpu", "device"))
+    cpu.setup(), dev.setup()
+    a = next(iter(cpu.train_dataloader()))
+    b = dev.on_after_batch_transfer(next(iter(dev.train_dataloader())), 0)
+    torch.testing.assert_close(a["noiseless"], b["noiseless"], atol=1e-6, rtol=0)
+    assert float((a["degraded"] - a["noiseless"]).abs().max()) > 1 / 255  # the noise is what differs
+    assert "noiseless" not in cpu.val_set[0]
     with pytest.raises(UnknownNameError, match="render_on"):
         UnderwaterDataModule(render_on="gpu")
 

@@ -385,7 +385,9 @@ def test_the_module_builds_what_its_settings_name_and_refuses_mismatches():
             ({"net": {"_target_": "os.system", "command": "true"}, "losses": {"l1": 1.0}}, "unknown network 'os.system'"),
             ({"net": {**AFFINE_SMALL, "depth": 3}, "losses": {"l1": 1.0}}, "settings not understood by ruig.nn.AffineRestorer: ['depth']"),
             ({"net": {"_target_": "ruig.nn.UNetGenerator", "num_downs": 3, "ngf": 4}, "losses": {"veil": 1.0, "l1": 1.0}},
-             "model.losses.veil needs a network with a global branch")):
+             "model.losses.veil needs a network with a global branch"),
+            ({"net": {"_target_": "ruig.nn.UNetGenerator", "num_downs": 3, "ngf": 4}, "losses": {"l1": 1.0},
+              "noiseless_loss": True}, "model.noiseless_loss needs a restorer that predicts colour transforms")):
         with pytest.raises(InvalidParameterError, match=re.escape(message)):
             RestorerModule(**kwargs)
 
@@ -425,6 +427,45 @@ def test_veil_colour_is_the_open_water_of_the_render_and_an_auxiliary_target(tmp
         assert not any("veil" in k for k in f.keys())
         assert json.loads(f.metadata()["net"]) == net  # the network's own settings, nothing else
     assert sorted(n for n, _ in load_restorer(tmp_path / "w.safetensors").named_children()) == ["net"]
+
+
+def test_noiseless_loss_scores_the_inputs_transforms_on_the_render_without_noise():
+    from ruig.data import ParameterSampler, SamplerConfig
+    from ruig.data.dataset import Augment, UnderwaterDataset, collate, noiseless_stages
+    from ruig.data.sources import RGBD
+    from ruig.lit.module import RestorerModule
+
+    stages = Stages()
+    assert noiseless_stages(stages) == Stages(noise=False, quantize=False)
+    g = torch.Generator().manual_seed(5)
+    frames = [RGBD((torch.rand(40, 40, 3, generator=g) * 255).to(torch.uint8).numpy(), np.full((40, 40), 3.0, np.float32),
+                   (40.0, 40.0, 20.0, 20.0), f"f{i}") for i in range(2)]
+    sampler = ParameterSampler(SamplerConfig(noise_shot=(0.002, 0.002), noise_read=(0.004, 0.004)))
+    augment = Augment(load_size=None, crop_size=32, flip=False)
+    data = UnderwaterDataset(frames, sampler, stages=stages, augment=augment, with_noiseless=True, backend="torch")
+    batch = collate([data[0], data[1]])
+    # the same render with a perfect sensor: same exposure and balance, no noise, not quantised
+    want = render((batch["clean"] * 255).round().to(torch.uint8), batch["range_m"],
+                  RenderParams.collate(batch["params"]), Stages(noise=False, quantize=False), backend="torch")
+    torch.testing.assert_close(batch["noiseless"], want, rtol=0, atol=1e-6)
+    noise = batch["degraded"] - batch["noiseless"]
+    assert 0.003 < float(noise.std()) < 0.05 and abs(float(noise.mean())) < 0.002
+    assert "noiseless" not in UnderwaterDataset(frames, sampler, stages=stages, augment=augment, backend="torch")[0]
+    # the loss applies the transforms read from the noisy input to the noise-free render
+    net = {"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32}
+    model = RestorerModule(net=net, losses={"l1": 1.0}, noiseless_loss=True)
+    plain = RestorerModule(net=net, losses={"l1": 1.0})
+    assert model.wants_noiseless and not plain.wants_noiseless
+    for p in model.net.head.parameters():  # a transform other than the identity
+        torch.nn.init.normal_(p, std=0.05, generator=torch.Generator().manual_seed(1))
+    plain.net.load_state_dict(model.net.state_dict())
+    coeffs = model.net.coefficients(batch["degraded"])
+    loss, parts = model.generator_loss(batch)
+    expect = (model.net.apply_coefficients(batch["noiseless"], coeffs) - batch["clean"]).abs().mean()
+    torch.testing.assert_close(loss, expect)
+    other, _ = plain.generator_loss(batch)  # the plain loss scores the noisy input's restoration
+    torch.testing.assert_close(other, (model.net(batch["degraded"]) - batch["clean"]).abs().mean())
+    assert abs(float(other.detach()) - float(loss.detach())) > 1e-4
 
 
 def test_module_apply_is_torchs_on_the_shipped_restorer():

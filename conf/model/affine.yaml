@@ -20,4 +20,5 @@ losses:              # term: weight (ruig.lit.losses)
 epochs_constant: 30  # epochs of data.train_length samples
 epochs_decay: 30
 grad_clip: 1.0
+noiseless_loss: false  # true: the loss scores the transforms applied to the render without noise
 sample_grid: 4

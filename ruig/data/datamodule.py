@@ -6,7 +6,8 @@ import dataclasses
 import lightning as L
 from torch.utils.data import DataLoader
 
-from ruig.data.dataset import Augment, EpochSampler, UnderwaterDataset, collate, render_batch, worker_init_fn
+from ruig.data.dataset import (Augment, EpochSampler, UnderwaterDataset, collate, noiseless_stages, render_batch,
+                               worker_init_fn)
 from ruig.data.sampling import ParameterSampler, SamplerConfig
 from ruig.data.splits import make_sources
 from ruig.errors import UnknownNameError
@@ -29,9 +30,10 @@ class UnderwaterDataModule(L.LightningDataModule):
                  sampler: SamplerConfig = SamplerConfig(), stages: Stages = Stages(), *, load_size: int | None = 286,
                  crop_size: int = 256, flip: bool = True, grey_balance=(0.0, 0.0), grey_balance_scope: str = "crop",
                  stretch: float = 0.0, grey_balance_norm: float = 1.0, stretch_black: float | None = None, batch_size: int = 4, num_workers: int = 0, seed: int = 0,
-                 train_length: int | None = None, render_on: str = "cpu", render_backend: str = "auto", with_veil: bool = False):
+                 train_length: int | None = None, render_on: str = "cpu", render_backend: str = "auto", with_veil: bool = False,
+                 with_noiseless: bool = False):
         super().__init__()
-        self.with_veil = bool(with_veil)
+        self.with_veil, self.with_noiseless = bool(with_veil), bool(with_noiseless)
         self.kind, self.source_kwargs = source, dict(source_kwargs or {})
         self.augment = Augment(load_size, crop_size, flip, grey_balance, grey_balance_scope, stretch, grey_balance_norm,
                                stretch_black)
@@ -50,9 +52,10 @@ class UnderwaterDataModule(L.LightningDataModule):
         train, val, _ = make_sources(self.kind, **self.source_kwargs)  # the test split is ruig-evaluate's
         centre = dataclasses.replace(self.augment, flip=False)
         kw = dict(stages=self.stages, render_now=self.render_on == "cpu", backend=self.render_backend,
-                  with_veil=self.with_veil)
+                  with_veil=self.with_veil, with_noiseless=self.with_noiseless)
         self.train_set = UnderwaterDataset(train, self.sampler, seed=self.seed, augment=self.augment,
                                            length=self.train_length, **kw)
+        kw["with_noiseless"] = False  # validation scores the restorer on what it is given
         self.val_set = UnderwaterDataset(val, self.sampler, seed=self.seed + 1, augment=centre, fixed_params=True, **kw)
 
     def _loader(self, dataset, sampler=None) -> DataLoader:
@@ -67,6 +70,8 @@ class UnderwaterDataModule(L.LightningDataModule):
         functions run here, on the accelerator, after the batch transfer."""
         if self.render_on == "device" and "degraded" not in batch:
             batch["degraded"] = render_batch(batch, self.stages, self.render_backend)
+            if self.with_noiseless:
+                batch["noiseless"] = render_batch(batch, noiseless_stages(self.stages), self.render_backend)
         return batch
 
     def train_dataloader(self) -> DataLoader:

@@ -9,7 +9,7 @@ centre crop for an index in every epoch.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import kornia
 import numpy as np
@@ -238,13 +238,16 @@ class UnderwaterDataset(Dataset):
     sampled range scale; ``params``: the sampled parameters (enough to re-render exactly).
     ``render_now=False`` leaves ``degraded`` out, for rendering on the accelerator after the
     batch transfer (:func:`render_batch`); ``backend`` is the render's
-    (:func:`ruig.render.render`).
+    (:func:`ruig.render.render`). ``with_noiseless``: also ``noiseless``, the same render
+    without sensor noise and 8-bit quantisation (:func:`noiseless_stages`), for a loss that
+    does not charge the restorer for the noise it cannot remove.
     """
 
     def __init__(self, source: Sequence[RGBD], sampler: ParameterSampler | None = None, *, seed: int = 0,
                  augment: Augment = Augment(), stages: Stages = Stages(), fixed_params: bool = False,
-                 render_now: bool = True, length: int | None = None, backend: str = "auto", with_veil: bool = False):
-        self.with_veil = bool(with_veil)
+                 render_now: bool = True, length: int | None = None, backend: str = "auto", with_veil: bool = False,
+                 with_noiseless: bool = False):
+        self.with_veil, self.with_noiseless = bool(with_veil), bool(with_noiseless)
         self.source, self.sampler = source, sampler or ParameterSampler()
         self.seed, self.augment, self.stages = int(seed), augment, stages
         self.fixed_params, self.render_now, self.backend = fixed_params, render_now, backend
@@ -276,6 +279,11 @@ class UnderwaterDataset(Dataset):
                 out = render(levels[None], range_m[None], RenderParams.collate([params]), self.stages,
                              backend=self.backend)
             item["degraded"] = out[0]
+            if self.with_noiseless:
+                with torch.no_grad():
+                    out = render(levels[None], range_m[None], RenderParams.collate([params]),
+                                 noiseless_stages(self.stages), backend=self.backend)
+                item["noiseless"] = out[0]
         if self.with_veil:
             item["veil"] = veil_of(levels[None], range_m[None], [params], self.stages)[0]
         return item
@@ -310,7 +318,8 @@ class EpochSampler(Sampler):
 
 def collate(items: list[dict]) -> dict:
     """Stack a list of samples; ``params`` stays a list of dicts (strings and floats)."""
-    out = {k: torch.stack([it[k] for it in items]) for k in ("clean", "range_m", "degraded", "veil") if k in items[0]}
+    out = {k: torch.stack([it[k] for it in items]) for k in ("clean", "range_m", "degraded", "noiseless", "veil")
+           if k in items[0]}
     out["params"] = [it["params"] for it in items]
     out["name"] = [it["name"] for it in items]
     return out
@@ -322,6 +331,12 @@ def render_batch(batch: dict, stages: Stages = Stages(), backend: str = "auto") 
     levels = (batch["clean"] * 255.0).round().to(torch.uint8)
     with torch.no_grad():
         return render(levels, batch["range_m"], RenderParams.collate(batch["params"]), stages, backend=backend)
+
+
+def noiseless_stages(stages: Stages) -> Stages:
+    """``stages`` without sensor noise and 8-bit quantisation: the render the camera would
+    record with a perfect sensor (same exposure, white balance and physics)."""
+    return replace(stages, noise=False, quantize=False)
 
 
 def veil_of(levels: torch.Tensor, range_m: torch.Tensor, params: list[dict], stages: Stages = Stages()) -> torch.Tensor:

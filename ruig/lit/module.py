@@ -88,7 +88,8 @@ class RestorerModule(RangedNet, L.LightningModule):
 
     def __init__(self, net: Mapping, losses: Mapping, optimizer: Mapping | None = None,
                  discriminator: Mapping | None = None, gan_mode: str = "vanilla", epochs_constant: int = 100,
-                 epochs_decay: int = 100, grad_clip: float | None = None, sample_grid: int = 4):
+                 epochs_decay: int = 100, grad_clip: float | None = None, sample_grid: int = 4,
+                 noiseless_loss: bool = False):
         super().__init__()
         net = plain_spec(net)
         discriminator = plain_spec(discriminator) if discriminator is not None else None
@@ -105,7 +106,8 @@ class RestorerModule(RangedNet, L.LightningModule):
         self.save_hyperparameters({"net": net, "losses": losses, "optimizer": optimizer,
                                    "discriminator": discriminator, "gan_mode": gan_mode,
                                    "epochs_constant": epochs_constant, "epochs_decay": epochs_decay,
-                                   "grad_clip": grad_clip, "sample_grid": sample_grid})
+                                   "grad_clip": grad_clip, "sample_grid": sample_grid,
+                                   "noiseless_loss": bool(noiseless_loss)})
         self.automatic_optimization = False
         self.loss_weights = weights  # {term: weight}, the zero-weight terms dropped
         self.net = build_network(net, "model.net")
@@ -118,6 +120,13 @@ class RestorerModule(RangedNet, L.LightningModule):
                 raise InvalidParameterError("model.losses.veil needs a network with a global branch "
                                             "(ruig.nn.AffineRestorer) and no discriminator")
             self.veil_head = torch.nn.Linear(self.net.global_width, 3)
+        # noiseless_loss: the transforms predicted from the noisy render are applied to the same
+        # render without noise for the loss (batch["noiseless"]), so that the loss does not charge
+        # the restorer for amplifying noise it cannot remove: a real photograph's reference is
+        # its input transformed, noise and all.
+        if noiseless_loss and (not hasattr(self.net, "apply_coefficients") or discriminator is not None):
+            raise InvalidParameterError("model.noiseless_loss needs a restorer that predicts colour transforms "
+                                        "(ruig.nn.AffineRestorer) and no discriminator")
         self.val_restored = _image_metrics()
         self.val_input = _image_metrics()
         self.val_type_psnr, self.val_type_ssim = PerWaterTypeMean(), PerWaterTypeMean()
@@ -154,6 +163,11 @@ class RestorerModule(RangedNet, L.LightningModule):
         return self.veil_head is not None
 
     @property
+    def wants_noiseless(self) -> bool:
+        """True when training needs the batches' renders without noise (``batch["noiseless"]``)."""
+        return bool(self.hparams.noiseless_loss)
+
+    @property
     def optimizers_per_batch(self) -> int:
         """Optimizer steps per batch (Lightning's ``global_step`` counts each)."""
         return 1 if self.discriminator is None else 2
@@ -165,21 +179,28 @@ class RestorerModule(RangedNet, L.LightningModule):
             self.clip_gradients(opt, gradient_clip_val=self.hparams.grad_clip, gradient_clip_algorithm="norm")
         opt.step()
 
+    def generator_loss(self, batch: dict) -> tuple[torch.Tensor, dict]:
+        """The regression restorer's loss on ``batch`` (no discriminator) and its terms by name."""
+        x, y, w = batch["degraded"], batch["clean"], self.loss_weights
+        if self.veil_head is None and not self.wants_noiseless:
+            return pixel_loss(w, self(x), y)
+        coeffs, g = self.net.coefficients(x, with_global=True)
+        # the transforms read from the noisy input, scored on the noise-free render (noiseless_loss)
+        loss, parts = pixel_loss(w, self.net.apply_coefficients(batch["noiseless"] if self.wants_noiseless else x,
+                                                                coeffs), y)
+        if self.veil_head is not None:
+            # the water's colour as the input records it, in sRGB: an estimate of the cast that
+            # the global branch must carry (the render's exact value as the target)
+            parts["loss_veil"] = F.l1_loss(torch.sigmoid(self.veil_head(g)), batch["veil"])
+            loss = loss + w["veil"] * parts["loss_veil"]
+        return loss, parts
+
     def training_step(self, batch: dict, batch_idx: int) -> None:
         x, y = batch["degraded"], batch["clean"]
         w = self.loss_weights
         if self.discriminator is None:
-            opt_g = self.optimizers()
-            if self.veil_head is not None:
-                coeffs, g = self.net.coefficients(x, with_global=True)
-                loss_g, parts = pixel_loss(w, self.net.apply_coefficients(x, coeffs), y)
-                # the water's colour as the input records it, in sRGB: an estimate of the cast that
-                # the global branch must carry (the render's exact value as the target)
-                parts["loss_veil"] = F.l1_loss(torch.sigmoid(self.veil_head(g)), batch["veil"])
-                loss_g = loss_g + w["veil"] * parts["loss_veil"]
-            else:
-                loss_g, parts = pixel_loss(w, self(x), y)
-            self._step(opt_g, loss_g)
+            loss_g, parts = self.generator_loss(batch)
+            self._step(self.optimizers(), loss_g)
             self._log_losses({"loss_g": loss_g, **parts}, x.shape[0])
             return
         opt_g, opt_d = self.optimizers()
