@@ -40,6 +40,33 @@ def test_affine_restorer_starts_as_identity_and_applies_gains_in_linear_rgb():
     assert torch.allclose(net(x), want, atol=1e-5)
 
 
+def test_affine_restorer_without_cross_terms_applies_per_channel_gains_and_offsets(tmp_path):
+    from ruig.nn.registry import Restorer
+
+    x = torch.rand(1, 3, 40, 48, generator=torch.Generator().manual_seed(3))
+    nets = [AffineRestorer(width=4, work_size=32, cross_terms=c) for c in (True, False)]
+    nets[1].load_state_dict(nets[0].state_dict())  # the same weights and parameters
+    with torch.no_grad():
+        for net in nets:
+            net.head.bias[0] = math.log(2.0)  # red gain 2
+            net.head.bias[1] = 0.3  # red from green: a cross term
+            net.head.bias[11] = 0.02  # blue offset
+    lin = srgb_to_linear(x)
+    base = lin * torch.tensor([2.0, 1.0, 1.0]).view(1, 3, 1, 1) + torch.tensor([0.0, 0.0, 0.02]).view(1, 3, 1, 1)
+    mixed = base + torch.tensor([0.3, 0.0, 0.0]).view(1, 3, 1, 1) * lin[:, 1:2]
+    torch.testing.assert_close(nets[0](x), linear_to_srgb(mixed.clamp(0, 1)), atol=1e-5, rtol=0)
+    torch.testing.assert_close(nets[1](x), linear_to_srgb(base.clamp(0, 1)), atol=1e-5, rtol=0)
+    c = nets[1].coefficients(x)[0, :, :3, 0, 0]
+    assert torch.equal(c - torch.diag(torch.diagonal(c)), torch.zeros(3, 3))
+    assert "cross_terms=False" in repr(nets[1]) and "cross_terms" not in repr(nets[0])
+    # the setting travels with the weights
+    spec = {"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32, "cross_terms": False}
+    save_weights(Restorer(nets[1], spec=spec), tmp_path / "w.safetensors")
+    back = load_restorer(tmp_path / "w.safetensors")
+    assert back.net.cross_terms is False
+    torch.testing.assert_close(back(x), nets[1](x), atol=1e-6, rtol=0)
+
+
 def test_affine_restorer_output_is_smooth_on_a_flat_image():
     """No checkerboard by construction: a flat image stays flat away from its border, for
     random weights (a transposed-convolution U-Net does not)."""

@@ -72,6 +72,8 @@ class AffineRestorer(nn.Module):
 
     ``width``: channels of the first level (the four levels have width x 1, 2, 4, 8).
     ``work_size``: short side at which the network looks at the image.
+    ``cross_terms``: False keeps each transform diagonal (a gain and an offset per channel, the
+    form of the revised model's inverse ``(I - B) / T``); the cross terms mix the channels.
 
     >>> net = AffineRestorer(width=8, work_size=32)
     >>> x = torch.rand(2, 3, 40, 70)
@@ -79,11 +81,11 @@ class AffineRestorer(nn.Module):
     True
     """
 
-    def __init__(self, width: int = 32, work_size: int = 128):
+    def __init__(self, width: int = 32, work_size: int = 128, cross_terms: bool = True):
         super().__init__()
         if width < 1 or work_size < 16:
             raise InvalidParameterError(f"width must be >= 1 and work_size >= 16, got {width}, {work_size}")
-        self.width, self.work_size = int(width), int(work_size)
+        self.width, self.work_size, self.cross_terms = int(width), int(work_size), bool(cross_terms)
         w = self.width
         self.global_width = 8 * w  # features of the global branch (coefficients(with_global=True))
         self.enc = nn.ModuleList([_block(3, w, 2), _block(w, 2 * w, 2), _block(2 * w, 4 * w, 2), _block(4 * w, 8 * w, 2)])
@@ -120,6 +122,9 @@ class AffineRestorer(nn.Module):
         # cross terms and offsets as they are; all zeros is the identity.
         diagonal = torch.eye(3, 4, dtype=torch.bool, device=x.device)[None, :, :, None, None]
         coeffs = torch.where(diagonal, d.exp(), d)
+        if not self.cross_terms:  # only the gains and the offsets (column 3)
+            keep = diagonal | (torch.arange(4, device=x.device) == 3)[None, None, :, None, None]
+            coeffs = torch.where(keep, coeffs, torch.zeros((), dtype=coeffs.dtype, device=x.device))
         return (coeffs, g) if with_global else coeffs
 
     #: Pixels per band when the transforms are applied at full resolution (:func:`apply_transforms`).
@@ -148,4 +153,5 @@ class AffineRestorer(nn.Module):
 
     def extra_repr(self) -> str:
         n = sum(p.numel() for p in self.parameters())
-        return f"width={self.width}, work_size={self.work_size}, parameters={n:,} ({math.ceil(n * 4 / 2**20)} MiB fp32)"
+        cross = "" if self.cross_terms else ", cross_terms=False"
+        return f"width={self.width}, work_size={self.work_size}{cross}, parameters={n:,} ({math.ceil(n * 4 / 2**20)} MiB fp32)"
