@@ -40,12 +40,13 @@ def test_affine_restorer_starts_as_identity_and_applies_gains_in_linear_rgb():
     assert torch.allclose(net(x), want, atol=1e-5)
 
 
-def test_affine_restorer_without_cross_terms_applies_per_channel_gains_and_offsets(tmp_path):
+def test_affine_restorer_cross_limit_bounds_or_removes_the_channel_mixing(tmp_path):
     from ruig.nn.registry import Restorer
 
     x = torch.rand(1, 3, 40, 48, generator=torch.Generator().manual_seed(3))
-    nets = [AffineRestorer(width=4, work_size=32, cross_terms=c) for c in (True, False)]
-    nets[1].load_state_dict(nets[0].state_dict())  # the same weights and parameters
+    nets = [AffineRestorer(width=4, work_size=32, cross_limit=c) for c in (None, 0.0, 0.1)]
+    for net in nets[1:]:
+        net.load_state_dict(nets[0].state_dict())  # the same weights and parameters
     with torch.no_grad():
         for net in nets:
             net.head.bias[0] = math.log(2.0)  # red gain 2
@@ -58,12 +59,17 @@ def test_affine_restorer_without_cross_terms_applies_per_channel_gains_and_offse
     torch.testing.assert_close(nets[1](x), linear_to_srgb(base.clamp(0, 1)), atol=1e-5, rtol=0)
     c = nets[1].coefficients(x)[0, :, :3, 0, 0]
     assert torch.equal(c - torch.diag(torch.diagonal(c)), torch.zeros(3, 3))
-    assert "cross_terms=False" in repr(nets[1]) and "cross_terms" not in repr(nets[0])
+    # bounded: 0.1 tanh(0.3 / 0.1) = 0.0995 for the red-from-green term, the rest unchanged
+    bounded = base + 0.1 * math.tanh(3.0) * torch.tensor([1.0, 0.0, 0.0]).view(1, 3, 1, 1) * lin[:, 1:2]
+    torch.testing.assert_close(nets[2](x), linear_to_srgb(bounded.clamp(0, 1)), atol=1e-5, rtol=0)
+    assert "cross_limit=0," in repr(nets[1]) and "cross_limit=0.1" in repr(nets[2]) and "cross_limit" not in repr(nets[0])
+    with pytest.raises(InvalidParameterError, match="cross_limit must be null or a number >= 0, got -1"):
+        AffineRestorer(width=4, work_size=32, cross_limit=-1)
     # the setting travels with the weights
-    spec = {"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32, "cross_terms": False}
+    spec = {"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32, "cross_limit": 0.0}
     save_weights(Restorer(nets[1], spec=spec), tmp_path / "w.safetensors")
     back = load_restorer(tmp_path / "w.safetensors")
-    assert back.net.cross_terms is False
+    assert back.net.cross_limit == 0.0
     torch.testing.assert_close(back(x), nets[1](x), atol=1e-6, rtol=0)
 
 

@@ -6,7 +6,7 @@ net:
   _target_: ruig.nn.AffineRestorer
   width: 32          # channels of the first level (x1, x2, x4, x8)
   work_size: 128     # short side of the network's working copy of the image
-  cross_terms: true  # false: diagonal transforms (a gain and an offset per channel)
+  cross_limit: null  # bound on the cross terms that mix the channels; 0: diagonal transforms
 discriminator: null  # a PatchDiscriminator here (and losses.gan) adds pix2pix's adversarial term
 optimizer:
   _target_: torch.optim.Adam

@@ -72,8 +72,9 @@ class AffineRestorer(nn.Module):
 
     ``width``: channels of the first level (the four levels have width x 1, 2, 4, 8).
     ``work_size``: short side at which the network looks at the image.
-    ``cross_terms``: False keeps each transform diagonal (a gain and an offset per channel, the
-    form of the revised model's inverse ``(I - B) / T``); the cross terms mix the channels.
+    ``cross_limit``: a bound on the cross terms, which mix the channels (``c tanh(d / c)``);
+    0 keeps each transform diagonal (a gain and an offset per channel, the form of the revised
+    model's inverse ``(I - B) / T``); None leaves them free.
 
     >>> net = AffineRestorer(width=8, work_size=32)
     >>> x = torch.rand(2, 3, 40, 70)
@@ -81,11 +82,14 @@ class AffineRestorer(nn.Module):
     True
     """
 
-    def __init__(self, width: int = 32, work_size: int = 128, cross_terms: bool = True):
+    def __init__(self, width: int = 32, work_size: int = 128, cross_limit: float | None = None):
         super().__init__()
         if width < 1 or work_size < 16:
             raise InvalidParameterError(f"width must be >= 1 and work_size >= 16, got {width}, {work_size}")
-        self.width, self.work_size, self.cross_terms = int(width), int(work_size), bool(cross_terms)
+        if cross_limit is not None and not (isinstance(cross_limit, (int, float)) and cross_limit >= 0):
+            raise InvalidParameterError(f"cross_limit must be null or a number >= 0, got {cross_limit!r}")
+        self.width, self.work_size = int(width), int(work_size)
+        self.cross_limit = None if cross_limit is None else float(cross_limit)
         w = self.width
         self.global_width = 8 * w  # features of the global branch (coefficients(with_global=True))
         self.enc = nn.ModuleList([_block(3, w, 2), _block(w, 2 * w, 2), _block(2 * w, 4 * w, 2), _block(4 * w, 8 * w, 2)])
@@ -122,9 +126,11 @@ class AffineRestorer(nn.Module):
         # cross terms and offsets as they are; all zeros is the identity.
         diagonal = torch.eye(3, 4, dtype=torch.bool, device=x.device)[None, :, :, None, None]
         coeffs = torch.where(diagonal, d.exp(), d)
-        if not self.cross_terms:  # only the gains and the offsets (column 3)
+        if self.cross_limit is not None:  # the gains and the offsets (column 3) stay as they are
             keep = diagonal | (torch.arange(4, device=x.device) == 3)[None, None, :, None, None]
-            coeffs = torch.where(keep, coeffs, torch.zeros((), dtype=coeffs.dtype, device=x.device))
+            c = self.cross_limit
+            bounded = c * torch.tanh(d / c) if c > 0 else torch.zeros((), dtype=d.dtype, device=x.device)
+            coeffs = torch.where(keep, coeffs, bounded)
         return (coeffs, g) if with_global else coeffs
 
     #: Pixels per band when the transforms are applied at full resolution (:func:`apply_transforms`).
@@ -153,5 +159,5 @@ class AffineRestorer(nn.Module):
 
     def extra_repr(self) -> str:
         n = sum(p.numel() for p in self.parameters())
-        cross = "" if self.cross_terms else ", cross_terms=False"
+        cross = "" if self.cross_limit is None else f", cross_limit={self.cross_limit:g}"
         return f"width={self.width}, work_size={self.work_size}{cross}, parameters={n:,} ({math.ceil(n * 4 / 2**20)} MiB fp32)"
