@@ -73,6 +73,30 @@ def test_affine_restorer_cross_limit_bounds_or_removes_the_channel_mixing(tmp_pa
     torch.testing.assert_close(back(x), nets[1](x), atol=1e-6, rtol=0)
 
 
+def test_affine_restorer_smooth_blurs_the_transforms_over_the_grid():
+    x = torch.rand(1, 3, 64, 96, generator=torch.Generator().manual_seed(4))
+    nets = [AffineRestorer(width=4, work_size=64, smooth=s) for s in (0.0, 2.0)]
+    nets[1].load_state_dict(nets[0].state_dict())
+    with torch.no_grad():  # a constant transform is left as it is
+        for net in nets:
+            net.head.bias[0] = math.log(1.5)
+            net.head.bias[3] = 0.02
+    torch.testing.assert_close(nets[1](x), nets[0](x), atol=1e-6, rtol=0)
+    for net in nets:  # a transform that varies over the grid is smoothed, its mean kept
+        torch.nn.init.normal_(net.head.weight, std=0.05, generator=torch.Generator().manual_seed(7))
+    raw, smooth = (net.coefficients(x).detach() for net in nets)
+    assert raw.shape == smooth.shape == (1, 3, 4, 16, 24)
+
+    def roughness(c):
+        return float((c[..., 1:, :] - c[..., :-1, :]).abs().mean() + (c[..., 1:] - c[..., :-1]).abs().mean())
+
+    assert roughness(smooth) < 0.6 * roughness(raw)  # 0.46 here; 1 unsmoothed
+    torch.testing.assert_close(smooth.mean((-2, -1)), raw.mean((-2, -1)), atol=0.01, rtol=0)
+    assert "smooth=2" in repr(nets[1]) and "smooth" not in repr(nets[0])
+    with pytest.raises(InvalidParameterError, match="smooth must be a number >= 0"):
+        AffineRestorer(width=4, work_size=32, smooth=-1)
+
+
 def test_affine_restorer_output_is_smooth_on_a_flat_image():
     """No checkerboard by construction: a flat image stays flat away from its border, for
     random weights (a transposed-convolution U-Net does not)."""

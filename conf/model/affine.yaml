@@ -7,6 +7,7 @@ net:
   width: 32          # channels of the first level (x1, x2, x4, x8)
   work_size: 128     # short side of the network's working copy of the image
   cross_limit: null  # bound on the cross terms that mix the channels; 0: diagonal transforms
+  smooth: 0.0        # Gaussian blur (std in grid cells) of the transforms before they are applied
 discriminator: null  # a PatchDiscriminator here (and losses.gan) adds pix2pix's adversarial term
 optimizer:
   _target_: torch.optim.Adam

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 
+import kornia
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -75,6 +76,8 @@ class AffineRestorer(nn.Module):
     ``cross_limit``: a bound on the cross terms, which mix the channels (``c tanh(d / c)``);
     0 keeps each transform diagonal (a gain and an offset per channel, the form of the revised
     model's inverse ``(I - B) / T``); None leaves them free.
+    ``smooth``: the standard deviation, in grid cells, of a Gaussian blur of the transforms over
+    the grid (kornia; replicated borders) before they are applied; 0 applies them as predicted.
 
     >>> net = AffineRestorer(width=8, work_size=32)
     >>> x = torch.rand(2, 3, 40, 70)
@@ -82,13 +85,15 @@ class AffineRestorer(nn.Module):
     True
     """
 
-    def __init__(self, width: int = 32, work_size: int = 128, cross_limit: float | None = None):
+    def __init__(self, width: int = 32, work_size: int = 128, cross_limit: float | None = None, smooth: float = 0.0):
         super().__init__()
         if width < 1 or work_size < 16:
             raise InvalidParameterError(f"width must be >= 1 and work_size >= 16, got {width}, {work_size}")
         if cross_limit is not None and not (isinstance(cross_limit, (int, float)) and cross_limit >= 0):
             raise InvalidParameterError(f"cross_limit must be null or a number >= 0, got {cross_limit!r}")
-        self.width, self.work_size = int(width), int(work_size)
+        if not (isinstance(smooth, (int, float)) and smooth >= 0):
+            raise InvalidParameterError(f"smooth must be a number >= 0 (grid cells), got {smooth!r}")
+        self.width, self.work_size, self.smooth = int(width), int(work_size), float(smooth)
         self.cross_limit = None if cross_limit is None else float(cross_limit)
         w = self.width
         self.global_width = 8 * w  # features of the global branch (coefficients(with_global=True))
@@ -131,6 +136,10 @@ class AffineRestorer(nn.Module):
             c = self.cross_limit
             bounded = c * torch.tanh(d / c) if c > 0 else torch.zeros((), dtype=d.dtype, device=x.device)
             coeffs = torch.where(keep, coeffs, bounded)
+        if self.smooth > 0:
+            k = 2 * math.ceil(3 * self.smooth) + 1
+            coeffs = kornia.filters.gaussian_blur2d(coeffs.flatten(1, 2), (k, k), (self.smooth, self.smooth),
+                                                    border_type="replicate").view_as(coeffs)
         return (coeffs, g) if with_global else coeffs
 
     #: Pixels per band when the transforms are applied at full resolution (:func:`apply_transforms`).
@@ -160,4 +169,5 @@ class AffineRestorer(nn.Module):
     def extra_repr(self) -> str:
         n = sum(p.numel() for p in self.parameters())
         cross = "" if self.cross_limit is None else f", cross_limit={self.cross_limit:g}"
+        cross += f", smooth={self.smooth:g}" if self.smooth else ""
         return f"width={self.width}, work_size={self.work_size}{cross}, parameters={n:,} ({math.ceil(n * 4 / 2**20)} MiB fp32)"
