@@ -162,3 +162,28 @@ def test_save_weights_refuses_a_restorer_without_its_settings(tmp_path):
     with pytest.raises(InvalidParameterError, match="needs the network's settings"):
         save_weights(Restorer(AffineRestorer(width=4, work_size=32)), tmp_path / "w.safetensors")
     assert not (tmp_path / "w.safetensors").exists()
+
+
+def test_export_changes_settings_that_keep_the_weights(tmp_path):
+    from conftest import run_cli
+    from ruig.lit.checkpoint import save_weights
+    from ruig.nn import AffineRestorer, Restorer
+
+    spec = {"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32}
+    net = AffineRestorer(width=4, work_size=32)
+    torch.nn.init.normal_(net.head.weight, std=0.05, generator=torch.Generator().manual_seed(0))
+    src = save_weights(Restorer(net, spec=spec), tmp_path / "src.safetensors")
+    res = run_cli("ruig-export", f"ckpt_path={src}", f"output={tmp_path / 'smooth.safetensors'}", "+net.smooth=2")
+    assert res.returncode == 0, res.stderr
+    smooth = load_restorer(tmp_path / "smooth.safetensors")
+    assert smooth.spec == {**spec, "smooth": 2}
+    want = AffineRestorer(width=4, work_size=32, smooth=2.0)
+    want.load_state_dict(net.state_dict())
+    x = torch.rand(1, 3, 64, 96, generator=torch.Generator().manual_seed(1))
+    with torch.no_grad():
+        torch.testing.assert_close(smooth(x), want(x), atol=1e-6, rtol=0)
+        assert float((smooth(x) - net(x)).abs().max()) > 1e-4
+    # a setting that changes the weights is refused, nothing written
+    res = run_cli("ruig-export", f"ckpt_path={src}", f"output={tmp_path / 'wide.safetensors'}", "+net.width=8")
+    assert res.returncode == 2 and "change the network's weights" in res.stderr.strip().splitlines()[-1]
+    assert not (tmp_path / "wide.safetensors").exists()

@@ -8,8 +8,9 @@ reloading and comparing outputs."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import hydra
 from hydra.core.config_store import ConfigStore
@@ -29,6 +30,9 @@ class ExportConfig:
     opset: int = 17
     check: bool = True        # compare with the PyTorch output in onnxruntime when it is installed
     precision: str = "float32"  # of .safetensors weights: float32 | float16 (half the file)
+    # network settings changed in the written weights, the trained weights kept (settings that
+    # add no weights, e.g. net.smooth=2 for the affine restorer); .safetensors only
+    net: dict[str, Any] = field(default_factory=dict)
 
 
 ConfigStore.instance().store(name="export_schema", node=ExportConfig)
@@ -100,9 +104,28 @@ def _refuse_if_different(out: Path, diff: float) -> None:
                         f"(more than {MAX_EXPORT_DIFF:g}); nothing written")
 
 
-def export_safetensors(ckpt_path: str | Path, output: str | Path, precision: str = "float32") -> dict:
+def with_settings(model, changes: dict):
+    """``model`` (a :class:`~ruig.nn.registry.Restorer`) rebuilt with its network's settings
+    changed by ``changes`` and its trained weights loaded; a change that adds or removes
+    weights is refused, naming it."""
+    from ruig.nn.registry import Restorer, build_network
+
+    spec = {**model.spec, **changes}
+    net = build_network(spec, "net")
+    trained = model.net.state_dict()
+    if {k: v.shape for k, v in net.state_dict().items()} != {k: v.shape for k, v in trained.items()}:
+        raise InvalidParameterError(f"net settings {changes!r} change the network's weights; only settings that keep "
+                                    "them can be changed at export")
+    net.load_state_dict(trained)
+    return Restorer(net, spec=spec).eval()
+
+
+def export_safetensors(ckpt_path: str | Path, output: str | Path, precision: str = "float32",
+                       net: dict | None = None) -> dict:
     """Generator weights + hyperparameters as safetensors (at ``precision``), reloaded and
-    checked before they replace ``output``; returns {"output", "max_abs_diff", "bytes"}."""
+    checked before they replace ``output``; returns {"output", "max_abs_diff", "bytes"}.
+    ``net``: settings of the network to change in the written weights (:func:`with_settings`);
+    the check compares with the changed network."""
     import torch
 
     from ruig.io import atomic_output
@@ -112,6 +135,8 @@ def export_safetensors(ckpt_path: str | Path, output: str | Path, precision: str
         raise InvalidParameterError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
 
     model = load_restorer(ckpt_path).eval()
+    if net:
+        model = with_settings(model, dict(net))
     out = Path(output)
     with atomic_output(out) as tmp:
         save_weights(model, tmp, dtype=getattr(torch, precision))
@@ -126,10 +151,12 @@ def export_safetensors(ckpt_path: str | Path, output: str | Path, precision: str
 @report_user_errors("ruig-export", required=("ckpt_path", "output"))
 def run(cfg: ExportConfig) -> dict:
     if str(cfg.output).lower().endswith(".safetensors"):
-        result = export_safetensors(cfg.ckpt_path, cfg.output, cfg.precision)
+        result = export_safetensors(cfg.ckpt_path, cfg.output, cfg.precision, dict(cfg.net))
         print(f"wrote {result['output']} ({result['bytes'] / 2**20:.1f} MiB); reloaded, max |difference| = "
               f"{result['max_abs_diff']:.2e}")
         return result
+    if cfg.net:
+        raise InvalidParameterError("net=... changes settings of .safetensors weights; export those, then the ONNX")
     if cfg.precision != "float32":
         raise InvalidParameterError(f"precision={cfg.precision} is for .safetensors weights; the ONNX export is float32")
     result = export_onnx(cfg.ckpt_path, cfg.output, cfg.opset, cfg.check)
