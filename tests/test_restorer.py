@@ -234,7 +234,8 @@ def _affine_ckpt(tmp_path) -> Path:
 def test_affine_training_export_and_reload(tmp_path):
     ckpt = _affine_ckpt(tmp_path / "run")
     model = load_restorer(ckpt)
-    assert model.whole_image and model.spec == {"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32}
+    assert model.whole_image and model.spec == {"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32,
+                                                "cross_limit": None, "smooth": 0.0}  # conf/model/affine.yaml's
     state = torch.load(ckpt, weights_only=True)
     assert not any(k.startswith("discriminator.") for k in state["state_dict"])
     assert state["global_step"] == 4  # one optimizer step per batch (a GAN counts two)
