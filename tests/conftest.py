@@ -69,3 +69,14 @@ def run_cli(prog: str, *args: str, cwd: Path | None = None) -> subprocess.Comple
         except SystemExit as stop:
             code = stop.code if isinstance(stop.code, int) else 1
     return subprocess.CompletedProcess([prog, *args], code, out.getvalue(), err.getvalue())
+
+
+def load_script(name: str):
+    """The module of ``scripts/<name>.py``, imported from its file (the scripts are no package)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -1,20 +1,13 @@
 """The flicker measures of scripts/video_stability.py: what a constant gain does to each."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "video_stability.py"
-
-
 @pytest.fixture(scope="module")
 def measures():
-    spec = importlib.util.spec_from_file_location("video_stability", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    from conftest import load_script
+
+    return load_script("video_stability")
 
 
 def test_a_constant_gain_doubles_flicker_but_not_relative_flicker(measures):

@@ -1,6 +1,5 @@
 """The transform statistics of scripts/transform_stats.py: known matrices and exact fits."""
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -16,10 +15,9 @@ SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "transform_stats.py"
 
 @pytest.fixture(scope="module")
 def stats():
-    spec = importlib.util.spec_from_file_location("transform_stats", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    from conftest import load_script
+
+    return load_script("transform_stats")
 
 
 def test_mixing_of_the_identity_a_gain_per_channel_and_a_desaturation(stats):

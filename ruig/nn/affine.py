@@ -168,6 +168,6 @@ class AffineRestorer(nn.Module):
 
     def extra_repr(self) -> str:
         n = sum(p.numel() for p in self.parameters())
-        cross = "" if self.cross_limit is None else f", cross_limit={self.cross_limit:g}"
-        cross += f", smooth={self.smooth:g}" if self.smooth else ""
-        return f"width={self.width}, work_size={self.work_size}{cross}, parameters={n:,} ({math.ceil(n * 4 / 2**20)} MiB fp32)"
+        options = "" if self.cross_limit is None else f", cross_limit={self.cross_limit:g}"
+        options += f", smooth={self.smooth:g}" if self.smooth else ""
+        return f"width={self.width}, work_size={self.work_size}{options}, parameters={n:,} ({math.ceil(n * 4 / 2**20)} MiB fp32)"
