@@ -97,6 +97,52 @@ def test_affine_restorer_smooth_blurs_the_transforms_over_the_grid():
         AffineRestorer(width=4, work_size=32, smooth=-1)
 
 
+def test_affine_restorer_global_mixing_is_one_colour_transform_after_per_cell_gains(tmp_path):
+    from ruig.nn.registry import Restorer
+
+    x = torch.rand(2, 3, 40, 48, generator=torch.Generator().manual_seed(5))
+    net = AffineRestorer(width=4, work_size=32, mixing="global")
+    torch.testing.assert_close(net(x), x, atol=1e-5, rtol=0)  # starts as the identity
+    with torch.no_grad():
+        torch.nn.init.normal_(net.head.weight, std=0.05, generator=torch.Generator().manual_seed(8))
+        net.head.bias[1] = 0.3  # a local cross term (red from green): ignored
+        net.head.bias[0] = math.log(2.0)  # red gain 2
+        net.head.bias[7] = 0.01  # green offset
+        net.mix_head.bias.copy_(torch.tensor([0.1, 0.2, 0.0, 0.0, 0.0, -0.1, 0.05, 0.02, 0.0, 0.0, 0.0, -0.01]))
+        torch.nn.init.normal_(net.mix_head.weight, std=0.01, generator=torch.Generator().manual_seed(9))
+    seen = {}
+    net.head.register_forward_hook(lambda mod, args, out: seen.update(d=out.detach().view(2, 3, 4, 8, 8)))
+    with torch.no_grad():
+        _, g = net.coefficients(x, with_global=True)
+        t = net.mix_head(g).view(2, 3, 4)  # the image's 3x4: M = I + t[:, :, :3], m = t[:, :, 3]
+        out = net(x)
+    d = seen["d"]  # the head's raw output: gains exp(d_ii), offsets d_i3, cross terms d_ij unused
+    gains = torch.stack([d[:, i, i] for i in range(3)], 1).exp()
+    gains, offsets = (_upsampled(v[:, :, None, None], x.shape[-2:])[:, :, 0, 0] for v in (gains, d[:, :, 3]))
+    step = gains * srgb_to_linear(x) + offsets  # per cell: a gain and an offset per channel
+    assert float(gains[:, 0].mean()) > 1.8  # the red gain of 2 is there (with the weights' noise)
+    mat = torch.eye(3) + t[:, :, :3]
+    want = torch.einsum("bij,bjhw->bihw", mat, step) + t[:, :, 3, None, None]
+    torch.testing.assert_close(out, linear_to_srgb(want.clamp(0, 1)), atol=2e-4, rtol=0)
+    assert "mixing=global" in repr(net) and "mixing" not in repr(AffineRestorer(width=4, work_size=32))
+    with pytest.raises(InvalidParameterError, match="mixing must be one of local, global, got 'pixel'"):
+        AffineRestorer(width=4, work_size=32, mixing="pixel")
+    with pytest.raises(InvalidParameterError, match="mixing='global' has none"):
+        AffineRestorer(width=4, work_size=32, mixing="global", cross_limit=0.0)
+    spec = {"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32, "mixing": "global"}
+    save_weights(Restorer(net, spec=spec), tmp_path / "w.safetensors")
+    back = load_restorer(tmp_path / "w.safetensors")
+    assert back.net.mixing == "global"
+    torch.testing.assert_close(back(x), net(x), atol=1e-6, rtol=0)
+
+
+def _upsampled(planes, size):
+    """(B, C, 1, 1, h, w) planes upsampled bilinearly to ``size`` as the restorer upsamples its transforms."""
+    b, c = planes.shape[:2]
+    up = torch.nn.functional.interpolate(planes.flatten(1, 3), size=size, mode="bilinear", align_corners=False)
+    return up.view(b, c, 1, 1, *size)
+
+
 def test_affine_restorer_output_is_smooth_on_a_flat_image():
     """No checkerboard by construction: a flat image stays flat away from its border, for
     random weights (a transposed-convolution U-Net does not)."""
@@ -235,7 +281,7 @@ def test_affine_training_export_and_reload(tmp_path):
     ckpt = _affine_ckpt(tmp_path / "run")
     model = load_restorer(ckpt)
     assert model.whole_image and model.spec == {"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32,
-                                                "cross_limit": None, "smooth": 0.0}  # conf/model/affine.yaml's
+                                                "cross_limit": None, "smooth": 0.0, "mixing": "local"}  # conf/model/affine.yaml's
     state = torch.load(ckpt, weights_only=True)
     assert not any(k.startswith("discriminator.") for k in state["state_dict"])
     assert state["global_step"] == 4  # one optimizer step per batch (a GAN counts two)

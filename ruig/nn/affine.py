@@ -78,6 +78,11 @@ class AffineRestorer(nn.Module):
     model's inverse ``(I - B) / T``); None leaves them free.
     ``smooth``: the standard deviation, in grid cells, of a Gaussian blur of the transforms over
     the grid (kornia; replicated borders) before they are applied; 0 applies them as predicted.
+    ``mixing``: where the channels may mix. ``"local"``: every cell's 3x4 transform is free.
+    ``"global"``: every cell has a gain and an offset per channel only (the revised model's
+    inverse, which varies with range), followed by one 3x4 transform for the whole image from
+    the global branch (a colour correction, as a camera's colour matrix is), so no cell can
+    mix the channels differently from the rest of the photograph.
 
     >>> net = AffineRestorer(width=8, work_size=32)
     >>> x = torch.rand(2, 3, 40, 70)
@@ -85,7 +90,10 @@ class AffineRestorer(nn.Module):
     True
     """
 
-    def __init__(self, width: int = 32, work_size: int = 128, cross_limit: float | None = None, smooth: float = 0.0):
+    MIXINGS = ("local", "global")
+
+    def __init__(self, width: int = 32, work_size: int = 128, cross_limit: float | None = None, smooth: float = 0.0,
+                 mixing: str = "local"):
         super().__init__()
         if width < 1 or work_size < 16:
             raise InvalidParameterError(f"width must be >= 1 and work_size >= 16, got {width}, {work_size}")
@@ -93,7 +101,11 @@ class AffineRestorer(nn.Module):
             raise InvalidParameterError(f"cross_limit must be null or a number >= 0, got {cross_limit!r}")
         if not (isinstance(smooth, (int, float)) and smooth >= 0):
             raise InvalidParameterError(f"smooth must be a number >= 0 (grid cells), got {smooth!r}")
-        self.width, self.work_size, self.smooth = int(width), int(work_size), float(smooth)
+        if mixing not in self.MIXINGS:
+            raise InvalidParameterError(f"mixing must be one of {', '.join(self.MIXINGS)}, got {mixing!r}")
+        if mixing == "global" and cross_limit is not None:
+            raise InvalidParameterError("cross_limit bounds local cross terms; mixing='global' has none (set cross_limit: null)")
+        self.width, self.work_size, self.smooth, self.mixing = int(width), int(work_size), float(smooth), mixing
         self.cross_limit = None if cross_limit is None else float(cross_limit)
         w = self.width
         self.global_width = 8 * w  # features of the global branch (coefficients(with_global=True))
@@ -104,6 +116,10 @@ class AffineRestorer(nn.Module):
         self.head = nn.Conv2d(2 * w, 12, 3, 1, 1)
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
+        if mixing == "global":  # one 3x4 colour transform per image, from the global features
+            self.mix_head = nn.Linear(8 * w, 12)
+            nn.init.zeros_(self.mix_head.weight)
+            nn.init.zeros_(self.mix_head.bias)
 
     downsample_factor = 1  # any input size (the working copy is resized internally) ...
     whole_image = True  # ... in one pass, never tiled
@@ -131,7 +147,15 @@ class AffineRestorer(nn.Module):
         # cross terms and offsets as they are; all zeros is the identity.
         diagonal = torch.eye(3, 4, dtype=torch.bool, device=x.device)[None, :, :, None, None]
         coeffs = torch.where(diagonal, d.exp(), d)
-        if self.cross_limit is not None:  # the gains and the offsets (column 3) stay as they are
+        if self.mixing == "global":
+            # Local: a gain and an offset per channel. Then the image's one transform (M, m):
+            # M (D x + o) + m = (M D) x + (M o + m), composed into one 3x4 per cell.
+            local = torch.where(diagonal | (torch.arange(4, device=x.device) == 3)[None, None, :, None, None], coeffs, 0)
+            t = self.mix_head(g).view(b, 3, 4)
+            mat = torch.eye(3, dtype=t.dtype, device=x.device) + t[:, :, :3]
+            coeffs = torch.einsum("bij,bjkhw->bikhw", mat, local)
+            coeffs = coeffs + torch.cat([torch.zeros_like(t[:, :, :3]), t[:, :, 3:]], 2)[..., None, None]
+        elif self.cross_limit is not None:  # the gains and the offsets (column 3) stay as they are
             keep = diagonal | (torch.arange(4, device=x.device) == 3)[None, None, :, None, None]
             c = self.cross_limit
             bounded = c * torch.tanh(d / c) if c > 0 else torch.zeros((), dtype=d.dtype, device=x.device)
@@ -170,4 +194,5 @@ class AffineRestorer(nn.Module):
         n = sum(p.numel() for p in self.parameters())
         options = "" if self.cross_limit is None else f", cross_limit={self.cross_limit:g}"
         options += f", smooth={self.smooth:g}" if self.smooth else ""
+        options += f", mixing={self.mixing}" if self.mixing != "local" else ""
         return f"width={self.width}, work_size={self.work_size}{options}, parameters={n:,} ({math.ceil(n * 4 / 2**20)} MiB fp32)"
