@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 
 import kornia
@@ -433,6 +434,32 @@ def test_stretch_moves_the_frames_percentiles_to_black_and_white_and_keeps_colou
     for bad in (1.5, -0.1, "abc", True):
         with pytest.raises(InvalidParameterError, match=re.escape("data.stretch_black must be null or a number in [0, 1]")):
             Augment(stretch_black=bad)
+
+
+def test_saturation_scales_the_targets_chroma_and_keeps_lightness_and_hue():
+    # A muted red coral (sRGB 0.55, 0.35, 0.3) beside grey-blue reef: saturation (1.5, 1.5)
+    # gives its CIELab chroma x1.5, the same L* and hue; (1, 1) leaves the crop untouched, and
+    # a range draws a factor per crop (centre crops: its middle).
+    rgb = np.empty((40, 120, 3))
+    rgb[:] = [0.35, 0.4, 0.45]
+    rgb[:, 40:80] = [0.55, 0.35, 0.3]
+    frame = RGBD((rgb * 255).round().astype(np.uint8), np.full((40, 120), 2.0, np.float32), (80.0, 80.0, 59.5, 19.5), "coral")
+    same, _ = prepare_clean(frame, Augment(None, 40, False), None)
+    more, _ = prepare_clean(frame, Augment(None, 40, False, saturation=(1.5, 1.5)), None)
+    middle, _ = prepare_clean(frame, Augment(None, 40, False, saturation=(1.0, 2.0)), None)
+    assert torch.equal(same, torch.from_numpy(frame.rgb).permute(2, 0, 1)[:, :, 40:80])
+    assert torch.equal(middle, more)
+    lab0, lab1 = (kornia.color.rgb_to_lab((v.float() / 255)[None])[0].flatten(1).mean(1) for v in (same, more))
+    c0, c1 = float(lab0[1:].norm()), float(lab1[1:].norm())
+    assert c0 > 15 and abs(c1 / c0 - 1.5) < 0.05  # chroma x1.5 (within 8-bit rounding)
+    assert abs(float(lab1[0] - lab0[0])) < 0.5  # lightness kept
+    assert abs(math.atan2(float(lab1[2]), float(lab1[1])) - math.atan2(float(lab0[2]), float(lab0[1]))) < 0.02  # hue kept
+    draws = {prepare_clean(frame, Augment(None, 40, False, saturation=(0.5, 2.0)), torch.Generator().manual_seed(k))[0]
+             .float().std().item() for k in range(4)}
+    assert len(draws) == 4  # a factor per draw
+    for bad in ((1.5, 1.0), (-0.1, 1.0), "abc", (1.0, 5.0)):
+        with pytest.raises(InvalidParameterError, match=re.escape("data.saturation must be [low, high] with 0 <= low <= high <= 4")):
+            Augment(saturation=bad)
 
 
 def test_optional_parameters_are_emitted_only_when_switched_on():

@@ -14,6 +14,7 @@ grey_balance_scope: crop  # the balance's gains from the crop, or from its whole
 grey_balance_norm: 1.0    # frame balance's Minkowski norm: 1 gray world, 6 shades of grey
 stretch: 0.0              # 0-1: auto-levels of the clean crop from its frame's 1st/99th luma percentiles
 stretch_black: null       # 0-1: the black point's own strength (null: stretch's)
+saturation: [1.0, 1.0]    # [low, high]: the clean crop's CIELab chroma scaled by a factor drawn from it
 batch_size: 1    # per device; the global batch is batch_size x devices x num_nodes
 num_workers: 2
 train_length: null   # samples per epoch (null: one per source frame)

@@ -23,20 +23,20 @@ class UnderwaterDataModule(L.LightningDataModule):
     The arguments are the keys of the ``data`` config group (``conf/data/embedded.yaml``,
     instantiated through its ``_target_``) plus ``sampler``, ``stages`` and ``seed``;
     ``load_size``, ``crop_size``, ``flip``, ``grey_balance``, ``grey_balance_scope``,
-    ``stretch``, ``grey_balance_norm`` and ``stretch_black`` make the :class:`Augment`.
+    ``stretch``, ``grey_balance_norm``, ``stretch_black`` and ``saturation`` make the :class:`Augment`.
     """
 
     def __init__(self, source: str = "embedded", source_kwargs: dict | None = None,
                  sampler: SamplerConfig = SamplerConfig(), stages: Stages = Stages(), *, load_size: int | None = 286,
                  crop_size: int = 256, flip: bool = True, grey_balance=(0.0, 0.0), grey_balance_scope: str = "crop",
-                 stretch: float = 0.0, grey_balance_norm: float = 1.0, stretch_black: float | None = None, batch_size: int = 4, num_workers: int = 0, seed: int = 0,
+                 stretch: float = 0.0, grey_balance_norm: float = 1.0, stretch_black: float | None = None, saturation=(1.0, 1.0), batch_size: int = 4, num_workers: int = 0, seed: int = 0,
                  train_length: int | None = None, render_on: str = "cpu", render_backend: str = "auto", with_veil: bool = False,
                  with_noiseless: bool = False):
         super().__init__()
         self.with_veil, self.with_noiseless = bool(with_veil), bool(with_noiseless)
         self.kind, self.source_kwargs = source, dict(source_kwargs or {})
         self.augment = Augment(load_size, crop_size, flip, grey_balance, grey_balance_scope, stretch, grey_balance_norm,
-                               stretch_black)
+                               stretch_black, saturation)
         self.sampler, self.stages = ParameterSampler(sampler), stages
         self.batch_size, self.num_workers, self.seed = batch_size, num_workers, seed
         self.train_length = train_length

@@ -60,6 +60,11 @@ class Augment:
 
     ``stretch_black``: the black point's own strength (0-1), where the 1st percentile goes;
     None, the default, is ``stretch`` (the white point always takes ``stretch``).
+
+    ``saturation=(low, high)``: the clean crop's CIELab chroma (a*, b*) is scaled by a factor
+    drawn from that range (its middle for centre crops), lightness and hue kept, after the
+    balance and the stretch (:func:`scale_chroma`); the scene and the target both, so the
+    restorer sees saturated subjects under every water. ``(1, 1)``, the default, leaves it.
     """
 
     load_size: int | None = 286
@@ -70,6 +75,7 @@ class Augment:
     stretch: float = 0.0
     grey_balance_norm: float = 1.0
     stretch_black: float | None = None
+    saturation: tuple[float, float] = (1.0, 1.0)
 
     def __post_init__(self):
         if isinstance(self.crop_size, bool) or not isinstance(self.crop_size, int) or self.crop_size < 1:
@@ -116,6 +122,14 @@ class Augment:
         if norm != 1.0 and self.grey_balance_scope != "frame":
             raise InvalidParameterError("data.grey_balance_norm other than 1 needs data.grey_balance_scope=frame")
         object.__setattr__(self, "grey_balance_norm", norm)
+        try:
+            s_low, s_high = (float(v) for v in self.saturation)
+        except (TypeError, ValueError):
+            s_low, s_high = 1.0, 0.0  # not two numbers: refused below
+        if not 0.0 <= s_low <= s_high <= 4.0:
+            raise InvalidParameterError(
+                f"data.saturation must be [low, high] with 0 <= low <= high <= 4, got {self.saturation!r}")
+        object.__setattr__(self, "saturation", (s_low, s_high))
 
 
 def _to_tensor(rgb: np.ndarray) -> torch.Tensor:
@@ -157,6 +171,13 @@ def stretch_lightness(x: torch.Tensor, lo: float, hi: float) -> torch.Tensor:
     lab = kornia.color.rgb_to_lab(x)
     lightness = kornia.color.rgb_to_lab(((x - lo) / (hi - lo)).clamp(0, 1))[:, :1]
     return kornia.color.lab_to_rgb(torch.cat([lightness, lab[:, 1:]], 1)).clamp_(0, 1)
+
+
+def scale_chroma(x: torch.Tensor, factor: float) -> torch.Tensor:
+    """sRGB ``x`` (B, 3, H, W) with its CIELab chroma scaled by ``factor`` (kornia's Lab), its
+    lightness and hue kept; colours pushed out of the sRGB gamut are clipped."""
+    lab = kornia.color.rgb_to_lab(x)
+    return kornia.color.lab_to_rgb(torch.cat([lab[:, :1], lab[:, 1:] * factor], 1)).clamp_(0, 1)
 
 
 def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -208,6 +229,10 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
     if black_white is not None and black_white != (0.0, 1.0):
         lo, hi = black_white
         img = (stretch_lightness(img.float() / 255.0, lo, hi) * 255.0).round_().to(torch.uint8)
+    s_low, s_high = augment.saturation
+    if (s_low, s_high) != (1.0, 1.0):
+        factor = (s_low + s_high) / 2 if gen is None else s_low + (s_high - s_low) * float(torch.rand((), generator=gen))
+        img = (scale_chroma(img.float() / 255.0, factor) * 255.0).round_().to(torch.uint8)
     cx, cy = cx - left, cy - top
     if flip:
         img, depth, cx = img.flip(-1), depth.flip(-1), (crop - 1) - cx
