@@ -1,8 +1,11 @@
 """Do rendered training samples look like real underwater photographs? Per-image statistics
 of both, as JSON, and one figure with both distributions.
 
-Statistics per image (CIELab via kornia, D65): mean a*, mean b*, contrast = std of L*, and
-the mean R/G and B/G ratios of the linear channels (how strongly red is attenuated).
+Statistics per image (CIELab via kornia, D65): mean a*, mean b*, contrast = std of L*, the
+mean R/G and B/G ratios of the linear channels (how strongly red is attenuated), and
+chroma_noise: the fine detail of the chroma against that of the luma (mean |x - blur(x)|
+of YCbCr's Cb and Cr over that of Y, a Gaussian of std 1 px; kornia), which sensor noise
+raises and a camera's chroma denoising and subsampling lower.
 
     python scripts/realism_stats.py --real ../shared/data/real_underwater --n 400 \
         --source mix --out realism.png [--preset default|realistic] [key=value sampler overrides]
@@ -40,9 +43,13 @@ def image_stats(x: torch.Tensor) -> dict:
     """x: (B, 3, H, W) sRGB in [0, 1] -> per-image statistics (lists)."""
     lab = kornia.color.rgb_to_lab(x.clamp(0, 1))
     lin = srgb_to_linear(x.clamp(0, 1)).mean(dim=(-2, -1)).clamp_min(1e-4)
+    ycc = kornia.color.rgb_to_ycbcr(x.clamp(0, 1))
+    detail = (ycc - kornia.filters.gaussian_blur2d(ycc, (7, 7), (1.0, 1.0), border_type="replicate")).abs().mean(dim=(-2, -1))
+    chroma_noise = detail[:, 1:].mean(1) / detail[:, 0].clamp_min(1e-6)
     return {"lightness": lab[:, 0].mean(dim=(-2, -1)).tolist(), "a": lab[:, 1].mean(dim=(-2, -1)).tolist(), "b": lab[:, 2].mean(dim=(-2, -1)).tolist(),
             "contrast": lab[:, 0].flatten(1).std(dim=1).tolist(),
-            "r_over_g": (lin[:, 0] / lin[:, 1]).tolist(), "b_over_g": (lin[:, 2] / lin[:, 1]).tolist()}
+            "r_over_g": (lin[:, 0] / lin[:, 1]).tolist(), "b_over_g": (lin[:, 2] / lin[:, 1]).tolist(),
+            "chroma_noise": chroma_noise.tolist()}
 
 
 def real_stats(folder: Path, size: int) -> dict:

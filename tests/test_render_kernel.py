@@ -4,6 +4,7 @@ binding, its build and its fallback."""
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import pytest
 import torch
@@ -11,7 +12,7 @@ import torch
 import ruig.render.functional as fn
 import ruig.render.pipeline as pipeline
 from ruig import native
-from ruig.data import ParameterSampler
+from ruig.data import ParameterSampler, SamplerConfig
 from ruig.errors import InvalidParameterError, UnknownNameError
 from ruig.render import RenderParams, Stages, kernel as kernel_module, render
 
@@ -341,3 +342,35 @@ def test_half_precision_input_renders_with_the_torch_stages():
     half = render(as_float.half(), range_m, params, unq)
     assert half.dtype == torch.float16
     torch.testing.assert_close(half.float(), render(as_float, range_m, params, unq), rtol=0, atol=4e-3)
+
+
+@needs_cc
+def test_shared_noise_moves_the_noise_from_colour_to_lightness_on_both_paths():
+    # A flat grey patch, read noise only (0.004, the same sigma in every channel; shot noise
+    # would scale it by each channel's level): with noise_shared 1 a pixel's three
+    # channels get the same draw, so the noise leaves the YCbCr chroma and stays in luma; 0.5
+    # halves the chroma variance; each share renders the same on the kernel and the torch stages.
+    clean = torch.full((3, 3, 48, 48), 0.3)
+    range_m = torch.zeros(3, 48, 48)
+    items = [dict(ParameterSampler().sample(0, 0, i, 2.0), noise_shot=0.0, noise_read=0.004, noise_shared=s)
+             for i, s in enumerate((0.0, 0.5, 1.0))]
+    params = RenderParams.collate(items)
+    stages = Stages(decode_srgb=False, exposure=False, white_balance=False, quantize=False)
+    got = render(clean, range_m, params, stages, backend="kernel")
+    torch.testing.assert_close(got, render(clean, range_m, params, stages, backend="torch"), rtol=1e-5, atol=2e-6)
+    noise = got - got.mean(dim=(-2, -1), keepdim=True)
+    grey = noise.mean(1)  # the lightness part
+    colour = (noise - grey[:, None]).pow(2).mean(dim=(1, 2, 3))
+    luma = grey.pow(2).mean(dim=(1, 2))
+    sigma2 = 0.004**2
+    assert float(colour[2]) < 1e-6 * sigma2 and abs(float(luma[2]) / sigma2 - 1) < 0.05  # all the noise in lightness
+    assert abs(float(colour[0]) / (sigma2 * 2 / 3) - 1) < 0.05  # independent: 2/3 of the variance is colour
+    assert abs(float(colour[1] / colour[0]) - 0.5) < 0.05  # half the colour noise
+    # the default sampler emits no such key, and bad shares are refused by name
+    assert "noise_shared" not in ParameterSampler().sample(0, 0, 0, 2.0)
+    assert "noise_shared" in SamplerConfig().omitted_keys
+    with pytest.raises(InvalidParameterError, match=re.escape("noise_shared must be [lo, hi] within [0, 1]")):
+        SamplerConfig(noise_shared=(0.5, 1.5))
+    params.noise_shared[0] = 1.5
+    with pytest.raises(InvalidParameterError, match="noise_shared must be in \\[0, 1\\]"):
+        render(clean, range_m, params, stages)

@@ -60,6 +60,9 @@ class SamplerConfig:
     # lit also by it, giving a share drawn from lamp_share of the light; otherwise share 0.
     lamp_share: tuple[float, float] = field(default=(0.0, 0.0), metadata=OPTIONAL)
     lamp_prob: float = 1.0
+    # The share of the sensor noise's variance common to a pixel's three channels (noise in
+    # lightness rather than colour, as a camera's chroma denoising leaves it); (0, 0): none.
+    noise_shared: tuple[float, float] = field(default=(0.0, 0.0), metadata=OPTIONAL)
 
     @cached_property
     def omitted_keys(self) -> frozenset[str]:
@@ -111,6 +114,9 @@ class SamplerConfig:
             check_water_type(w)
         for c in self.cameras:
             check_camera(c)
+        if self.noise_shared[1] > 1.0:
+            raise InvalidParameterError(f"noise_shared must be [lo, hi] within [0, 1] (a share of the noise), "
+                                        f"got {list(self.noise_shared)}")
         if self.lamp_share[1] > 1.0:
             raise InvalidParameterError(f"lamp_share must be [lo, hi] within [0, 1] (a share of the light), "
                                         f"got {list(self.lamp_share)}")
@@ -264,5 +270,6 @@ class ParameterSampler:
         # drawn after every other parameter, so the lamp changes none of them
         share = self._uniform(gen, *cfg.lamp_share)
         draws["lamp_share"] = share if float(torch.rand((), generator=gen, dtype=torch.float64)) < cfg.lamp_prob else 0.0
+        draws["noise_shared"] = self._uniform(gen, *cfg.noise_shared)  # last: it moves no other draw
         omitted = cfg.omitted_keys
         return {k: v for k, v in draws.items() if k not in omitted} if omitted else draws

@@ -267,12 +267,27 @@ def standard_normal(n: int, seed: int, device=None, dtype: torch.dtype = torch.f
     return torch.randn(n, generator=gen, dtype=torch.float32).to(device, dtype)
 
 
-def sensor_noise(linear: torch.Tensor, shot: torch.Tensor, read: torch.Tensor, seeds: torch.Tensor) -> torch.Tensor:
+def noise_planes(c: int, h: int, w: int, seed: int, shared: float | None = None, device=None,
+                 dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """The unit normals (c * h * w,) of one sample's sensor noise, in C, H, W order, from
+    :func:`standard_normal`. ``shared``: the share (0-1) of each value's variance that is
+    common to the channels of its pixel, ``sqrt(1 - s) n_c + sqrt(s) n_common`` (a (c + 1)-plane
+    draw), so the noise lies more in lightness than in colour, as in a camera's output after
+    its chroma denoising; None: one independent draw per channel."""
+    if shared is None:
+        return standard_normal(c * h * w, seed, device, dtype)
+    draw = standard_normal((c + 1) * h * w, seed, device, dtype).view(c + 1, h * w)
+    return (math.sqrt(1.0 - shared) * draw[:c] + math.sqrt(shared) * draw[c:]).reshape(-1)
+
+
+def sensor_noise(linear: torch.Tensor, shot: torch.Tensor, read: torch.Tensor, seeds: torch.Tensor,
+                 shared: torch.Tensor | None = None) -> torch.Tensor:
     """Poisson-Gaussian noise, as the usual heteroscedastic Gaussian approximation:
-    ``x + sqrt(shot * x + read^2) * n``, n ~ N(0, 1) from :func:`standard_normal` per sample
-    (in C, H, W order)."""
+    ``x + sqrt(shot * x + read^2) * n``, n ~ N(0, 1) from :func:`noise_planes` per sample
+    (in C, H, W order; ``shared`` (B,): the share of the channels' common noise, None: 0)."""
     b, c, h, w = linear.shape
-    noise = torch.stack([standard_normal(c * h * w, s, linear.device, linear.dtype) for s in seeds.tolist()])
+    shares = [None] * b if shared is None else [float(v) for v in shared.tolist()]
+    noise = torch.stack([noise_planes(c, h, w, s, sh, linear.device, linear.dtype) for s, sh in zip(seeds.tolist(), shares)])
     noise = noise.reshape(b, c, h, w)
     shot = shot.to(linear.dtype).reshape(-1, 1, 1, 1)
     read = read.to(linear.dtype).reshape(-1, 1, 1, 1)
@@ -376,7 +391,9 @@ class RenderParams:
     grey level (BT.601 weights, :func:`camera_gains`) after auto-exposure; ``wb_gains`` (B, 3); ``noise_shot``/``noise_read`` in
     linear units; ``noise_seed`` int64; ``medium_sigma``/``medium_seed`` the log-std and
     seed of the nonuniform-medium field (None: uniform water); ``lamp_share`` the share (0-1)
-    of a lamp at the camera in the light (:func:`lamp_lit`; None: daylight only). A parameter added to a stage
+    of a lamp at the camera in the light (:func:`lamp_lit`; None: daylight only);
+    ``noise_shared`` the share (0-1) of the noise common to a pixel's channels
+    (:func:`noise_planes`; None: independent). A parameter added to a stage
     is one more field here (float32 unless its ``_values`` says otherwise): the sampler's
     key of the same name fills it (:meth:`collate`).
     """
@@ -394,6 +411,7 @@ class RenderParams:
     medium_seed: torch.Tensor | None = _values(torch.int64, optional=True)
     forward_scatter_px_per_m: torch.Tensor | None = _values(optional=True)
     lamp_share: torch.Tensor | None = _values(optional=True)
+    noise_shared: torch.Tensor | None = _values(optional=True)
 
     @classmethod
     def plain(cls, water: Sequence[str], depth_m, camera: Sequence[str] | str = "nikon_d90") -> "RenderParams":
@@ -522,7 +540,7 @@ def render_stages(clean, range_m, params: RenderParams, stages: Stages, optics: 
     if stages.white_balance:
         x = white_balance_error(x, params.wb_gains.to(dev))
     if stages.noise:
-        x = sensor_noise(x, params.noise_shot.to(dev), params.noise_read.to(dev), params.noise_seed)
+        x = sensor_noise(x, params.noise_shot.to(dev), params.noise_read.to(dev), params.noise_seed, params.noise_shared)
     if stages.encodes and stages.quantize and not wants_grad and x.dtype in (torch.float32, torch.float64):
         return encode_quantize(x)  # the same levels from a table of linear_to_srgb, in one gather
     x = linear_to_srgb(x) if stages.encodes else x.clamp(0, 1)

@@ -31,7 +31,7 @@ from ruig import native
 from ruig.optics.lut import RangeTables
 from ruig.render import functional
 from ruig.render.functional import (ENCODE_TABLE_SIZE, RenderParams, Stages, _check_range, _decode_table, _encode_table,
-                                    linear_to_srgb, quantize_8bit, srgb_to_linear, standard_normal)
+                                    linear_to_srgb, quantize_8bit, srgb_to_linear)
 
 NAME = "render_kernel"
 
@@ -40,7 +40,7 @@ NAME = "render_kernel"
 #: the torch stages, with one warning naming it, until the kernel learns it.
 KNOWN_PARAMS = frozenset({"water", "camera", "depth_m", "k_veil", "exposure_target", "wb_gains", "noise_shot",
                           "noise_read", "noise_seed", "medium_sigma", "medium_seed", "forward_scatter_px_per_m",
-                          "lamp_share"})  # a lamp that lights a sample is refused by fast_path_refusal
+                          "lamp_share", "noise_shared"})  # a lamp that lights a sample is refused by fast_path_refusal
 
 def curve_table(fn: Callable[[torch.Tensor], torch.Tensor], bits: int, octaves: int) -> torch.Tensor:
     """The kernel's table (float32) of a tone curve ``fn`` (a torch function of (1, 3, 1, N)
@@ -194,7 +194,8 @@ def render_with(kern: Kernel, clean: torch.Tensor, range_m: torch.Tensor, params
     read_var = (params.noise_read.to(f32) * scale).square().tolist()
     enc = _encode_table(clean.device, f32) if table_encode else None
     for i, g in enumerate(gains.tolist()):
-        noise = standard_normal(3 * p, int(params.noise_seed[i])) if stages.noise else None
+        shared = None if params.noise_shared is None else float(params.noise_shared[i])
+        noise = functional.noise_planes(3, h, w, int(params.noise_seed[i]), shared) if stages.noise else None
         kern.camera(out[i], g, shot[i] if stages.noise else 0.0, read_var[i] if stages.noise else 0.0, noise,
                     encode_curve, enc)
     out = out.reshape(b, 3, h, w)

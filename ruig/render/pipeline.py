@@ -62,6 +62,11 @@ def check_params(params: RenderParams) -> None:
                 first = v[bad].flatten()[0].item()
                 raise InvalidParameterError(f"{name} must be finite and {'>' if positive else '>='} 0 ({what}), "
                                             f"got {first!r}")
+    if params.noise_shared is not None:
+        bad = ~torch.isfinite(params.noise_shared) | (params.noise_shared < 0) | (params.noise_shared > 1)
+        if bad.any():
+            raise InvalidParameterError(f"noise_shared must be in [0, 1] (the share of the channels' common noise), "
+                                        f"got {params.noise_shared[bad][0].item()!r}")
     if params.lamp_share is not None:
         bad = ~torch.isfinite(params.lamp_share) | (params.lamp_share < 0) | (params.lamp_share > 1)
         if bool(bad.any()):
