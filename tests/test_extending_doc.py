@@ -51,9 +51,9 @@ def apply_example(root: Path) -> set[str]:
     # the signature change the doc states in words: a keyword argument row=None
     fn = root / "ruig/render/functional.py"
     text = fn.read_text()
-    sig = "seeds: torch.Tensor) -> torch.Tensor:"
+    sig = "shared: torch.Tensor | None = None) -> torch.Tensor:"
     assert text.count(sig) == 1, "sensor_noise's signature is not the one docs/extending.md describes"
-    fn.write_text(text.replace(sig, "seeds: torch.Tensor, row=None) -> torch.Tensor:"))
+    fn.write_text(text.replace(sig, "shared: torch.Tensor | None = None, row=None) -> torch.Tensor:"))
     return changed
 
 

@@ -113,7 +113,7 @@ def test_a_stage_changed_in_torch_only_is_named(monkeypatch):
     and no other."""
     clean, range_m, params = _case(b=2)
     real = fn.sensor_noise
-    monkeypatch.setattr(fn, "sensor_noise", lambda x, shot, read, seeds, **kw: real(x, 4 * shot, 2 * read, seeds, **kw))
+    monkeypatch.setattr(fn, "sensor_noise", lambda x, shot, read, seeds, *a, **kw: real(x, 4 * shot, 2 * read, seeds, *a, **kw))
     bad = stage_mismatches(clean, range_m, params)
     assert set(bad) == {"noise (sensor_noise)", "all stages"}
 
