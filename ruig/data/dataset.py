@@ -86,14 +86,7 @@ class Augment:
                                         f"got {self.load_size!r}")
         if not isinstance(self.flip, bool):
             raise InvalidParameterError(f"data.flip must be true or false, got {self.flip!r}")
-        try:
-            low, high = (float(v) for v in self.grey_balance)
-        except (TypeError, ValueError):
-            low, high = 1.0, 0.0  # not two numbers: refused below
-        if not 0.0 <= low <= high <= 1.0:
-            raise InvalidParameterError(
-                f"data.grey_balance must be [low, high] with 0 <= low <= high <= 1, got {self.grey_balance!r}")
-        object.__setattr__(self, "grey_balance", (low, high))
+        object.__setattr__(self, "grey_balance", _checked_range(self.grey_balance, "data.grey_balance", 1.0))
         if self.grey_balance_scope not in GREY_BALANCE_SCOPES:
             raise InvalidParameterError(f"data.grey_balance_scope must be one of {', '.join(GREY_BALANCE_SCOPES)}, "
                                         f"got {self.grey_balance_scope!r}")
@@ -122,14 +115,19 @@ class Augment:
         if norm != 1.0 and self.grey_balance_scope != "frame":
             raise InvalidParameterError("data.grey_balance_norm other than 1 needs data.grey_balance_scope=frame")
         object.__setattr__(self, "grey_balance_norm", norm)
-        try:
-            s_low, s_high = (float(v) for v in self.saturation)
-        except (TypeError, ValueError):
-            s_low, s_high = 1.0, 0.0  # not two numbers: refused below
-        if not 0.0 <= s_low <= s_high <= 4.0:
-            raise InvalidParameterError(
-                f"data.saturation must be [low, high] with 0 <= low <= high <= 4, got {self.saturation!r}")
-        object.__setattr__(self, "saturation", (s_low, s_high))
+        object.__setattr__(self, "saturation", _checked_range(self.saturation, "data.saturation", 4.0))
+
+
+def _checked_range(value, key: str, top: float) -> tuple[float, float]:
+    """``value`` as a range ``(low, high)`` with ``0 <= low <= high <= top``, or a one-line
+    error naming ``key``."""
+    try:
+        low, high = (float(v) for v in value)
+    except (TypeError, ValueError):
+        low, high = 1.0, 0.0  # not two numbers: refused below
+    if not 0.0 <= low <= high <= top:
+        raise InvalidParameterError(f"{key} must be [low, high] with 0 <= low <= high <= {top:g}, got {value!r}")
+    return low, high
 
 
 def _to_tensor(rgb: np.ndarray) -> torch.Tensor:
