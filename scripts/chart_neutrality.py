@@ -25,7 +25,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ruig.baselines import gray_world  # noqa: E402
-from ruig.errors import InputFileError  # noqa: E402
+from ruig.errors import InputFileError, RUIGError  # noqa: E402
 from ruig.io import read_photo  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -56,9 +56,14 @@ def patch_lab(image: torch.Tensor, patches) -> torch.Tensor:
     return torch.stack(out)
 
 
+#: The grey patches summarised, white first: all but the black one, which is mostly noise.
+LIGHT_PATCHES = 5
+
+
 def neutrality(lab: torch.Tensor) -> dict:
-    """The grey row's summary: mean C*, a*, b* of the lighter five patches, and every patch."""
-    light = lab[:5]
+    """The grey row's summary: mean C*, a*, b* of the :data:`LIGHT_PATCHES` lighter patches,
+    and every patch's CIELab."""
+    light = lab[:LIGHT_PATCHES]
     return {"chroma": round(float(light[:, 1:].norm(dim=1).mean()), 2), "a": round(float(light[:, 1].mean()), 2),
             "b": round(float(light[:, 2].mean()), 2), "patches_lab": [[round(float(v), 1) for v in p] for p in lab]}
 
@@ -80,8 +85,11 @@ def main() -> None:
     x = torch.from_numpy(np.ascontiguousarray(read_photo(args.photo)[0])).permute(2, 0, 1)[None]  # sRGB in [0, 1]
     methods = {"input": x, "gray_world": gray_world(x)}
     for spec in args.ckpt or ["shipped"]:
-        name, _, path = spec.rpartition("=") if "=" in spec else (spec, "", spec)
-        model = load_restorer(None if path == "shipped" else path).eval()
+        name, _, path = spec.partition("=") if "=" in spec else (spec, "", spec)
+        try:
+            model = load_restorer(None if path == "shipped" else path).eval()
+        except RUIGError as err:  # a missing or unreadable checkpoint: one line, no traceback
+            sys.exit(str(err))
         with torch.no_grad():
             methods[name or path] = model(x)
     out = {"photo": str(args.photo), "patches": str(PATCHES.relative_to(REPO)),

@@ -42,6 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ruig.evaluate import _named, _resize, ciede2000  # noqa: E402
 from ruig.io import read_photo  # noqa: E402
+from ruig.errors import RUIGError  # noqa: E402
 from ruig.lit import load_restorer  # noqa: E402
 from ruig.render.functional import linear_to_srgb, srgb_to_linear  # noqa: E402
 
@@ -92,10 +93,17 @@ def main() -> None:
     inputs = sorted(p for p in folder.glob("*_input.*")) if folder.is_dir() else []
     if not inputs:
         sys.exit(f"error: {folder}: no *_input.* photographs (set --pairs or RUIG_SHARED)")
-    net = load_restorer(args.ckpt).net.eval()
+    try:
+        stds = sorted({0.0} | {float(v) for v in args.smooth.split(",") if v.strip()})
+    except ValueError:
+        sys.exit(f"error: --smooth must be comma-separated numbers (stds in grid cells), got {args.smooth!r}")
+    try:
+        net = load_restorer(args.ckpt).net.eval()
+    except RUIGError as err:  # a missing or unreadable checkpoint: one line, no traceback
+        sys.exit(f"error: {err}")
     if not hasattr(net, "coefficients"):
         sys.exit(f"error: {args.ckpt}: not an affine restorer (it predicts no colour transforms)")
-    stds = sorted({0.0} | {float(s) for s in args.smooth.split(",") if s.strip()}) + ["global"]
+    stds = stds + ["global"]
     rows = {k: [] for k in ("cross", "ratio", "ref_cross", "ref_ratio", "ref_3x4", "ref_gain", "out_3x4", "out_grey")}
     scores = {str(s): ([], []) for s in stds}
     for path in inputs:

@@ -45,3 +45,19 @@ def test_a_bad_patch_table_is_one_error_naming_the_file(tmp_path):
     bad.write_text("# comment\npatch,x,y,half\n1,385,abc,5\n")
     with pytest.raises(InputFileError, match="p.csv: expected patch,x,y,half rows of integers"):
         chart.read_patches(bad)
+
+
+def test_the_script_names_a_missing_photo_or_checkpoint_in_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    from PIL import Image
+
+    script = [sys.executable, str(load_script("chart_neutrality").__file__)]
+    res = subprocess.run(script + ["--photo", str(tmp_path / "none.jpg")], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 1 and "none.jpg: not found" in res.stderr and "Traceback" not in res.stderr
+    photo = tmp_path / "chart.png"
+    Image.new("RGB", (1024, 684), (40, 120, 130)).save(photo)
+    res = subprocess.run(script + ["--photo", str(photo), "--ckpt", f"mine={tmp_path / 'none.ckpt'}"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 1 and "none.ckpt: no such checkpoint file" in res.stderr and "Traceback" not in res.stderr

@@ -69,3 +69,9 @@ def test_the_script_on_pairs_that_a_global_transform_makes(tmp_path):
     empty.mkdir()
     res = subprocess.run([sys.executable, str(SCRIPT), "--pairs", str(empty)], capture_output=True, text=True, timeout=120)
     assert res.returncode == 1 and str(empty) in res.stderr and "no *_input.*" in res.stderr
+    # a missing checkpoint and a bad --smooth are one line each, no traceback
+    for extra, message in ((["--ckpt", str(tmp_path / "none.ckpt")], "none.ckpt: no such checkpoint file"),
+                           (["--smooth", "a,b"], "--smooth must be comma-separated numbers")):
+        res = subprocess.run([sys.executable, str(SCRIPT), "--pairs", str(tmp_path), *extra], capture_output=True,
+                             text=True, timeout=120)
+        assert res.returncode == 1 and message in res.stderr and "Traceback" not in res.stderr, res.stderr
