@@ -454,6 +454,18 @@ def test_saturation_scales_the_targets_chroma_and_keeps_lightness_and_hue():
     assert c0 > 15 and abs(c1 / c0 - 1.5) < 0.05  # chroma x1.5 (within 8-bit rounding)
     assert abs(float(lab1[0] - lab0[0])) < 0.5  # lightness kept
     assert abs(math.atan2(float(lab1[2]), float(lab1[1])) - math.atan2(float(lab0[2]), float(lab0[1]))) < 0.02  # hue kept
+    # with the lightness stretch, in the same CIELab pass: the stretched L*, the chroma x1.5
+    # (the coral's top half in shade, so that the frame has levels to stretch)
+    shaded = rgb * np.where(np.arange(40) < 20, 0.5, 1.0)[:, None, None]
+    frame2 = RGBD((shaded * 255).round().astype(np.uint8), frame.depth_m, frame.intrinsics, "shaded coral")
+    plain, _ = prepare_clean(frame2, Augment(None, 40, False), None)
+    stretched, _ = prepare_clean(frame2, Augment(None, 40, False, stretch=0.5), None)
+    both, _ = prepare_clean(frame2, Augment(None, 40, False, stretch=0.5, saturation=(1.5, 1.5)), None)
+    assert not torch.equal(stretched, plain)  # the stretch did move the levels
+    lab_s, lab_b = (kornia.color.rgb_to_lab((v.float() / 255)[None])[0] for v in (stretched, both))
+    assert float((lab_b[0] - lab_s[0]).abs().max()) < 1.0  # the stretched L*
+    ratio = lab_b[1:, 20:].flatten(1).mean(1).norm() / lab_s[1:, 20:].flatten(1).mean(1).norm()  # the lit coral
+    assert abs(float(ratio) - 1.5) < 0.05
     draws = {prepare_clean(frame, Augment(None, 40, False, saturation=(0.5, 2.0)), torch.Generator().manual_seed(k))[0]
              .float().std().item() for k in range(4)}
     assert len(draws) == 4  # a factor per draw

@@ -63,8 +63,9 @@ class Augment:
 
     ``saturation=(low, high)``: the clean crop's CIELab chroma (a*, b*) is scaled by a factor
     drawn from that range (its middle for centre crops), lightness and hue kept, after the
-    balance and the stretch (:func:`scale_chroma`); the scene and the target both, so the
-    restorer sees saturated subjects under every water. ``(1, 1)``, the default, leaves it.
+    balance and in the stretch's CIELab pass (:func:`stretch_lightness`); the scene and the
+    target both, so the restorer sees saturated subjects under every water. ``(1, 1)``, the
+    default, leaves it.
     """
 
     load_size: int | None = 286
@@ -161,21 +162,18 @@ def frame_levels(levels: torch.Tensor, gains: torch.Tensor | None, strength: flo
     return (strength if black is None else black) * p_lo, 1.0 - strength * (1.0 - p_hi)
 
 
-def stretch_lightness(x: torch.Tensor, lo: float, hi: float) -> torch.Tensor:
+def stretch_lightness(x: torch.Tensor, lo: float, hi: float, chroma: float = 1.0) -> torch.Tensor:
     """Levels ``lo -> 0``, ``hi -> 1`` of sRGB ``x`` (B, 3, H, W), on its lightness alone: the
     CIELab L* of the linearly stretched image with the a*, b* of ``x`` (kornia), so the
     contrast grows and the colours' chroma and hue stay (a stretch of the three channels
-    would also scale their differences, i.e. saturate every colour)."""
+    would also scale their differences, i.e. saturate every colour). ``chroma``: a factor on
+    a*, b* in the same pass (hue kept; colours pushed out of the sRGB gamut are clipped)."""
     lab = kornia.color.rgb_to_lab(x)
-    lightness = kornia.color.rgb_to_lab(((x - lo) / (hi - lo)).clamp(0, 1))[:, :1]
-    return kornia.color.lab_to_rgb(torch.cat([lightness, lab[:, 1:]], 1)).clamp_(0, 1)
-
-
-def scale_chroma(x: torch.Tensor, factor: float) -> torch.Tensor:
-    """sRGB ``x`` (B, 3, H, W) with its CIELab chroma scaled by ``factor`` (kornia's Lab), its
-    lightness and hue kept; colours pushed out of the sRGB gamut are clipped."""
-    lab = kornia.color.rgb_to_lab(x)
-    return kornia.color.lab_to_rgb(torch.cat([lab[:, :1], lab[:, 1:] * factor], 1)).clamp_(0, 1)
+    if (lo, hi) == (0.0, 1.0):
+        lightness = lab[:, :1]
+    else:
+        lightness = kornia.color.rgb_to_lab(((x - lo) / (hi - lo)).clamp(0, 1))[:, :1]
+    return kornia.color.lab_to_rgb(torch.cat([lightness, lab[:, 1:] * chroma], 1)).clamp_(0, 1)
 
 
 def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -224,13 +222,13 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
         img = (linear_to_srgb(lin.clamp_(0, 1)) * 255.0).round_().to(torch.uint8)
     elif strength is not None:
         img = (gray_world(img, strength) * 255.0).round_().to(torch.uint8)  # uint8: decoded by table
-    if black_white is not None and black_white != (0.0, 1.0):
-        lo, hi = black_white
-        img = (stretch_lightness(img.float() / 255.0, lo, hi) * 255.0).round_().to(torch.uint8)
+    lo, hi = (0.0, 1.0) if black_white is None else black_white
     s_low, s_high = augment.saturation
+    chroma = 1.0
     if (s_low, s_high) != (1.0, 1.0):
-        factor = (s_low + s_high) / 2 if gen is None else s_low + (s_high - s_low) * float(torch.rand((), generator=gen))
-        img = (scale_chroma(img.float() / 255.0, factor) * 255.0).round_().to(torch.uint8)
+        chroma = (s_low + s_high) / 2 if gen is None else s_low + (s_high - s_low) * float(torch.rand((), generator=gen))
+    if (lo, hi) != (0.0, 1.0) or chroma != 1.0:  # the stretch and the saturation: one CIELab pass
+        img = (stretch_lightness(img.float() / 255.0, lo, hi, chroma) * 255.0).round_().to(torch.uint8)
     cx, cy = cx - left, cy - top
     if flip:
         img, depth, cx = img.flip(-1), depth.flip(-1), (crop - 1) - cx
