@@ -147,16 +147,16 @@ class AffineRestorer(nn.Module):
         # cross terms and offsets as they are; all zeros is the identity.
         diagonal = torch.eye(3, 4, dtype=torch.bool, device=x.device)[None, :, :, None, None]
         coeffs = torch.where(diagonal, d.exp(), d)
+        # the gains and the offsets (column 3); the rest are the cross terms
+        keep = diagonal | (torch.arange(4, device=x.device) == 3)[None, None, :, None, None]
         if self.mixing == "global":
             # Local: a gain and an offset per channel. Then the image's one transform (M, m):
             # M (D x + o) + m = (M D) x + (M o + m), composed into one 3x4 per cell.
-            local = torch.where(diagonal | (torch.arange(4, device=x.device) == 3)[None, None, :, None, None], coeffs, 0)
             t = self.mix_head(g).view(b, 3, 4)
             mat = torch.eye(3, dtype=t.dtype, device=x.device) + t[:, :, :3]
-            coeffs = torch.einsum("bij,bjkhw->bikhw", mat, local)
-            coeffs = coeffs + torch.cat([torch.zeros_like(t[:, :, :3]), t[:, :, 3:]], 2)[..., None, None]
-        elif self.cross_limit is not None:  # the gains and the offsets (column 3) stay as they are
-            keep = diagonal | (torch.arange(4, device=x.device) == 3)[None, None, :, None, None]
+            coeffs = torch.einsum("bij,bjkhw->bikhw", mat, torch.where(keep, coeffs, 0))
+            coeffs[:, :, 3] += t[:, :, 3, None, None]
+        elif self.cross_limit is not None:  # the gains and the offsets stay as they are
             c = self.cross_limit
             bounded = c * torch.tanh(d / c) if c > 0 else torch.zeros((), dtype=d.dtype, device=x.device)
             coeffs = torch.where(keep, coeffs, bounded)
