@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+
 @pytest.fixture(scope="module")
 def measures():
     from conftest import load_script

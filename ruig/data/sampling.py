@@ -114,12 +114,10 @@ class SamplerConfig:
             check_water_type(w)
         for c in self.cameras:
             check_camera(c)
-        if self.noise_shared[1] > 1.0:
-            raise InvalidParameterError(f"noise_shared must be [lo, hi] within [0, 1] (a share of the noise), "
-                                        f"got {list(self.noise_shared)}")
-        if self.lamp_share[1] > 1.0:
-            raise InvalidParameterError(f"lamp_share must be [lo, hi] within [0, 1] (a share of the light), "
-                                        f"got {list(self.lamp_share)}")
+        for name, what in (("lamp_share", "a share of the light"), ("noise_shared", "a share of the noise")):
+            if getattr(self, name)[1] > 1.0:
+                raise InvalidParameterError(f"{name} must be [lo, hi] within [0, 1] ({what}), "
+                                            f"got {list(getattr(self, name))}")
         if self.lamp_prob > 1.0:
             raise InvalidParameterError(f"lamp_prob must be a probability in [0, 1], got {self.lamp_prob!r}")
         if self.optical_depth is not None and not 0 < self.optical_depth[0]:

@@ -49,6 +49,8 @@ def _kernel_for(clean: torch.Tensor, params: RenderParams, stages: Stages, backe
 #: Per-sample parameters that must be finite and >= 0 (> 0 for the last two), with their meaning.
 _NONNEGATIVE = (("k_veil", "a factor of the backscatter"), ("noise_shot", "a factor"), ("noise_read", "a linear std"))
 _POSITIVE = (("exposure_target", "a mean linear grey level (BT.601 weights)"), ("wb_gains", "gains"))
+#: Optional per-sample shares, in [0, 1] where given.
+_SHARES = (("lamp_share", "the lamp's share of the light"), ("noise_shared", "the share of the channels' common noise"))
 
 
 def check_params(params: RenderParams) -> None:
@@ -62,16 +64,12 @@ def check_params(params: RenderParams) -> None:
                 first = v[bad].flatten()[0].item()
                 raise InvalidParameterError(f"{name} must be finite and {'>' if positive else '>='} 0 ({what}), "
                                             f"got {first!r}")
-    if params.noise_shared is not None:
-        bad = ~torch.isfinite(params.noise_shared) | (params.noise_shared < 0) | (params.noise_shared > 1)
-        if bad.any():
-            raise InvalidParameterError(f"noise_shared must be in [0, 1] (the share of the channels' common noise), "
-                                        f"got {params.noise_shared[bad][0].item()!r}")
-    if params.lamp_share is not None:
-        bad = ~torch.isfinite(params.lamp_share) | (params.lamp_share < 0) | (params.lamp_share > 1)
-        if bool(bad.any()):
-            raise InvalidParameterError(f"lamp_share must be in [0, 1] (the lamp's share of the light), "
-                                        f"got {params.lamp_share[bad][0].item()!r}")
+    for name, what in _SHARES:
+        v = getattr(params, name)
+        if v is not None:
+            bad = ~torch.isfinite(v) | (v < 0) | (v > 1)
+            if bool(bad.any()):
+                raise InvalidParameterError(f"{name} must be in [0, 1] ({what}), got {v[bad][0].item()!r}")
 
 
 def render(clean: torch.Tensor, range_m: torch.Tensor, params: RenderParams, stages: Stages = Stages(),
