@@ -34,16 +34,16 @@ import statistics
 import sys
 from pathlib import Path
 
-import kornia
 import torch
 from torchmetrics.functional.image import peak_signal_noise_ratio
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ruig.evaluate import _named, _resize, ciede2000  # noqa: E402
-from ruig.io import read_photo  # noqa: E402
 from ruig.errors import RUIGError  # noqa: E402
+from ruig.io import read_photo  # noqa: E402
 from ruig.lit import load_restorer  # noqa: E402
+from ruig.nn.affine import blur_transforms  # noqa: E402
 from ruig.render.functional import linear_to_srgb, srgb_to_linear  # noqa: E402
 
 SHARED = Path(os.environ.get("RUIG_SHARED", Path(__file__).resolve().parents[2] / "shared"))
@@ -122,9 +122,7 @@ def main() -> None:
                 elif s == 0:
                     c = coeffs
                 else:
-                    k = 2 * math.ceil(3 * s) + 1
-                    c = kornia.filters.gaussian_blur2d(coeffs.flatten(1, 2), (k, k), (s, s),
-                                                       border_type="replicate").view_as(coeffs)
+                    c = blur_transforms(coeffs, s)
                 out = net.apply_coefficients(x[None], c)[0].clamp(0, 1)
                 scores[str(s)][0].append(psnr(out, y))
                 scores[str(s)][1].append(ciede2000(out, y))

@@ -68,6 +68,14 @@ def apply_transforms(x: torch.Tensor, coeffs: torch.Tensor, band_pixels: int = 1
     return out
 
 
+def blur_transforms(coeffs: torch.Tensor, std_cells: float) -> torch.Tensor:
+    """(B, 3, 4, h, w) transforms blurred over the grid by a Gaussian of ``std_cells`` (kornia,
+    a kernel of +-3 std, replicated borders)."""
+    k = 2 * math.ceil(3 * std_cells) + 1
+    return kornia.filters.gaussian_blur2d(coeffs.flatten(1, 2), (k, k), (std_cells, std_cells),
+                                          border_type="replicate").view_as(coeffs)
+
+
 class AffineRestorer(nn.Module):
     """(B, 3, H, W) sRGB in [0, 1] -> restored sRGB in [0, 1], any H, W >= 1.
 
@@ -161,9 +169,7 @@ class AffineRestorer(nn.Module):
             bounded = c * torch.tanh(d / c) if c > 0 else torch.zeros((), dtype=d.dtype, device=x.device)
             coeffs = torch.where(keep, coeffs, bounded)
         if self.smooth > 0:
-            k = 2 * math.ceil(3 * self.smooth) + 1
-            coeffs = kornia.filters.gaussian_blur2d(coeffs.flatten(1, 2), (k, k), (self.smooth, self.smooth),
-                                                    border_type="replicate").view_as(coeffs)
+            coeffs = blur_transforms(coeffs, self.smooth)
         return (coeffs, g) if with_global else coeffs
 
     #: Pixels per band when the transforms are applied at full resolution (:func:`apply_transforms`).
