@@ -13,9 +13,10 @@ bursts per method). ``render(backend="auto")`` uses the C kernel of ``ruig.rende
 where it was built (``"kernel_level"`` in the output: the x86-64 level of the build this CPU runs); ``--torch`` adds
 (a), (b) and (e) with ``backend="torch"``; ``--builds`` adds (b) with the default-target build
 (no AVX: what a CPU without AVX runs); ``--lamp`` adds (b) lit by a lamp at the camera
-(``Stages(artificial_light=True)``, share 0.6: the torch stages). The
+(``Stages(artificial_light=True)``, share 0.6: the torch stages); ``--noise-shared`` adds (b)
+with 90 % of the noise shared by the channels (``noise_shared``, on the kernel). The
 CPU is named in the output.
-Usage: python scripts/bench_render.py [--seconds 3] [--torch] [--builds] [--lamp]
+Usage: python scripts/bench_render.py [--seconds 3] [--torch] [--builds] [--lamp] [--noise-shared]
 """
 
 from __future__ import annotations
@@ -63,6 +64,7 @@ def main() -> None:
     ap.add_argument("--torch", action="store_true", help="also measure backend='torch'")
     ap.add_argument("--builds", action="store_true", help="also measure the baseline build (no AVX)")
     ap.add_argument("--lamp", action="store_true", help="also measure (b) lit by a lamp at the camera (share 0.6)")
+    ap.add_argument("--noise-shared", action="store_true", help="also measure (b) with noise_shared 0.9")
     args = ap.parse_args()
     worker_init_fn(0)  # as in a DataLoader worker: one thread, freed memory kept for reuse
     frames = list(RGBDFolder(SHARED_RGBD)) if SHARED_RGBD.is_dir() else [EmbeddedScenes(5)[i] for i in range(1, 5)]
@@ -80,11 +82,12 @@ def main() -> None:
     sampler = UnderwaterDataset(frames).sampler
     params = [sampler.sample(0, 0, i, median_range(r)) for i, r in enumerate(ranges)]
 
-    def full(backend="auto", floats=False, lamp=False):
+    def full(backend="auto", floats=False, lamp=False, shared=False):
         stages = Stages(artificial_light=lamp)
         def run():
             i = next(counter) % len(frames)
             p = {**params[i], "lamp_share": 0.6} if lamp else params[i]
+            p = {**p, "noise_shared": 0.9} if shared else p
             image = as_float[i][None] if floats else clean[i]
             render(image, ranges[i] * p["range_scale"], RenderParams.collate([p]), stages, backend=backend)
         return run
@@ -119,6 +122,8 @@ def main() -> None:
         fns.update(train_torch=train_path("torch"), full_torch=full("torch"), render_one_torch=one("torch"))
     if args.lamp:  # lamp-lit samples render with the torch stages (the kernel renders daylight)
         fns.update(full_lamp=full(lamp=True))
+    if args.noise_shared:
+        fns.update(full_shared=full(shared=True))
     portable = None
     if args.builds:
         lib = native.compile_library(native.source_path("ruig.render", kernel.NAME),
@@ -157,6 +162,9 @@ def main() -> None:
     if args.lamp:
         out["lamp"] = {"b_full_frame_img_s": round(rates["full_lamp"], 2),
                        "over_daylight": round(rates["full_lamp"] / full_rate, 3)}
+    if args.noise_shared:
+        out["noise_shared"] = {"b_full_frame_img_s": round(rates["full_shared"], 2),
+                               "over_independent": round(rates["full_shared"] / full_rate, 3)}
     if "full_portable" in rates:
         out["baseline_build"] = {"b_full_frame_img_s": round(rates["full_portable"], 2),
                                  "b_over_c": round(rates["full_portable"] / crude_rate, 3)}

@@ -277,7 +277,7 @@ def noise_planes(c: int, h: int, w: int, seed: int, shared: float | None = None,
     if shared is None:
         return standard_normal(c * h * w, seed, device, dtype)
     draw = standard_normal((c + 1) * h * w, seed, device, dtype).view(c + 1, h * w)
-    return (math.sqrt(1.0 - shared) * draw[:c] + math.sqrt(shared) * draw[c:]).reshape(-1)
+    return draw[:c].mul(math.sqrt(1.0 - shared)).add_(draw[c:], alpha=math.sqrt(shared)).reshape(-1)  # one new buffer
 
 
 def sensor_noise(linear: torch.Tensor, shot: torch.Tensor, read: torch.Tensor, seeds: torch.Tensor,
