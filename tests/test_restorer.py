@@ -465,6 +465,26 @@ def test_lab_statistics_known_colours_and_the_stats_loss():
     assert float(pixel_loss({"stats": 1.0}, y, y)[1]["loss_stats"]) == 0.0
 
 
+def test_the_colours_term_ignores_a_uniform_cast_and_scores_colours_drawn_towards_grey():
+    import kornia
+
+    from ruig.lit.losses import colours, lab
+
+    y = 0.2 + 0.6 * torch.rand(2, 3, 16, 16, generator=torch.Generator().manual_seed(2))
+    lab_y = kornia.color.rgb_to_lab(y)
+    cast = kornia.color.lab_to_rgb(lab_y + torch.tensor([0.0, 6.0, -4.0]).view(1, 3, 1, 1))  # a* +6, b* -4 everywhere
+    assert float(cast.min()) > 0 and float(cast.max()) < 1  # still in gamut: the shift is exact
+    assert float(lab(cast, y)) == pytest.approx(10 / 3 / 100, rel=0.02)  # the CIELab L1 sees the cast ...
+    assert float(colours(cast, y)) < 2e-4  # ... this term does not
+    # halving every pixel's a*, b* about the image's mean: the term is half of the mean |a*b* - mean|
+    ab = lab_y[:, 1:]
+    mean = ab.mean((-2, -1), keepdim=True)
+    grey = kornia.color.lab_to_rgb(torch.cat([lab_y[:, :1], mean + 0.5 * (ab - mean)], 1))
+    want = 0.5 * (ab - mean).abs().mean() / 100
+    assert float(colours(grey, y)) == pytest.approx(float(want), rel=0.02)
+    assert float(colours(y, y)) == 0.0
+
+
 def test_the_module_builds_what_its_settings_name_and_refuses_mismatches():
     from ruig.lit.module import RestorerModule
     from ruig.nn import AffineRestorer, PatchDiscriminator, UNetGenerator

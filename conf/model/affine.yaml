@@ -19,6 +19,7 @@ losses:              # term: weight (ruig.lit.losses)
   ssim: 0.5          # (1 - SSIM) / 2, kornia, 11 px window
   lab: 0.0           # mean |CIELab difference| / 100 (kornia)
   stats: 0.0         # |per-image mean chroma C* and std of L* differences| / 100 (against grey, flat outputs)
+  colours: 0.0       # |a*b* differences from the image mean against the target's| / 100 (cast-free; against grey)
   veil: 0.0          # |predicted - rendered open-water colour| (sRGB L1) from the global branch (auxiliary)
 epochs_constant: 30  # epochs of data.train_length samples
 epochs_decay: 30

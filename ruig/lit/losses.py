@@ -44,8 +44,19 @@ def stats(fake: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return (lab_statistics(lab_fake) - lab_statistics(lab_y)).abs().mean() / 100.0
 
 
+def colours(fake: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Mean absolute difference of the CIELab a*, b* of each pixel from its image's mean a*,
+    b*, against the target's, over 100: the colours' differences from one another, whatever
+    cast the image keeps. Where a restorer is unsure of the cast, an error in it costs here
+    nothing and contracting every colour towards grey (which ``l1`` and ``lab`` reward then)
+    costs in full; so a red subject is scored on staying red against its surroundings."""
+    ab_fake, ab_y = (kornia.color.rgb_to_lab(v.clamp(0, 1))[:, 1:] for v in (fake, y))
+    centred = (ab_fake - ab_fake.mean((-2, -1), keepdim=True)) - (ab_y - ab_y.mean((-2, -1), keepdim=True))
+    return centred.abs().mean() / 100.0
+
+
 PIXEL_TERMS: dict[str, Callable[[torch.Tensor, torch.Tensor], torch.Tensor]] = {
-    "l1": l1, "ssim": ssim, "lab": lab, "stats": stats}
+    "l1": l1, "ssim": ssim, "lab": lab, "stats": stats, "colours": colours}
 #: Terms the module computes itself (see the module docstring).
 MODULE_TERMS = ("gan", "veil")
 
