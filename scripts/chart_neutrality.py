@@ -74,7 +74,7 @@ def main() -> None:
     ap.add_argument("--ckpt", action="append", default=None,
                     help="shipped, a path, or NAME=path (repeatable; default: the shipped restorer)")
     args = ap.parse_args()
-    from ruig.lit import load_restorer
+    from ruig.lit.checkpoint import named_restorers
 
     if not args.photo.is_file():
         sys.exit(f"{args.photo}: not found (set RUIG_SHARED or --photo)")
@@ -84,14 +84,12 @@ def main() -> None:
         sys.exit(str(err))
     x = torch.from_numpy(np.ascontiguousarray(read_photo(args.photo)[0])).permute(2, 0, 1)[None]  # sRGB in [0, 1]
     methods = {"input": x, "gray_world": gray_world(x)}
-    for spec in args.ckpt or ["shipped"]:
-        name, _, path = spec.partition("=") if "=" in spec else (spec, "", spec)
-        try:
-            model = load_restorer(None if path == "shipped" else path).eval()
-        except RUIGError as err:  # a missing or unreadable checkpoint: one line, no traceback
-            sys.exit(str(err))
-        with torch.no_grad():
-            methods[name or path] = model(x)
+    try:
+        models = named_restorers(args.ckpt or ["shipped"])
+    except RUIGError as err:  # a missing or unreadable checkpoint: one line, no traceback
+        sys.exit(str(err))
+    with torch.no_grad():
+        methods.update({name: model(x) for name, model in models.items()})
     out = {"photo": str(args.photo), "patches": str(PATCHES.relative_to(REPO)),
            "methods": {k: neutrality(patch_lab(v, patches)) for k, v in methods.items()}}
     print(json.dumps(out).replace(']]}, "', ']]},\n "'))  # one line per method

@@ -77,7 +77,7 @@ def main() -> None:
                     help="shipped, a path, or NAME=path (repeatable; default: the shipped restorer)")
     args = ap.parse_args()
     from ruig.io import read_photo
-    from ruig.lit import load_restorer
+    from ruig.lit.checkpoint import named_restorers
 
     try:
         if args.photo is None:
@@ -93,14 +93,12 @@ def main() -> None:
     if not bool(mask.any()):
         sys.exit(f"{source}: no reddish pixels (a* > {args.min_a:g} and a* > |b*|) to follow")
     methods = {"input": x, "gray_world": gray_world(x)}
-    for spec in args.ckpt or ["shipped"]:
-        name, _, path = spec.partition("=") if "=" in spec else (spec, "", spec)
-        try:
-            model = load_restorer(None if path == "shipped" else path).eval()
-        except RUIGError as err:  # a missing or unreadable checkpoint: one line, no traceback
-            sys.exit(str(err))
-        with torch.no_grad():
-            methods[name or path] = model(x)
+    try:
+        models = named_restorers(args.ckpt or ["shipped"])
+    except RUIGError as err:  # a missing or unreadable checkpoint: one line, no traceback
+        sys.exit(str(err))
+    with torch.no_grad():
+        methods.update({name: model(x) for name, model in models.items()})
     out = {"photo": source, "subject_pixels": int(mask.sum()),
            "methods": {k: subject_colour(v, mask) for k, v in methods.items()}}
     print(json.dumps(out, indent=1))

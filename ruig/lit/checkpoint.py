@@ -180,3 +180,13 @@ def load_restorer(path: str | Path | None = None, map_location="cpu") -> Restore
         raise InputFileError(path, f"not a RUIG restoration checkpoint (keys: {keys})")
     spec, state = checkpoint_net(path, ckpt)
     return _restorer(path, spec, state)
+
+
+def named_restorers(specs) -> dict[str, Restorer]:
+    """Restorers named on a command line, in order: each spec is ``shipped``, a path, or
+    ``NAME=path`` (the name then labels it; otherwise the spec itself does)."""
+    out = {}
+    for spec in specs:
+        name, _, path = spec.partition("=") if "=" in spec else (spec, "", spec)
+        out[name or path] = load_restorer(None if path == "shipped" else path).eval()
+    return out
