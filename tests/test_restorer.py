@@ -483,6 +483,14 @@ def test_the_colours_term_ignores_a_uniform_cast_and_scores_colours_drawn_toward
     want = 0.5 * (ab - mean).abs().mean() / 100
     assert float(colours(grey, y)) == pytest.approx(float(want), rel=0.02)
     assert float(colours(y, y)) == 0.0
+    # pixel_loss converts to CIELab once for all the CIELab terms: the same values as each alone
+    from ruig.lit.losses import l1, pixel_loss, stats
+
+    total, parts = pixel_loss({"l1": 1.0, "lab": 0.5, "stats": 2.0, "colours": 3.0}, grey, y)
+    alone = {"l1": l1(grey, y), "lab": lab(grey, y), "stats": stats(grey, y), "colours": colours(grey, y)}
+    for name, value in alone.items():
+        torch.testing.assert_close(parts[f"loss_{name}"], value)
+    torch.testing.assert_close(total, alone["l1"] + 0.5 * alone["lab"] + 2.0 * alone["stats"] + 3.0 * alone["colours"])
 
 
 def test_the_module_builds_what_its_settings_name_and_refuses_mismatches():

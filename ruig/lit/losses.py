@@ -30,18 +30,38 @@ def ssim(fake: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return kornia.losses.ssim_loss(fake, y, window_size=11)
 
 
+def to_lab(v: torch.Tensor) -> torch.Tensor:
+    """CIELab (D65) of an sRGB batch, clamped to [0, 1] first (kornia)."""
+    return kornia.color.rgb_to_lab(v.clamp(0, 1))
+
+
+# The CIELab terms take the two batches in CIELab: :func:`pixel_loss` converts them once
+# for all of them. Their sRGB forms (``lab``, ``stats``, ``colours``) convert, then call these.
+def _lab_l1(lab_fake: torch.Tensor, lab_y: torch.Tensor) -> torch.Tensor:
+    return F.l1_loss(lab_fake, lab_y) / 100.0
+
+
+def _stats(lab_fake: torch.Tensor, lab_y: torch.Tensor) -> torch.Tensor:
+    return (lab_statistics(lab_fake) - lab_statistics(lab_y)).abs().mean() / 100.0
+
+
+def _colours(lab_fake: torch.Tensor, lab_y: torch.Tensor) -> torch.Tensor:
+    ab_fake, ab_y = lab_fake[:, 1:], lab_y[:, 1:]
+    centred = (ab_fake - ab_fake.mean((-2, -1), keepdim=True)) - (ab_y - ab_y.mean((-2, -1), keepdim=True))
+    return centred.abs().mean() / 100.0
+
+
 def lab(fake: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """Mean absolute CIELab (D65) difference over 100: colour errors weighted as the eye (and
     CIEDE2000) weighs them, where sRGB L1 underweights casts in dark areas."""
-    return F.l1_loss(kornia.color.rgb_to_lab(fake.clamp(0, 1)), kornia.color.rgb_to_lab(y.clamp(0, 1))) / 100.0
+    return _lab_l1(to_lab(fake), to_lab(y))
 
 
 def stats(fake: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """Per-image mean chroma C* and L* spread against the target's, over 100: a per-pixel
     loss lets a restorer that is unsure of the cast hedge towards grey and flat; this one
     does not."""
-    lab_fake, lab_y = (kornia.color.rgb_to_lab(v.clamp(0, 1)) for v in (fake, y))
-    return (lab_statistics(lab_fake) - lab_statistics(lab_y)).abs().mean() / 100.0
+    return _stats(to_lab(fake), to_lab(y))
 
 
 def colours(fake: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -50,9 +70,11 @@ def colours(fake: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     cast the image keeps. Where a restorer is unsure of the cast, an error in it costs here
     nothing and contracting every colour towards grey (which ``l1`` and ``lab`` reward then)
     costs in full; so a red subject is scored on staying red against its surroundings."""
-    ab_fake, ab_y = (kornia.color.rgb_to_lab(v.clamp(0, 1))[:, 1:] for v in (fake, y))
-    centred = (ab_fake - ab_fake.mean((-2, -1), keepdim=True)) - (ab_y - ab_y.mean((-2, -1), keepdim=True))
-    return centred.abs().mean() / 100.0
+    return _colours(to_lab(fake), to_lab(y))
+
+
+#: The CIELab terms by name, on batches already in CIELab.
+LAB_TERMS = {"lab": _lab_l1, "stats": _stats, "colours": _colours}
 
 
 PIXEL_TERMS: dict[str, Callable[[torch.Tensor, torch.Tensor], torch.Tensor]] = {
@@ -82,6 +104,9 @@ def check_losses(losses: Mapping) -> dict[str, float]:
 
 def pixel_loss(losses: Mapping[str, float], fake: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, dict]:
     """The weighted sum of the pixel terms in ``losses`` (checked), and each term by name."""
-    terms = {name: PIXEL_TERMS[name](fake, y) for name in losses if name in PIXEL_TERMS}
+    terms = {name: PIXEL_TERMS[name](fake, y) for name in losses if name in PIXEL_TERMS and name not in LAB_TERMS}
+    if any(name in LAB_TERMS for name in losses):  # one CIELab conversion for all of them
+        lab_fake, lab_y = to_lab(fake), to_lab(y)
+        terms.update({name: LAB_TERMS[name](lab_fake, lab_y) for name in losses if name in LAB_TERMS})
     total = sum((losses[name] * value for name, value in terms.items()), torch.zeros((), device=fake.device))
     return total, {f"loss_{name}": value for name, value in terms.items()}
