@@ -92,6 +92,22 @@ def _open(path: Path):
     return container
 
 
+def decoded_frames(path: Path) -> Iterator:
+    """The frames of a video file as (H, W, 3) uint8 RGB arrays, in order, converted from the
+    stream's own colour range as :func:`transcode` converts them; :class:`InputFileError` for
+    a file FFmpeg cannot open or read to the end."""
+    av = _av()
+    path = Path(path)
+    index = 0
+    with _open(path) as container:
+        try:
+            for frame in container.decode(container.streams.video[0]):
+                yield frame.to_ndarray(format="rgb24", src_color_range=frame.color_range)
+                index += 1
+        except av.FFmpegError as err:
+            raise InputFileError(path, f"stops being readable after frame {index} ({_problem(err)})") from None
+
+
 def probe(path: Path) -> VideoInfo:
     """Size, rate, frame count, rotation and audio of a video file; :class:`InputFileError`
     for a file FFmpeg cannot open or one without a video stream."""

@@ -41,15 +41,13 @@ FRAME = 60
 def video_frame(path: Path, index: int) -> torch.Tensor:
     """Frame ``index`` (0-based) of a video as (1, 3, H, W) sRGB in [0, 1], or a one-line
     :class:`InputFileError` naming the file."""
-    from ruig.video import _open
+    from ruig.video import decoded_frames
 
     count = 0
-    with _open(path) as container:
-        for frame in container.decode(container.streams.video[0]):
-            if count == index:
-                rgb = frame.to_ndarray(format="rgb24")
-                return torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].float() / 255
-            count += 1
+    for rgb in decoded_frames(path):
+        if count == index:
+            return torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].float() / 255
+        count += 1
     raise InputFileError(path, f"has no frame {index} (it holds {count})")
 
 
@@ -85,7 +83,7 @@ def main() -> None:
                 sys.exit(f"{VIDEO}: not found (set RUIG_SHARED or --photo)")
             x, source = video_frame(VIDEO, FRAME), f"{VIDEO} frame {FRAME}"
         else:
-            x = torch.from_numpy(np.ascontiguousarray(read_photo(args.photo)[0])).permute(2, 0, 1)[None].float()
+            x = torch.from_numpy(np.ascontiguousarray(read_photo(args.photo)[0])).permute(2, 0, 1)[None]
             source = str(args.photo)
     except RUIGError as err:
         sys.exit(str(err))

@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ruig.lit import load_restorer  # noqa: E402
 from ruig.native import cpu_name  # noqa: E402
-from ruig.video import restored_frames  # noqa: E402
+from ruig.video import decoded_frames, probe, restored_frames  # noqa: E402
 
 #: smooth_s values; 1e4 s: one transform for the whole clip (the mean of every frame's).
 SMOOTHING = (0.0, 0.5, 1e4)
@@ -93,16 +93,12 @@ def restore(net, frames: list[np.ndarray], rate: float, smooth_s: float, every: 
 
 
 def read_clip(path: Path, max_frames: int) -> tuple[list[np.ndarray], float]:
-    import av
-
-    with av.open(str(path)) as c:
-        s = c.streams.video[0]
-        rate = float(s.average_rate or 25)
-        frames = []
-        for f in c.decode(s):
-            frames.append(f.to_ndarray(format="rgb24", src_color_range=f.color_range))
-            if len(frames) >= max_frames:
-                break
+    rate = float(probe(path).rate)
+    frames = []
+    for rgb in decoded_frames(path):
+        frames.append(rgb)
+        if len(frames) >= max_frames:
+            break
     return frames, rate
 
 

@@ -1,7 +1,5 @@
 """scripts/subject_colour.py: a constructed red subject on teal, its colour, and a clip's frame."""
 
-import math
-
 import kornia
 import numpy as np
 import pytest
@@ -27,11 +25,12 @@ def test_the_subject_is_the_red_square_and_its_colour_is_srgb_red():
     got = sc.subject_colour(img, mask)
     # sRGB red in CIELab (D65): L* 53.24, a* 80.09, b* 67.20; C* 104.55, hue 40.0 deg
     assert got["L"] == pytest.approx(53.2, abs=0.15) and got["a"] == pytest.approx(80.1, abs=0.15)
+    assert got["b"] == pytest.approx(67.2, abs=0.15)
     assert got["chroma"] == pytest.approx(104.5, abs=0.2) and got["hue_deg"] == pytest.approx(40.0, abs=0.6)
-    # drawn halfway towards its grey: same hue, lower chroma; the subject is still found in the input
+    # drawn halfway towards its grey in sRGB: still red (the hue within 10 deg), lower chroma
     grey = img.mean(1, keepdim=True)
     faded = sc.subject_colour(0.5 * img + 0.5 * grey, mask)
-    assert faded["chroma"] < 0.7 * got["chroma"] and faded["L"] < got["L"]
+    assert faded["chroma"] < 0.7 * got["chroma"] and abs(faded["hue_deg"] - got["hue_deg"]) < 10
     # a beige output of the subject: hue near yellow
     beige = img.clone()
     beige[..., 4:12, 10:18] = torch.tensor([0.75, 0.66, 0.59]).view(1, 3, 1, 1)
@@ -39,7 +38,6 @@ def test_the_subject_is_the_red_square_and_its_colour_is_srgb_red():
     lab = kornia.color.rgb_to_lab(img)[0]
     assert sc.subject_colour(img, mask)["frame_L"] == pytest.approx(float(lab[0].mean()), abs=0.06)
     assert not bool(sc.subject_mask(kornia.color.rgb_to_lab(grey.expand_as(img))[0], 10.0).any())
-    assert math.isfinite(got["b"])
 
 
 def test_a_clip_gives_the_frame_asked_for_or_one_error_naming_the_file(tmp_path):
