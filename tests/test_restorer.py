@@ -125,7 +125,7 @@ def test_affine_restorer_global_mixing_is_one_colour_transform_after_per_cell_ga
     want = torch.einsum("bij,bjhw->bihw", mat, step) + t[:, :, 3, None, None]
     torch.testing.assert_close(out, linear_to_srgb(want.clamp(0, 1)), atol=2e-4, rtol=0)
     assert "mixing=global" in repr(net) and "mixing" not in repr(AffineRestorer(width=4, work_size=32))
-    with pytest.raises(InvalidParameterError, match="mixing must be one of local, global, got 'pixel'"):
+    with pytest.raises(InvalidParameterError, match="mixing must be one of local, global, physics, got 'pixel'"):
         AffineRestorer(width=4, work_size=32, mixing="pixel")
     with pytest.raises(InvalidParameterError, match="mixing='global' has none"):
         AffineRestorer(width=4, work_size=32, mixing="global", cross_limit=0.0)

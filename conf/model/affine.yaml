@@ -8,7 +8,8 @@ net:
   work_size: 128     # short side of the network's working copy of the image
   cross_limit: null  # bound on the cross terms that mix the channels; 0: diagonal transforms
   smooth: 0.0        # Gaussian blur (std in grid cells) of the transforms before they are applied
-  mixing: local      # local: a free 3x4 per cell; global: per-cell gain/offset, then one 3x4 per image
+  mixing: local      # local: a free 3x4 per cell; global: per-cell gain/offset, then one 3x4 per image;
+                     # physics: per-cell range and exposure in the image's water model, then one 3x4
 discriminator: null  # a PatchDiscriminator here (and losses.gan) adds pix2pix's adversarial term
 optimizer:
   _target_: torch.optim.Adam

@@ -91,6 +91,15 @@ class AffineRestorer(nn.Module):
     inverse, which varies with range), followed by one 3x4 transform for the whole image from
     the global branch (a colour correction, as a camera's colour matrix is), so no cell can
     mix the channels differently from the rest of the photograph.
+    ``"physics"``: the revised model's inverse itself. The global branch predicts the water of
+    the photograph (an attenuation ``beta_D`` and a backscatter coefficient ``beta_B`` per
+    channel, and the veiling light ``B_inf``, linear RGB) and the image's 3x4 transform as
+    ``"global"`` does; every cell predicts only two numbers, a range ``r >= 0`` (in units that
+    the betas share) and a grey exposure ``s``: ``J = M (e^s e^(beta_D r) (I - B_inf (1 -
+    e^(-beta_B r)))) + m``. A cell can then change its colour only along the one curve that the
+    water draws with range, and not to its own colour's opposite: a region that fills the
+    cell with one colour (a red coral, a golden propeller) cannot be balanced to grey by a
+    local gain, as the free per-channel gains of ``"global"`` can.
 
     >>> net = AffineRestorer(width=8, work_size=32)
     >>> x = torch.rand(2, 3, 40, 70)
@@ -98,7 +107,7 @@ class AffineRestorer(nn.Module):
     True
     """
 
-    MIXINGS = ("local", "global")
+    MIXINGS = ("local", "global", "physics")
 
     def __init__(self, width: int = 32, work_size: int = 128, cross_limit: float | None = None, smooth: float = 0.0,
                  mixing: str = "local"):
@@ -111,8 +120,8 @@ class AffineRestorer(nn.Module):
             raise InvalidParameterError(f"smooth must be a number >= 0 (grid cells), got {smooth!r}")
         if mixing not in self.MIXINGS:
             raise InvalidParameterError(f"mixing must be one of {', '.join(self.MIXINGS)}, got {mixing!r}")
-        if mixing == "global" and cross_limit is not None:
-            raise InvalidParameterError("cross_limit bounds local cross terms; mixing='global' has none (set cross_limit: null)")
+        if mixing != "local" and cross_limit is not None:
+            raise InvalidParameterError(f"cross_limit bounds local cross terms; mixing={mixing!r} has none (set cross_limit: null)")
         self.width, self.work_size, self.smooth, self.mixing = int(width), int(work_size), float(smooth), mixing
         self.cross_limit = None if cross_limit is None else float(cross_limit)
         w = self.width
@@ -121,13 +130,17 @@ class AffineRestorer(nn.Module):
         self.global_mlp = nn.Sequential(nn.Linear(8 * w, 8 * w), nn.LeakyReLU(0.2, True), nn.Linear(8 * w, 8 * w))
         self.dec3 = _block(8 * w + 4 * w, 4 * w, 1)  # at 1/8
         self.dec2 = _block(4 * w + 2 * w, 2 * w, 1)  # at 1/4
-        self.head = nn.Conv2d(2 * w, 12, 3, 1, 1)
+        self.head = nn.Conv2d(2 * w, 2 if mixing == "physics" else 12, 3, 1, 1)  # physics: range, exposure
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
-        if mixing == "global":  # one 3x4 colour transform per image, from the global features
+        if mixing != "local":  # one 3x4 colour transform per image, from the global features
             self.mix_head = nn.Linear(8 * w, 12)
             nn.init.zeros_(self.mix_head.weight)
             nn.init.zeros_(self.mix_head.bias)
+        if mixing == "physics":  # the water: beta_D, B_inf, beta_B (3 each)
+            self.water_head = nn.Linear(8 * w, 9)
+            nn.init.zeros_(self.water_head.weight)
+            nn.init.zeros_(self.water_head.bias)
 
     downsample_factor = 1  # any input size (the working copy is resized internally) ...
     whole_image = True  # ... in one pass, never tiled
@@ -149,6 +162,9 @@ class AffineRestorer(nn.Module):
         f = self.dec3(torch.cat([f, skips[2]], 1))
         f = F.interpolate(f, size=skips[1].shape[-2:], mode="bilinear", align_corners=False)
         d = self.head(self.dec2(torch.cat([f, skips[1]], 1)))
+        if self.mixing == "physics":
+            coeffs = self._water_inverse(d, self.water_head(g))
+            return self._compose_global(coeffs, g, with_global)
         b, _, gh, gw = d.shape
         d = d.view(b, 3, 4, gh, gw)
         # Diagonal gains as exponentials (they span orders of magnitude in deep water), the
@@ -157,20 +173,44 @@ class AffineRestorer(nn.Module):
         coeffs = torch.where(diagonal, d.exp(), d)
         # the gains and the offsets (column 3); the rest are the cross terms
         keep = diagonal | (torch.arange(4, device=x.device) == 3)[None, None, :, None, None]
-        if self.mixing == "global":
-            # Local: a gain and an offset per channel. Then the image's one transform (M, m):
-            # M (D x + o) + m = (M D) x + (M o + m), composed into one 3x4 per cell.
-            t = self.mix_head(g).view(b, 3, 4)
-            mat = torch.eye(3, dtype=t.dtype, device=x.device) + t[:, :, :3]
-            coeffs = torch.einsum("bij,bjkhw->bikhw", mat, torch.where(keep, coeffs, 0))
-            coeffs[:, :, 3] += t[:, :, 3, None, None]
-        elif self.cross_limit is not None:  # the gains and the offsets stay as they are
+        if self.mixing == "global":  # local: a gain and an offset per channel
+            return self._compose_global(torch.where(keep, coeffs, 0), g, with_global)
+        if self.cross_limit is not None:  # the gains and the offsets stay as they are
             c = self.cross_limit
             bounded = c * torch.tanh(d / c) if c > 0 else torch.zeros((), dtype=d.dtype, device=x.device)
             coeffs = torch.where(keep, coeffs, bounded)
+        return self._finish(coeffs, g, with_global)
+
+    def _finish(self, coeffs: torch.Tensor, g: torch.Tensor, with_global: bool):
         if self.smooth > 0:
             coeffs = blur_transforms(coeffs, self.smooth)
         return (coeffs, g) if with_global else coeffs
+
+    def _compose_global(self, local: torch.Tensor, g: torch.Tensor, with_global: bool):
+        """Per-cell diagonal transforms ``local`` (gain D, offset o) followed by the image's one
+        transform (M, m) from the global features: M (D x + o) + m = (M D) x + (M o + m),
+        composed into one 3x4 per cell."""
+        t = self.mix_head(g).view(-1, 3, 4)
+        mat = torch.eye(3, dtype=t.dtype, device=t.device) + t[:, :, :3]
+        coeffs = torch.einsum("bij,bjkhw->bikhw", mat, local)
+        coeffs[:, :, 3] += t[:, :, 3, None, None]
+        return self._finish(coeffs, g, with_global)
+
+    @staticmethod
+    def _water_inverse(d: torch.Tensor, water: torch.Tensor) -> torch.Tensor:
+        """``mixing="physics"``: per-cell (range r, grey exposure s) maps ``d`` (B, 2, h, w) and
+        the image's water ``water`` (B, 9) -> the diagonal transforms (B, 3, 4, h, w) of
+        ``e^s e^(beta_D r) (I - B_inf (1 - e^(-beta_B r)))``. All-zero outputs give a range and
+        betas of softplus(-4) = 0.018 (a gain of 1.0003: near the identity, with gradients for all)."""
+        r = F.softplus(d[:, :1] - 4.0)[:, None]  # (B, 1, 1, h, w)
+        s = d[:, 1:2, None]
+        beta_d = F.softplus(water[:, 0:3] - 4.0)[:, :, None, None, None]  # (B, 3, 1, 1, 1)
+        b_inf = torch.sigmoid(water[:, 3:6])[:, :, None, None, None]
+        beta_b = F.softplus(water[:, 6:9] - 4.0)[:, :, None, None, None]
+        gain = torch.exp(beta_d * r + s)  # (B, 3, 1, h, w)
+        offset = -gain * b_inf * -torch.expm1(-beta_b * r)
+        eye = torch.eye(3, dtype=d.dtype, device=d.device)[None, :, :, None, None]
+        return torch.cat([eye * gain, offset], 2)
 
     #: Pixels per band when the transforms are applied at full resolution (:func:`apply_transforms`).
     band_pixels = 1 << 22
