@@ -136,6 +136,50 @@ def test_affine_restorer_global_mixing_is_one_colour_transform_after_per_cell_ga
     torch.testing.assert_close(back(x), net(x), atol=1e-6, rtol=0)
 
 
+
+def _softplus_inv(y):
+    return torch.log(torch.expm1(torch.as_tensor(y, dtype=torch.float32)))
+
+
+def test_affine_restorer_physics_mixing_inverts_the_revised_model_and_keeps_one_water_curve(tmp_path):
+    from ruig.nn.registry import Restorer
+
+    g = torch.Generator().manual_seed(3)
+    x = torch.rand(2, 3, 40, 48, generator=g)
+    net = AffineRestorer(width=4, work_size=32, mixing="physics")
+    torch.testing.assert_close(net(x), x, atol=4e-3, rtol=0)  # near the identity at the start
+    # The inverse with known water and ranges gives back the scene of a revised-model render.
+    beta_d, b_inf, beta_b = torch.tensor([0.9, 0.25, 0.12]), torch.tensor([0.02, 0.15, 0.3]), torch.tensor([0.6, 0.4, 0.3])
+    r = torch.rand(1, 1, 6, 6, generator=g) * 3
+    scene = torch.rand(1, 3, 6, 6, generator=g)
+    img = scene * torch.exp(-beta_d.view(1, 3, 1, 1) * r) + b_inf.view(1, 3, 1, 1) * (1 - torch.exp(-beta_b.view(1, 3, 1, 1) * r))
+    d = torch.cat([_softplus_inv(r) + 4.0, torch.zeros_like(r)], 1)
+    water = torch.cat([_softplus_inv(beta_d) + 4.0, torch.logit(b_inf), _softplus_inv(beta_b) + 4.0])[None]
+    t = AffineRestorer._water_inverse(d, water)  # (1, 3, 4, 6, 6)
+    back = (t[:, :, :3] * img[:, None]).sum(2) + t[:, :, 3]
+    torch.testing.assert_close(back, scene, atol=1e-4, rtol=1e-4)
+    assert not t[:, :, :3].masked_select(~torch.eye(3, dtype=torch.bool)[None, :, :, None, None]).any()  # no cross terms
+    # Whatever the head predicts, every cell's log-gains lie on the one line the water draws:
+    # log g_c = beta_c r + s, so (log g_R - log g_G) / (log g_G - log g_B) is the same in all cells.
+    with torch.no_grad():
+        torch.nn.init.normal_(net.head.weight, std=0.5, generator=g)
+        net.head.bias[0] = 4.5  # ranges near softplus(0.5) = 0.97, varying with the weights
+        net.water_head.bias.copy_(water[0])
+        coeffs = net.coefficients(x)
+    logs = torch.stack([coeffs[:, c, c] for c in range(3)], 1).log()
+    ratio = (logs[:, 0] - logs[:, 1]) / (logs[:, 1] - logs[:, 2])
+    want = (beta_d[0] - beta_d[1]) / (beta_d[1] - beta_d[2])
+    assert float(logs[:, 0].std()) > 0.05 and float(logs[:, 1].std()) > 0.01  # the cells do differ
+    torch.testing.assert_close(ratio, torch.full_like(ratio, float(want)), atol=2e-3, rtol=2e-3)
+    assert "mixing=physics" in repr(net)
+    with pytest.raises(InvalidParameterError, match="mixing='physics' has none"):
+        AffineRestorer(width=4, work_size=32, mixing="physics", cross_limit=0.0)
+    spec = {"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32, "mixing": "physics"}
+    save_weights(Restorer(net, spec=spec), tmp_path / "w.safetensors")
+    restored = load_restorer(tmp_path / "w.safetensors")
+    assert restored.net.mixing == "physics"
+    torch.testing.assert_close(restored(x), net(x), atol=1e-6, rtol=0)
+
 def _upsampled(planes, size):
     """(B, C, 1, 1, h, w) planes upsampled bilinearly to ``size`` as the restorer upsamples its transforms."""
     b, c = planes.shape[:2]
