@@ -127,8 +127,6 @@ def test_affine_restorer_global_mixing_is_one_colour_transform_after_per_cell_ga
     assert "mixing=global" in repr(net) and "mixing" not in repr(AffineRestorer(width=4, work_size=32))
     with pytest.raises(InvalidParameterError, match="mixing must be one of local, global, physics, got 'pixel'"):
         AffineRestorer(width=4, work_size=32, mixing="pixel")
-    with pytest.raises(InvalidParameterError, match="mixing='global' has none"):
-        AffineRestorer(width=4, work_size=32, mixing="global", cross_limit=0.0)
     spec = {"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32, "mixing": "global"}
     save_weights(Restorer(net, spec=spec), tmp_path / "w.safetensors")
     back = load_restorer(tmp_path / "w.safetensors")
@@ -147,14 +145,14 @@ def test_affine_restorer_physics_mixing_inverts_the_revised_model_and_keeps_one_
     g = torch.Generator().manual_seed(3)
     x = torch.rand(2, 3, 40, 48, generator=g)
     net = AffineRestorer(width=4, work_size=32, mixing="physics")
-    torch.testing.assert_close(net(x), x, atol=4e-3, rtol=0)  # near the identity at the start
+    torch.testing.assert_close(net(x), x, atol=1e-5, rtol=0)  # starts as the identity
     # The inverse with known water and ranges gives back the scene of a revised-model render.
     beta_d, b_inf, beta_b = torch.tensor([0.9, 0.25, 0.12]), torch.tensor([0.02, 0.15, 0.3]), torch.tensor([0.6, 0.4, 0.3])
     r = torch.rand(1, 1, 6, 6, generator=g) * 3
     scene = torch.rand(1, 3, 6, 6, generator=g)
     img = scene * torch.exp(-beta_d.view(1, 3, 1, 1) * r) + b_inf.view(1, 3, 1, 1) * (1 - torch.exp(-beta_b.view(1, 3, 1, 1) * r))
-    d = torch.cat([_softplus_inv(r) + 4.0, torch.zeros_like(r)], 1)
-    water = torch.cat([_softplus_inv(beta_d) + 4.0, torch.logit(b_inf), _softplus_inv(beta_b) + 4.0])[None]
+    d = torch.cat([_softplus_inv(r), torch.zeros_like(r)], 1)
+    water = torch.cat([beta_d, b_inf, _softplus_inv(beta_b)])[None]
     t = AffineRestorer._water_inverse(d, water)  # (1, 3, 4, 6, 6)
     back = (t[:, :, :3] * img[:, None]).sum(2) + t[:, :, 3]
     torch.testing.assert_close(back, scene, atol=1e-4, rtol=1e-4)
@@ -163,7 +161,7 @@ def test_affine_restorer_physics_mixing_inverts_the_revised_model_and_keeps_one_
     # log g_c = beta_c r + s, so (log g_R - log g_G) / (log g_G - log g_B) is the same in all cells.
     with torch.no_grad():
         torch.nn.init.normal_(net.head.weight, std=0.5, generator=g)
-        net.head.bias[0] = 4.5  # ranges near softplus(0.5) = 0.97, varying with the weights
+        net.head.bias[0] = 0.5  # ranges near softplus(0.5) = 0.97, varying with the weights
         net.water_head.bias.copy_(water[0])
         coeffs = net.coefficients(x)
     logs = torch.stack([coeffs[:, c, c] for c in range(3)], 1).log()
@@ -172,8 +170,13 @@ def test_affine_restorer_physics_mixing_inverts_the_revised_model_and_keeps_one_
     assert float(logs[:, 0].std()) > 0.05 and float(logs[:, 1].std()) > 0.01  # the cells do differ
     torch.testing.assert_close(ratio, torch.full_like(ratio, float(want)), atol=2e-3, rtol=2e-3)
     assert "mixing=physics" in repr(net)
-    with pytest.raises(InvalidParameterError, match="mixing='physics' has none"):
-        AffineRestorer(width=4, work_size=32, mixing="physics", cross_limit=0.0)
+    wb = AffineRestorer(width=4, work_size=32, mixing="physics", cross_limit=0.0)  # the image's 3x4: a white balance
+    with torch.no_grad():
+        torch.nn.init.normal_(wb.mix_head.weight, std=0.2, generator=g)
+        wb.mix_head.bias.normal_(0, 0.2, generator=g)
+        c = wb.coefficients(x)
+    assert not c[:, :, :3].masked_select(~torch.eye(3, dtype=torch.bool)[None, :, :, None, None]).any()
+    assert float(c[:, :, :3].diagonal(0, 1, 2).std()) > 0.05
     spec = {"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32, "mixing": "physics"}
     save_weights(Restorer(net, spec=spec), tmp_path / "w.safetensors")
     restored = load_restorer(tmp_path / "w.safetensors")

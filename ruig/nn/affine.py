@@ -83,7 +83,9 @@ class AffineRestorer(nn.Module):
     ``work_size``: short side at which the network looks at the image.
     ``cross_limit``: a bound on the cross terms, which mix the channels (``c tanh(d / c)``);
     0 keeps each transform diagonal (a gain and an offset per channel, the form of the revised
-    model's inverse ``(I - B) / T``); None leaves them free.
+    model's inverse ``(I - B) / T``); None leaves them free. With ``mixing`` "global" or
+    "physics" it bounds the cross terms of the image's one 3x4 transform (the cells have none):
+    0 leaves a white balance, a gain and an offset per channel for the whole photograph.
     ``smooth``: the standard deviation, in grid cells, of a Gaussian blur of the transforms over
     the grid (kornia; replicated borders) before they are applied; 0 applies them as predicted.
     ``mixing``: where the channels may mix. ``"local"``: every cell's 3x4 transform is free.
@@ -120,8 +122,6 @@ class AffineRestorer(nn.Module):
             raise InvalidParameterError(f"smooth must be a number >= 0 (grid cells), got {smooth!r}")
         if mixing not in self.MIXINGS:
             raise InvalidParameterError(f"mixing must be one of {', '.join(self.MIXINGS)}, got {mixing!r}")
-        if mixing != "local" and cross_limit is not None:
-            raise InvalidParameterError(f"cross_limit bounds local cross terms; mixing={mixing!r} has none (set cross_limit: null)")
         self.width, self.work_size, self.smooth, self.mixing = int(width), int(work_size), float(smooth), mixing
         self.cross_limit = None if cross_limit is None else float(cross_limit)
         w = self.width
@@ -191,7 +191,12 @@ class AffineRestorer(nn.Module):
         transform (M, m) from the global features: M (D x + o) + m = (M D) x + (M o + m),
         composed into one 3x4 per cell."""
         t = self.mix_head(g).view(-1, 3, 4)
-        mat = torch.eye(3, dtype=t.dtype, device=t.device) + t[:, :, :3]
+        cross = t[:, :, :3]
+        if self.cross_limit is not None:  # bounded cross terms of the image's matrix; 0: a white balance
+            c = self.cross_limit
+            off = ~torch.eye(3, dtype=torch.bool, device=t.device)
+            cross = torch.where(off, c * torch.tanh(cross / c) if c > 0 else torch.zeros((), dtype=t.dtype, device=t.device), cross)
+        mat = torch.eye(3, dtype=t.dtype, device=t.device) + cross
         coeffs = torch.einsum("bij,bjkhw->bikhw", mat, local)
         coeffs[:, :, 3] += t[:, :, 3, None, None]
         return self._finish(coeffs, g, with_global)
@@ -200,13 +205,16 @@ class AffineRestorer(nn.Module):
     def _water_inverse(d: torch.Tensor, water: torch.Tensor) -> torch.Tensor:
         """``mixing="physics"``: per-cell (range r, grey exposure s) maps ``d`` (B, 2, h, w) and
         the image's water ``water`` (B, 9) -> the diagonal transforms (B, 3, 4, h, w) of
-        ``e^s e^(beta_D r) (I - B_inf (1 - e^(-beta_B r)))``. All-zero outputs give a range and
-        betas of softplus(-4) = 0.018 (a gain of 1.0003: near the identity, with gradients for all)."""
-        r = F.softplus(d[:, :1] - 4.0)[:, None]  # (B, 1, 1, h, w)
+        ``e^s e^(beta_D r) (I - B_inf (1 - e^(-beta_B r)))``, with r = softplus(d_0) >= 0,
+        beta_B = softplus(water_6:9) > 0, and beta_D = water_0:3 and B_inf = water_3:6 as they
+        are (the image's white balance and exposure, which the renders also draw, absorb their
+        sign). All-zero outputs are the identity, with a gradient for every output but r, whose
+        own follows as soon as beta_D or B_inf leave 0."""
+        r = F.softplus(d[:, :1])[:, None]  # (B, 1, 1, h, w)
         s = d[:, 1:2, None]
-        beta_d = F.softplus(water[:, 0:3] - 4.0)[:, :, None, None, None]  # (B, 3, 1, 1, 1)
-        b_inf = torch.sigmoid(water[:, 3:6])[:, :, None, None, None]
-        beta_b = F.softplus(water[:, 6:9] - 4.0)[:, :, None, None, None]
+        beta_d = water[:, 0:3, None, None, None]  # (B, 3, 1, 1, 1)
+        b_inf = water[:, 3:6, None, None, None]
+        beta_b = F.softplus(water[:, 6:9])[:, :, None, None, None]
         gain = torch.exp(beta_d * r + s)  # (B, 3, 1, h, w)
         offset = -gain * b_inf * -torch.expm1(-beta_b * r)
         eye = torch.eye(3, dtype=d.dtype, device=d.device)[None, :, :, None, None]
