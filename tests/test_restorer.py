@@ -183,6 +183,34 @@ def test_affine_restorer_physics_mixing_inverts_the_revised_model_and_keeps_one_
     assert restored.net.mixing == "physics"
     torch.testing.assert_close(restored(x), net(x), atol=1e-6, rtol=0)
 
+
+def test_affine_restorer_prebalance_starts_as_gray_world_and_composes_the_balance_into_its_transforms():
+    from ruig.baselines import gray_world, gray_world_gains
+
+    yy, xx = torch.meshgrid(torch.linspace(0, 1, 64), torch.linspace(0, 1, 96), indexing="ij")
+    x = torch.stack([0.15 + 0.1 * xx, 0.4 + 0.3 * yy, 0.6 + 0.2 * xx * yy])[None]  # smooth, blue-green
+    net = AffineRestorer(width=4, work_size=32, mixing="physics", prebalance=True)
+    torch.testing.assert_close(net(x), gray_world(x), atol=3e-3, rtol=0)  # predicts nothing: gray world
+    assert float((net(x) - x).abs().max()) > 0.1
+    # With trained-looking heads, the transforms equal the plain network's on the balanced copy,
+    # with the balance's gains in their columns.
+    plain = AffineRestorer(width=4, work_size=32, mixing="physics")
+    with torch.no_grad():
+        for m in (net, plain):
+            torch.manual_seed(1)
+            for head in (m.head, m.mix_head, m.water_head):
+                torch.nn.init.normal_(head.weight, std=0.05)
+        plain.load_state_dict(net.state_dict())
+        small = torch.nn.functional.interpolate(x, work_shape(64, 96, 32), mode="bilinear", antialias=True, align_corners=False)
+        gains = gray_world_gains(srgb_to_linear(small))
+        balanced = linear_to_srgb(srgb_to_linear(small) * gains)
+        want = plain.coefficients(balanced)
+        want[:, :, :3] *= gains.view(1, 1, 3, 1, 1)
+        torch.testing.assert_close(net.coefficients(x), want, atol=1e-5, rtol=1e-5)
+    assert "prebalance" in repr(net) and "prebalance" not in repr(plain)
+    with pytest.raises(InvalidParameterError, match="prebalance must be true or false, got 'yes'"):
+        AffineRestorer(width=4, work_size=32, prebalance="yes")
+
 def _upsampled(planes, size):
     """(B, C, 1, 1, h, w) planes upsampled bilinearly to ``size`` as the restorer upsamples its transforms."""
     b, c = planes.shape[:2]
@@ -328,7 +356,7 @@ def test_affine_training_export_and_reload(tmp_path):
     ckpt = _affine_ckpt(tmp_path / "run")
     model = load_restorer(ckpt)
     assert model.whole_image and model.spec == {"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32,
-                                                "cross_limit": None, "smooth": 0.0, "mixing": "local"}  # conf/model/affine.yaml's
+                                                "cross_limit": None, "smooth": 0.0, "mixing": "local", "prebalance": False}  # conf/model/affine.yaml's
     state = torch.load(ckpt, weights_only=True)
     assert not any(k.startswith("discriminator.") for k in state["state_dict"])
     assert state["global_step"] == 4  # one optimizer step per batch (a GAN counts two)

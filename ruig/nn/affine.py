@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ruig.baselines import gray_world_gains
 from ruig.errors import InvalidParameterError
 from ruig.render.functional import linear_to_srgb, srgb_to_linear
 
@@ -102,6 +103,11 @@ class AffineRestorer(nn.Module):
     water draws with range, and not to its own colour's opposite: a region that fills the
     cell with one colour (a red coral, a golden propeller) cannot be balanced to grey by a
     local gain, as the free per-channel gains of ``"global"`` can.
+    ``prebalance``: the network sees, and its transforms act on, the photograph after a
+    gray-world balance of its working copy (:func:`ruig.baselines.gray_world_gains`, linear
+    RGB), composed into the transforms (``T(D x) = (T D) x``): a restorer that predicts
+    nothing leaves gray world's output, and what it learns is the rest (the haze, the light
+    that varies with range, what gray world gets wrong).
 
     >>> net = AffineRestorer(width=8, work_size=32)
     >>> x = torch.rand(2, 3, 40, 70)
@@ -112,7 +118,7 @@ class AffineRestorer(nn.Module):
     MIXINGS = ("local", "global", "physics")
 
     def __init__(self, width: int = 32, work_size: int = 128, cross_limit: float | None = None, smooth: float = 0.0,
-                 mixing: str = "local"):
+                 mixing: str = "local", prebalance: bool = False):
         super().__init__()
         if width < 1 or work_size < 16:
             raise InvalidParameterError(f"width must be >= 1 and work_size >= 16, got {width}, {work_size}")
@@ -122,7 +128,10 @@ class AffineRestorer(nn.Module):
             raise InvalidParameterError(f"smooth must be a number >= 0 (grid cells), got {smooth!r}")
         if mixing not in self.MIXINGS:
             raise InvalidParameterError(f"mixing must be one of {', '.join(self.MIXINGS)}, got {mixing!r}")
+        if not isinstance(prebalance, bool):
+            raise InvalidParameterError(f"prebalance must be true or false, got {prebalance!r}")
         self.width, self.work_size, self.smooth, self.mixing = int(width), int(work_size), float(smooth), mixing
+        self.prebalance = prebalance
         self.cross_limit = None if cross_limit is None else float(cross_limit)
         w = self.width
         self.global_width = 8 * w  # features of the global branch (coefficients(with_global=True))
@@ -151,7 +160,21 @@ class AffineRestorer(nn.Module):
         ``with_global``: also the global branch's features (B, 8 * width), for auxiliary heads."""
         h, w = work_shape(*x.shape[-2:], self.work_size)
         small = F.interpolate(x, (h, w), mode="bilinear", antialias=True, align_corners=False)
-        f = small * 2 - 1
+        balance = None
+        if self.prebalance:
+            lin = srgb_to_linear(small.clamp(0, 1))
+            balance = gray_world_gains(lin)  # (B, 3, 1, 1)
+            small = linear_to_srgb((lin * balance).clamp(0, 1))
+        coeffs, g = self._coefficients(small)
+        if balance is not None:  # T applied to D x is (T D) x: the gains scale the columns
+            coeffs = torch.cat([coeffs[:, :, :3] * balance.view(-1, 1, 3, 1, 1), coeffs[:, :, 3:]], 2)
+        if self.smooth > 0:
+            coeffs = blur_transforms(coeffs, self.smooth)
+        return (coeffs, g) if with_global else coeffs
+
+    def _coefficients(self, x: torch.Tensor):
+        """(transforms, global features) of the working copy ``x``, before the blur."""
+        f = x * 2 - 1
         skips = []
         for level in self.enc:
             f = level(f)
@@ -163,8 +186,7 @@ class AffineRestorer(nn.Module):
         f = F.interpolate(f, size=skips[1].shape[-2:], mode="bilinear", align_corners=False)
         d = self.head(self.dec2(torch.cat([f, skips[1]], 1)))
         if self.mixing == "physics":
-            coeffs = self._water_inverse(d, self.water_head(g))
-            return self._compose_global(coeffs, g, with_global)
+            return self._compose_global(self._water_inverse(d, self.water_head(g)), g)
         b, _, gh, gw = d.shape
         d = d.view(b, 3, 4, gh, gw)
         # Diagonal gains as exponentials (they span orders of magnitude in deep water), the
@@ -174,19 +196,14 @@ class AffineRestorer(nn.Module):
         # the gains and the offsets (column 3); the rest are the cross terms
         keep = diagonal | (torch.arange(4, device=x.device) == 3)[None, None, :, None, None]
         if self.mixing == "global":  # local: a gain and an offset per channel
-            return self._compose_global(torch.where(keep, coeffs, 0), g, with_global)
+            return self._compose_global(torch.where(keep, coeffs, 0), g)
         if self.cross_limit is not None:  # the gains and the offsets stay as they are
             c = self.cross_limit
             bounded = c * torch.tanh(d / c) if c > 0 else torch.zeros((), dtype=d.dtype, device=x.device)
             coeffs = torch.where(keep, coeffs, bounded)
-        return self._finish(coeffs, g, with_global)
+        return coeffs, g
 
-    def _finish(self, coeffs: torch.Tensor, g: torch.Tensor, with_global: bool):
-        if self.smooth > 0:
-            coeffs = blur_transforms(coeffs, self.smooth)
-        return (coeffs, g) if with_global else coeffs
-
-    def _compose_global(self, local: torch.Tensor, g: torch.Tensor, with_global: bool):
+    def _compose_global(self, local: torch.Tensor, g: torch.Tensor):
         """Per-cell diagonal transforms ``local`` (gain D, offset o) followed by the image's one
         transform (M, m) from the global features: M (D x + o) + m = (M D) x + (M o + m),
         composed into one 3x4 per cell."""
@@ -199,7 +216,7 @@ class AffineRestorer(nn.Module):
         mat = torch.eye(3, dtype=t.dtype, device=t.device) + cross
         coeffs = torch.einsum("bij,bjkhw->bikhw", mat, local)
         coeffs[:, :, 3] += t[:, :, 3, None, None]
-        return self._finish(coeffs, g, with_global)
+        return coeffs, g
 
     @staticmethod
     def _water_inverse(d: torch.Tensor, water: torch.Tensor) -> torch.Tensor:
@@ -249,4 +266,5 @@ class AffineRestorer(nn.Module):
         options = "" if self.cross_limit is None else f", cross_limit={self.cross_limit:g}"
         options += f", smooth={self.smooth:g}" if self.smooth else ""
         options += f", mixing={self.mixing}" if self.mixing != "local" else ""
+        options += ", prebalance" if self.prebalance else ""
         return f"width={self.width}, work_size={self.work_size}{options}, parameters={n:,} ({math.ceil(n * 4 / 2**20)} MiB fp32)"
