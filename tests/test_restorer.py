@@ -207,8 +207,12 @@ def test_affine_restorer_prebalance_starts_as_gray_world_and_composes_the_balanc
         want = plain.coefficients(balanced)
         want[:, :, :3] *= gains.view(1, 1, 3, 1, 1)
         torch.testing.assert_close(net.coefficients(x), want, atol=1e-5, rtol=1e-5)
-    assert "prebalance" in repr(net) and "prebalance" not in repr(plain)
-    with pytest.raises(InvalidParameterError, match="prebalance must be true or false, got 'yes'"):
+    assert "prebalance=1" in repr(net) and "prebalance" not in repr(plain)
+    half = AffineRestorer(width=4, work_size=32, mixing="physics", prebalance=0.5)  # the gains' square roots
+    torch.testing.assert_close(half(x), gray_world(x, 0.5), atol=3e-3, rtol=0)
+    with pytest.raises(InvalidParameterError, match="prebalance must be a strength"):
+        AffineRestorer(width=4, work_size=32, prebalance=1.5)
+    with pytest.raises(InvalidParameterError, match=r"prebalance must be a strength in \[0, 1\] \(or true / false\), got 'yes'"):
         AffineRestorer(width=4, work_size=32, prebalance="yes")
 
 def _upsampled(planes, size):
@@ -356,7 +360,7 @@ def test_affine_training_export_and_reload(tmp_path):
     ckpt = _affine_ckpt(tmp_path / "run")
     model = load_restorer(ckpt)
     assert model.whole_image and model.spec == {"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32,
-                                                "cross_limit": None, "smooth": 0.0, "mixing": "local", "prebalance": False}  # conf/model/affine.yaml's
+                                                "cross_limit": None, "smooth": 0.0, "mixing": "local", "prebalance": 0.0}  # conf/model/affine.yaml's
     state = torch.load(ckpt, weights_only=True)
     assert not any(k.startswith("discriminator.") for k in state["state_dict"])
     assert state["global_step"] == 4  # one optimizer step per batch (a GAN counts two)

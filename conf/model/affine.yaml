@@ -10,7 +10,7 @@ net:
   smooth: 0.0        # Gaussian blur (std in grid cells) of the transforms before they are applied
   mixing: local      # local: a free 3x4 per cell; global: per-cell gain/offset, then one 3x4 per image;
                      # physics: per-cell range and exposure in the image's water model, then one 3x4
-  prebalance: false  # true: transforms of the gray-world balanced photograph (the balance composed in)
+  prebalance: 0.0    # 0-1: transforms of the photograph gray-world balanced at this strength (composed in)
 discriminator: null  # a PatchDiscriminator here (and losses.gan) adds pix2pix's adversarial term
 optimizer:
   _target_: torch.optim.Adam

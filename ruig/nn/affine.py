@@ -105,9 +105,10 @@ class AffineRestorer(nn.Module):
     local gain, as the free per-channel gains of ``"global"`` can.
     ``prebalance``: the network sees, and its transforms act on, the photograph after a
     gray-world balance of its working copy (:func:`ruig.baselines.gray_world_gains`, linear
-    RGB), composed into the transforms (``T(D x) = (T D) x``): a restorer that predicts
-    nothing leaves gray world's output, and what it learns is the rest (the haze, the light
-    that varies with range, what gray world gets wrong).
+    RGB) of this strength (0-1, the gains' exponent; true is 1, false 0), composed into the
+    transforms (``T(D x) = (T D) x``): a restorer that predicts nothing leaves the balanced
+    photograph, and what it learns is the rest (the haze, the light that varies with range,
+    what gray world gets wrong).
 
     >>> net = AffineRestorer(width=8, work_size=32)
     >>> x = torch.rand(2, 3, 40, 70)
@@ -118,7 +119,7 @@ class AffineRestorer(nn.Module):
     MIXINGS = ("local", "global", "physics")
 
     def __init__(self, width: int = 32, work_size: int = 128, cross_limit: float | None = None, smooth: float = 0.0,
-                 mixing: str = "local", prebalance: bool = False):
+                 mixing: str = "local", prebalance: float = 0.0):
         super().__init__()
         if width < 1 or work_size < 16:
             raise InvalidParameterError(f"width must be >= 1 and work_size >= 16, got {width}, {work_size}")
@@ -128,10 +129,10 @@ class AffineRestorer(nn.Module):
             raise InvalidParameterError(f"smooth must be a number >= 0 (grid cells), got {smooth!r}")
         if mixing not in self.MIXINGS:
             raise InvalidParameterError(f"mixing must be one of {', '.join(self.MIXINGS)}, got {mixing!r}")
-        if not isinstance(prebalance, bool):
-            raise InvalidParameterError(f"prebalance must be true or false, got {prebalance!r}")
+        if not (isinstance(prebalance, (bool, int, float)) and 0.0 <= prebalance <= 1.0):
+            raise InvalidParameterError(f"prebalance must be a strength in [0, 1] (or true / false), got {prebalance!r}")
         self.width, self.work_size, self.smooth, self.mixing = int(width), int(work_size), float(smooth), mixing
-        self.prebalance = prebalance
+        self.prebalance = float(prebalance)
         self.cross_limit = None if cross_limit is None else float(cross_limit)
         w = self.width
         self.global_width = 8 * w  # features of the global branch (coefficients(with_global=True))
@@ -163,7 +164,7 @@ class AffineRestorer(nn.Module):
         balance = None
         if self.prebalance:
             lin = srgb_to_linear(small.clamp(0, 1))
-            balance = gray_world_gains(lin)  # (B, 3, 1, 1)
+            balance = gray_world_gains(lin).pow(self.prebalance)  # (B, 3, 1, 1)
             small = linear_to_srgb((lin * balance).clamp(0, 1))
         coeffs, g = self._coefficients(small)
         if balance is not None:  # T applied to D x is (T D) x: the gains scale the columns
@@ -266,5 +267,5 @@ class AffineRestorer(nn.Module):
         options = "" if self.cross_limit is None else f", cross_limit={self.cross_limit:g}"
         options += f", smooth={self.smooth:g}" if self.smooth else ""
         options += f", mixing={self.mixing}" if self.mixing != "local" else ""
-        options += ", prebalance" if self.prebalance else ""
+        options += f", prebalance={self.prebalance:g}" if self.prebalance else ""
         return f"width={self.width}, work_size={self.work_size}{options}, parameters={n:,} ({math.ceil(n * 4 / 2**20)} MiB fp32)"
