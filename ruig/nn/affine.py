@@ -69,6 +69,11 @@ def apply_transforms(x: torch.Tensor, coeffs: torch.Tensor, band_pixels: int = 1
     return out
 
 
+def _bounded(d: torch.Tensor, limit: float) -> torch.Tensor:
+    """Cross terms ``d`` bounded softly to +-``limit`` (``limit tanh(d / limit)``); 0 removes them."""
+    return limit * torch.tanh(d / limit) if limit > 0 else torch.zeros_like(d)
+
+
 def blur_transforms(coeffs: torch.Tensor, std_cells: float) -> torch.Tensor:
     """(B, 3, 4, h, w) transforms blurred over the grid by a Gaussian of ``std_cells`` (kornia,
     a kernel of +-3 std, replicated borders)."""
@@ -199,9 +204,7 @@ class AffineRestorer(nn.Module):
         if self.mixing == "global":  # local: a gain and an offset per channel
             return self._compose_global(torch.where(keep, coeffs, 0), g)
         if self.cross_limit is not None:  # the gains and the offsets stay as they are
-            c = self.cross_limit
-            bounded = c * torch.tanh(d / c) if c > 0 else torch.zeros((), dtype=d.dtype, device=x.device)
-            coeffs = torch.where(keep, coeffs, bounded)
+            coeffs = torch.where(keep, coeffs, _bounded(d, self.cross_limit))
         return coeffs, g
 
     def _compose_global(self, local: torch.Tensor, g: torch.Tensor):
@@ -211,9 +214,8 @@ class AffineRestorer(nn.Module):
         t = self.mix_head(g).view(-1, 3, 4)
         cross = t[:, :, :3]
         if self.cross_limit is not None:  # bounded cross terms of the image's matrix; 0: a white balance
-            c = self.cross_limit
             off = ~torch.eye(3, dtype=torch.bool, device=t.device)
-            cross = torch.where(off, c * torch.tanh(cross / c) if c > 0 else torch.zeros((), dtype=t.dtype, device=t.device), cross)
+            cross = torch.where(off, _bounded(cross, self.cross_limit), cross)
         mat = torch.eye(3, dtype=t.dtype, device=t.device) + cross
         coeffs = torch.einsum("bij,bjkhw->bikhw", mat, local)
         coeffs[:, :, 3] += t[:, :, 3, None, None]
