@@ -139,20 +139,27 @@ def test_weights_of_an_earlier_version_load_as_they_did(tmp_path):
     # hyperparameters, pix2pix keys included) still loads, to the same network
     import json
 
-    from safetensors.torch import load_file, save_file
+    from safetensors.torch import save_file
 
-    from ruig.lit.checkpoint import LEGACY_WEIGHTS_KIND, shipped_weights
+    from ruig.lit.checkpoint import LEGACY_WEIGHTS_KIND, save_weights
+    from ruig.nn import AffineRestorer, Restorer
 
-    old = tmp_path / "old.safetensors"
+    torch.manual_seed(5)
+    net = AffineRestorer(width=48, work_size=128)  # the restorer shipped then (local mixing)
+    for p in net.parameters():  # weights away from the identity start, so outputs differ
+        p.data.add_(0.02 * torch.randn_like(p))
+    old, new = tmp_path / "old.safetensors", tmp_path / "new.safetensors"
     hp = {"generator": "affine", "width": 48, "work_size": 128, "num_downs": 8, "ngf": 64, "gan_mode": "vanilla",
-          "lambda_gan": 0.0}  # the shipped restorer's settings (ruig/weights/MODEL_CARD.md), as then written
-    save_file(load_file(str(shipped_weights())), str(old),
+          "lambda_gan": 0.0}  # its settings, as then written
+    save_file({k: v.contiguous() for k, v in net.state_dict().items()}, str(old),
               metadata={"ruig_kind": LEGACY_WEIGHTS_KIND, "hyper_parameters": json.dumps(hp)})
-    then, now = load_restorer(old), load_restorer()
+    save_weights(Restorer(net, {"_target_": "ruig.nn.AffineRestorer", "width": 48, "work_size": 128}), new)
+    then, now = load_restorer(old), load_restorer(new)
     assert then.spec == now.spec == {"_target_": "ruig.nn.AffineRestorer", "width": 48, "work_size": 128}
     x = torch.rand(1, 3, 40, 56, generator=torch.Generator().manual_seed(3))
     with torch.no_grad():
-        assert torch.equal(then(x), now(x))
+        out = then(x)
+        assert torch.equal(out, now(x)) and (out - x).abs().max() > 1e-3
 
 
 def test_save_weights_refuses_a_restorer_without_its_settings(tmp_path):
