@@ -6,10 +6,17 @@
 # Targets keep the scenes' colours: each clean crop takes the gray-world gains of its whole
 # frame (data.grey_balance_scope=frame), so a crop of red coral on a reef stays red, where a
 # balance of the crop alone (an earlier recipe) turned it grey. The targets' lightness is
-# then stretched halfway to the frame's 1st/99th percentiles (data.stretch=0.5; chroma and
-# hue kept), so the restorer learns to lift the haze to the full range as restored
-# photographs have it. On the LSUI pairs (two seeds) the stretch took SSIM from 0.854/0.860
-# to 0.869/0.870 and contrast_vs_reference from 0.77/0.75 to 0.89/0.81.
+# then stretched three quarters of the way to the frame's 1st/99th percentiles
+# (data.stretch=0.75; chroma and hue kept), so the restorer learns to lift the haze to the
+# full range as restored photographs have it. On the LSUI pairs (two seeds) a stretch of 0.5
+# took SSIM from 0.854/0.860 to 0.869/0.870 and contrast_vs_reference from 0.77/0.75 to
+# 0.89/0.81; with the network below, 0.75 took contrast from 0.86/0.89 to 0.93/0.93.
+# The network is the revised model's inverse (model.net.mixing=physics): the global branch
+# predicts the photograph's water and one 3x4 colour transform, each cell only a range and
+# a grey exposure. It looks at the photograph gray-world balanced at half strength
+# (model.net.prebalance=0.5, composed into its transforms). On the LSUI pairs, against the
+# free 3x4 per cell (two seeds each): 20.99/20.69 dB against 20.16/20.00, CIEDE2000
+# 11.54/11.40 against 12.54/12.46, all 9 leave-one-scene-out splits won in both.
 # The weights are averaged over training (EMA, decay 0.99: about the last 100 batches), and
 # the checkpoint holds the average: the two seeds then land on nearly the same model.
 # The network is 1.5x as wide as model=affine's default (width 48: 4.6 M parameters): on the
@@ -22,7 +29,7 @@ defaults:
 data:
   grey_balance: [1.0, 1.0]     # full gray-world gains (ruig.data.dataset.Augment) ...
   grey_balance_scope: frame    # ... of the whole frame, applied to the crop
-  stretch: 0.5                 # lightness auto-levels of the targets (ruig.data.dataset.stretch_lightness)
+  stretch: 0.75                # lightness auto-levels of the targets (ruig.data.dataset.stretch_lightness)
   load_size: 144
   crop_size: 128
   batch_size: 16
@@ -32,6 +39,8 @@ train_steps: 700
 model:
   net:
     width: 48
+    mixing: physics
+    prebalance: 0.5
   epochs_constant: 4    # then the learning rate falls linearly to 0 over 3 epochs
   epochs_decay: 3
 callbacks:
