@@ -1,7 +1,8 @@
 # @package _global_
-# make demo: a small restorer of the kind that ships (ruig.nn.AffineRestorer, L1 + SSIM,
-# physics=realistic renders), trained on the embedded scenes for a few minutes on 2 CPU cores.
-# The shipped one (experiment=restorer) is the same network, wider, on real scenes.
+# make demo: a small restorer of the kind that ships (ruig.nn.AffineRestorer with physics
+# mixing on the half-balanced photograph, L1 + SSIM, physics=realistic renders), trained on
+# the embedded scenes for a few minutes on 2 CPU cores. The shipped one (experiment=restorer)
+# is the same network, wider, on real scenes.
 defaults:
   - override /model: affine
   - override /physics: realistic
@@ -21,6 +22,8 @@ data:
 model:
   net:
     width: 16
+    mixing: physics
+    prebalance: 0.5
   epochs_constant: 4
   epochs_decay: 3
 train_steps: 240
