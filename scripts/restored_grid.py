@@ -45,14 +45,13 @@ def photos_of(args: list[Path]) -> list[Path]:
 
 
 def reference_of(photo: Path) -> Path | None:
-    """``X_reference.*`` beside ``X_input.*``, or None."""
-    from ruig.io import PHOTO_SUFFIXES
+    """``X_reference.*`` beside ``X_input.*`` (found as ``ruig-evaluate`` finds it), or None."""
+    from ruig.evaluate import _named
 
     cut = photo.stem.rfind("_input")
     if cut < 0:
         return None
-    stem = photo.stem[:cut] + "_reference" + photo.stem[cut + len("_input"):]
-    return next((p for s in PHOTO_SUFFIXES for p in [photo.with_name(stem + s)] if p.is_file()), None)
+    return _named(photo.parent, photo.stem[:cut] + "_reference" + photo.stem[cut + len("_input"):])
 
 
 def row(photo: Path, methods: dict, height: int) -> torch.Tensor:
@@ -99,13 +98,13 @@ def main() -> None:
     ap.add_argument("--height", type=int, default=240, help="height of each tile in pixels")
     ap.add_argument("--no-gray-world", action="store_true", help="leave out the gray-world column")
     args = ap.parse_args()
+    if not 16 <= args.height <= 2048:
+        ap.error(f"--height must be 16-2048 pixels, got {args.height}")
     from ruig.baselines import gray_world
     from ruig.io import write_image
     from ruig.lit.checkpoint import named_restorers
 
     try:
-        if not 16 <= args.height <= 2048:
-            raise InputFileError(args.out, f"--height must be 16-2048 pixels, got {args.height}")
         photos = photos_of(args.photos)
         if any(args.out.resolve() == p.resolve() for p in photos):
             raise InputFileError(args.out, "is one of the photographs: it would be overwritten")

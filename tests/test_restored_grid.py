@@ -67,3 +67,6 @@ def test_the_script_writes_the_grid_and_refuses_to_overwrite_a_photograph(tmp_pa
                          capture_output=True, text=True, timeout=300)
     assert res.returncode != 0 and "b.jpg: is one of the photographs" in res.stderr.strip().splitlines()[-1]
     assert (folder / "b.jpg").read_bytes() == before
+    res = subprocess.run([sys.executable, str(SCRIPT), str(out), str(folder), "--height", "4"],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode != 0 and "--height must be 16-2048 pixels, got 4" in res.stderr.strip().splitlines()[-1]
