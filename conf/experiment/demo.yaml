@@ -1,11 +1,11 @@
 # @package _global_
 # make demo: a small restorer of the kind that ships (ruig.nn.AffineRestorer with physics
-# mixing on the half-balanced photograph, L1 + SSIM, physics=realistic renders), trained on
-# the embedded scenes for a few minutes on 2 CPU cores. The shipped one (experiment=restorer)
-# is the same network, wider, on real scenes.
+# mixing on the half-balanced photograph, L1 + SSIM + the cast-free colour term, renders of
+# physics=lamps), trained on the embedded scenes for a few minutes on 2 CPU cores. The
+# shipped one (experiment=restorer) is the same network, wider, on real scenes.
 defaults:
   - override /model: affine
-  - override /physics: realistic
+  - override /physics: lamps
   - override /trainer: cpu
 data:
   source_kwargs:
@@ -24,6 +24,8 @@ model:
     width: 16
     mixing: physics
     prebalance: 0.5
+  losses:
+    colours: 0.15
   epochs_constant: 4
   epochs_decay: 3
 train_steps: 240

@@ -21,10 +21,16 @@
 # the checkpoint holds the average: the two seeds then land on nearly the same model.
 # The network is 1.5x as wide as model=affine's default (width 48: 4.6 M parameters): on the
 # LSUI pairs it won all 9 leave-one-scene-out splits, in PSNR and in CIEDE2000, against width 32.
+# The loss adds the cast-free colour term (model.losses.colours=0.15: each pixel's a*, b*
+# against its image's mean, so drawing every colour towards grey costs), and 30 % of the
+# renders are lit also by a lamp at the camera (physics=lamps, as an ROV's or a diver's
+# video light). On the LSUI pairs (two seeds) chroma_vs_reference went from 0.91/0.87 to
+# 0.90/0.94, PSNR from 20.99/20.69 to 21.22/21.07 dB and CIEDE2000 from 11.54/11.40 to
+# 11.17/11.58; per scene CIEDE2000 rose from 12.14/12.27 to 12.35/12.51 (all under 13).
 defaults:
   - override /data: mix
   - override /model: affine
-  - override /physics: realistic
+  - override /physics: lamps
   - override /trainer: cpu
 data:
   grey_balance: [1.0, 1.0]     # full gray-world gains (ruig.data.dataset.Augment) ...
@@ -41,6 +47,8 @@ model:
     width: 48
     mixing: physics
     prebalance: 0.5
+  losses:
+    colours: 0.15
   epochs_constant: 4    # then the learning rate falls linearly to 0 over 3 epochs
   epochs_decay: 3
 callbacks:
