@@ -170,6 +170,17 @@ def _named(folder: Path, stem: str) -> Path | None:
                 None)
 
 
+def reference_of(photo: Path) -> Path | None:
+    """The reference of a real pair's photograph: ``X_reference.*`` beside ``X_input.*`` (the
+    stem's last ``_input`` replaced, so ``a_input_2.png`` pairs with ``a_reference_2.*``), or
+    None for a photograph without ``_input`` in its name or without a reference."""
+    stem = Path(photo).stem
+    cut = stem.rfind("_input")
+    if cut < 0:
+        return None
+    return _named(Path(photo).parent, stem[:cut] + "_reference" + stem[cut + len("_input"):])
+
+
 def _check_real_settings(cfg: dict) -> None:
     size, limit = cfg.get("eval_size"), cfg.get("limit")
     if size is not None and (isinstance(size, bool) or not isinstance(size, int) or size < MIN_SIDE):
@@ -217,8 +228,7 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
 
     rows, failed, keep = [], [], []
     for f in files:
-        stem, cut = f.stem, f.stem.rfind("_input")
-        ref_path = _named(root, stem[:cut] + "_reference" + stem[cut + len("_input"):]) if cut >= 0 else None
+        stem, ref_path = f.stem, reference_of(f)
         try:  # the photograph, other methods' outputs for it and its reference: skipped together
             raw = native(f)
             others = {name: other_output(match, raw, name, f.name)

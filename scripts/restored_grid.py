@@ -44,21 +44,11 @@ def photos_of(args: list[Path]) -> list[Path]:
     return out
 
 
-def reference_of(photo: Path) -> Path | None:
-    """``X_reference.*`` beside ``X_input.*`` (found as ``ruig-evaluate`` finds it), or None."""
-    from ruig.evaluate import _named
-
-    cut = photo.stem.rfind("_input")
-    if cut < 0:
-        return None
-    return _named(photo.parent, photo.stem[:cut] + "_reference" + photo.stem[cut + len("_input"):])
-
-
 def row(photo: Path, methods: dict, height: int) -> torch.Tensor:
     """One labelled strip (3, height, W) for ``photo``."""
     from torchmetrics.functional.image import peak_signal_noise_ratio
 
-    from ruig.evaluate import ciede2000
+    from ruig.evaluate import ciede2000, reference_of
     from ruig.io import label_tile, read_photo
 
     def tile(img: torch.Tensor) -> torch.Tensor:

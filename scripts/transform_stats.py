@@ -39,7 +39,7 @@ from torchmetrics.functional.image import peak_signal_noise_ratio
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ruig.evaluate import _named, _resize, ciede2000  # noqa: E402
+from ruig.evaluate import _resize, ciede2000, reference_of  # noqa: E402
 from ruig.errors import RUIGError  # noqa: E402
 from ruig.io import read_photo  # noqa: E402
 from ruig.lit import load_restorer  # noqa: E402
@@ -107,7 +107,7 @@ def main() -> None:
     rows = {k: [] for k in ("cross", "ratio", "ref_cross", "ref_ratio", "ref_3x4", "ref_gain", "out_3x4", "out_grey")}
     scores = {str(s): ([], []) for s in stds}
     for path in inputs:
-        ref = _named(folder, path.name.split("_input")[0] + "_reference")
+        ref = reference_of(path)
         if ref is None:
             sys.exit(f"error: {path}: no matching *_reference photograph in {folder}")
         x = _resize(torch.from_numpy(read_photo(path)[0]).permute(2, 0, 1).float(), args.size)

@@ -178,3 +178,15 @@ def test_evaluate_bad_real_settings_one_line(tmp_path, arg, message):
     res = run_cli("ruig-evaluate", "ckpt_path=none", "synthetic.enabled=false", f"real.input={tmp_path / 'p'}", arg,
                   f"output_dir={tmp_path / 'out'}")
     assert res.returncode == 2 and message in res.stderr.strip().splitlines()[-1] and "Traceback" not in res.stderr
+
+
+def test_reference_of_replaces_the_last_input_in_the_stem_literally(tmp_path):
+    from ruig.evaluate import reference_of
+
+    for name in ("a_input.png", "a_reference.jpg", "x[1]_input_2.png", "x[1]_reference_2.png", "x1_reference_2.png",
+                 "b_input.png", "b_reference.txt", "c.png"):
+        (tmp_path / name).write_bytes(b"")
+    assert reference_of(tmp_path / "a_input.png") == tmp_path / "a_reference.jpg"  # any photo suffix
+    assert reference_of(tmp_path / "x[1]_input_2.png") == tmp_path / "x[1]_reference_2.png"  # not a pattern
+    assert reference_of(tmp_path / "b_input.png") is None  # a .txt is no photograph
+    assert reference_of(tmp_path / "c.png") is None  # no _input in the name

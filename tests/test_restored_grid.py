@@ -30,8 +30,6 @@ def test_references_are_found_beside_inputs_and_left_out_as_rows(tmp_path):
     rg = load_script("restored_grid")
     folder = _photos(tmp_path / "p")
     assert rg.photos_of([folder]) == [folder / "a_input.png", folder / "b.jpg"]
-    assert rg.reference_of(folder / "a_input.png") == folder / "a_reference.png"
-    assert rg.reference_of(folder / "b.jpg") is None
     with pytest.raises(InputFileError, match="no such photograph or folder"):
         rg.photos_of([tmp_path / "missing"])
     with pytest.raises(InputFileError, match="holds no photographs"):
