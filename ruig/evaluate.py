@@ -268,10 +268,41 @@ def real_benchmark(model, cfg: dict, baselines) -> dict:
                     for k in sorted(keys)}
     result = {"resolution": "native" if cfg["eval_size"] is None else f"{cfg['eval_size']}x{cfg['eval_size']} (bicubic)",
               "canny": cfg.get("canny", "octave"), "images": rows, "mean": means, "failed": failed,
-              "scenes": per_scene(rows)}
+              "scenes": per_scene(rows), "gain_vs_input": gain_vs_input(rows)}
     if keep:
         result["grids"] = write_real_grids(keep, rows, cfg, Path(cfg["grids"]))
     return result
+
+
+#: A pair counts as a good input when the untouched photograph already scores this PSNR (dB)
+#: against its reference.
+GOOD_INPUT_DB = 20.0
+
+
+def _gains(gains: list[float]) -> dict:
+    g = np.asarray(gains, dtype=np.float64)
+    if not g.size:
+        return {"n": 0}
+    worst = np.sort(g)[: max(1, int(np.ceil(g.size / 10)))]
+    return {"n": int(g.size), "mean_gain_db": float(g.mean()), "below_input_share": float((g < 0).mean()),
+            "p10_gain_db": float(np.percentile(g, 10)), "worst_tenth_mean_gain_db": float(worst.mean()),
+            "worst_gain_db": float(g.min())}
+
+
+def gain_vs_input(rows: list[dict], good_db: float = GOOD_INPUT_DB) -> dict:
+    """Per method, its PSNR gain over the untouched input on each pair with a reference: the
+    mean, the share below the input, the 10th percentile, the mean of the worst tenth and the
+    worst; over all pairs and over the good inputs (the input already at >= ``good_db`` dB),
+    where a restorer should do no harm."""
+    out = {}
+    scored = [r for r in rows if "PSNR" in r["methods"].get("input", {})]
+    methods = [m for m in (scored[0]["methods"] if scored else {}) if m != "input"]
+    for m in methods:
+        pairs = [(r["methods"]["input"]["PSNR"], r["methods"][m]["PSNR"]) for r in scored if "PSNR" in r["methods"].get(m, {})]
+        pairs = [(a, b) for a, b in pairs if math.isfinite(a) and math.isfinite(b)]
+        out[m] = {"all": _gains([b - a for a, b in pairs]),
+                  "good_inputs": _gains([b - a for a, b in pairs if a >= good_db]), "good_input_db": good_db}
+    return out
 
 
 def per_scene(rows: list[dict]) -> dict:
@@ -382,6 +413,16 @@ def write_report(results: dict, out_dir: Path) -> None:
                     else:
                         cells.append("-")
                 lines.append(f"| {m} | " + " | ".join(cells) + " |")
+            gains = real.get("gain_vs_input", {})
+            if gains:
+                lines += ["", f"PSNR gain over the input, all pairs and the good inputs (input >= {GOOD_INPUT_DB:g} dB)", "",
+                          "| method | all: mean / below input / 10th pct (dB) | good inputs: n / mean / below input |",
+                          "|---|---|---|"]
+                for m, d in gains.items():
+                    a, g = d["all"], d["good_inputs"]
+                    cell_a = f"{a['mean_gain_db']:.2f} / {a['below_input_share']:.0%} / {a['p10_gain_db']:.2f}" if a["n"] else "-"
+                    cell_g = (f"{g['n']} / {g['mean_gain_db']:.2f} / {g['below_input_share']:.0%}" if g["n"] else "0")
+                    lines.append(f"| {m} | {cell_a} | {cell_g} |")
         if real.get("grids"):
             rel = Path(real["grids"][0]).name
             lines += ["", f"![real pairs]({rel})", "", "Rows: " + ", ".join(real["grids"][1:])]

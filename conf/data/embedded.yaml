@@ -10,7 +10,7 @@ load_size: 286   # pix2pix: resize to 286, random crop 256, flip
 crop_size: 256
 flip: true
 grey_balance: [0.0, 0.0]  # strength range of a gray-world balance of the clean crop (ruig.data.dataset.Augment)
-grey_balance_scope: crop  # the balance's gains from the crop, or from its whole frame (frame)
+grey_balance_scope: crop  # the balance's gains from the crop, its whole frame (frame), or its non-water pixels (subject)
 grey_balance_norm: 1.0    # frame balance's Minkowski norm: 1 gray world, 6 shades of grey
 stretch: 0.0              # 0-1: auto-levels of the clean crop from its frame's 1st/99th luma percentiles
 stretch_black: null       # 0-1: the black point's own strength (null: stretch's)

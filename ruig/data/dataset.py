@@ -26,7 +26,7 @@ from ruig.render.pipeline import render
 
 
 #: Where :class:`Augment`'s grey balance takes its gains from.
-GREY_BALANCE_SCOPES = ("crop", "frame")
+GREY_BALANCE_SCOPES = ("crop", "frame", "subject")
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,12 @@ class Augment:
     ``grey_balance_scope``: ``"crop"`` computes the balance's gains from the crop itself (a
     crop filled by a red coral is forced to a grey mean); ``"frame"`` computes them from the
     whole (resized) frame and applies them to the crop, so a crop keeps its colour relative
-    to the rest of its photograph (a red coral on a reef stays red).
+    to the rest of its photograph (a red coral on a reef stays red); ``"subject"`` computes
+    them from the frame's pixels that are not open water (``RGBD.water``, the underwater
+    photographs' SUIM masks or open-water heuristic; the whole frame where it has none or
+    where under 5 % of it is not water), so the scene is balanced on its subject and its
+    open water keeps its own colour relative to it (blue water stays blue, where the frame's
+    balance turns it grey).
 
     ``grey_balance_norm``: the Minkowski norm p of the frame balance's channel means
     (:func:`ruig.baselines.gray_world_gains`; ``scope="frame"`` only): 1, the default, is gray
@@ -136,11 +141,21 @@ def _to_tensor(rgb: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)
 
 
-def frame_grey_gains(levels: torch.Tensor, norm: float = 1.0) -> torch.Tensor:
+def frame_grey_gains(levels: torch.Tensor, norm: float = 1.0, weight: torch.Tensor | None = None) -> torch.Tensor:
     """Gray-world gains (1, 3, 1, 1) (:func:`ruig.baselines.gray_world_gains`, Minkowski
     ``norm``) of a whole frame of 8-bit levels (1, 3, H, W), from every 4th pixel of every 4th
-    row (a mean needs no more)."""
-    return gray_world_gains(srgb_to_linear(levels[..., ::4, ::4].float() / 255.0), norm)
+    row (a mean needs no more). ``weight`` (1, 1, H, W) in [0, 1]: the channel means are
+    weighted by it (the subject's pixels; ``norm`` 1 only), the whole frame where its sum is
+    under 5 % of the pixels."""
+    lin = srgb_to_linear(levels[..., ::4, ::4].float() / 255.0)
+    if weight is None:
+        return gray_world_gains(lin, norm)
+    w = weight[..., ::4, ::4].float()
+    if float(w.sum()) < 0.05 * w.numel():
+        return gray_world_gains(lin, norm)
+    # a weighted gray world: gray_world_gains has no weights
+    means = ((lin * w).sum(dim=(-2, -1), keepdim=True) / w.sum()).clamp_min(1e-6)
+    return means.mean(dim=1, keepdim=True) / means
 
 
 def frame_levels(levels: torch.Tensor, gains: torch.Tensor | None, strength: float,
@@ -203,6 +218,12 @@ def prepare_clean(frame: RGBD, augment: Augment, gen: torch.Generator | None) ->
     gains = None
     if strength is not None and augment.grey_balance_scope == "frame":
         gains = frame_grey_gains(img, augment.grey_balance_norm)
+    elif strength is not None and augment.grey_balance_scope == "subject":
+        subject = None
+        if frame.water is not None:
+            water = torch.from_numpy(np.ascontiguousarray(frame.water, dtype=np.float32))[None, None]
+            subject = 1.0 - torch.nn.functional.interpolate(water, img.shape[-2:], mode="bilinear", align_corners=False)
+        gains = frame_grey_gains(img, 1.0, subject)
     black_white = None
     if augment.stretch > 0.0 or augment.stretch_black:
         black_white = frame_levels(img, None if gains is None else gains.pow(strength), augment.stretch,

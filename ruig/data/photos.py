@@ -115,9 +115,26 @@ def _photo(path: str, max_side: int) -> np.ndarray:
     return rgb
 
 
+def suim_water_mask(path: Path, shape: tuple[int, int]) -> np.ndarray | None:
+    """The open water (SUIM's background waterbody, black in its colour code) of the mask
+    ``masks/STEM.png`` beside a photograph, at ``shape`` (nearest), as float32 0 / 1; None
+    without a mask, or for one that is not an image."""
+    mask_path = Path(path).parent / "masks" / f"{Path(path).stem}.png"
+    if not mask_path.is_file():
+        return None
+    try:
+        mask = read_rgb(mask_path)
+    except InputFileError:
+        return None
+    water = torch.from_numpy((mask < 128).all(axis=2).astype(np.float32))[None, None]
+    return F.interpolate(water, shape, mode="nearest")[0, 0].numpy()
+
+
 @lru_cache(maxsize=4096)
 def _water_mask(path: str, max_side: int) -> np.ndarray:
-    return open_water_mask(_photo(path, max_side))
+    rgb = _photo(path, max_side)
+    water = suim_water_mask(Path(path), rgb.shape[:2])
+    return open_water_mask(rgb) if water is None else water
 
 
 def list_photos(roots: Sequence[str | Path]) -> list[Path]:
@@ -139,13 +156,17 @@ class PhotoScenes(Sequence):
 
     Frame ``i`` is photograph ``i // variants`` with prior draw ``(seed, i)``; photographs
     are downscaled to ``max_side`` (long side) when larger. ``files`` may be given instead
-    of ``roots`` (e.g. a split of them). ``open_water``: photographs taken underwater, whose
-    open water (:func:`open_water_mask`) is sent to the prior's far range.
+    of ``roots`` (e.g. a split of them). ``underwater``: photographs taken underwater, whose
+    frames carry their open water (``RGBD.water``: SUIM's mask in ``masks/`` where there is
+    one, else :func:`open_water_mask`); ``open_water`` (implies ``underwater``): that water is
+    also sent to the prior's far range.
     """
 
     def __init__(self, roots: Sequence[str | Path] = (), *, files: Sequence[Path] | None = None, variants: int = 4,
-                 max_side: int = 512, priors: Sequence[str] = PRIORS, seed: int = 0, open_water: bool = False):
+                 max_side: int = 512, priors: Sequence[str] = PRIORS, seed: int = 0, open_water: bool = False,
+                 underwater: bool = False):
         self.open_water = bool(open_water)
+        self.underwater = bool(underwater) or self.open_water
         self.files = list(files) if files is not None else list_photos(roots)
         if not self.files:
             raise InputFileError(", ".join(map(str, roots)) or "photo source", "no photographs given")
@@ -165,8 +186,8 @@ class PhotoScenes(Sequence):
         rng = np.random.default_rng([0x9407, self.seed, i])
         kind = self.priors[int(rng.integers(len(self.priors)))]
         rng_m, intr = prior_range(rng, rgb.shape[:2], kind)
+        water = _water_mask(str(path), self.max_side) if self.underwater else None
         if self.open_water:  # underwater photographs: open water at the prior's far range
-            water = _water_mask(str(path), self.max_side)
             far = max(float(rng_m.max()), 3.0 * float(np.median(rng_m)))
             rng_m = np.exp((1 - water) * np.log(rng_m) + water * np.log(far)).astype(np.float32)
-        return RGBD(rgb, rng_m, intr, f"{path.stem}_v{i % self.variants}", depth_is_range=True)
+        return RGBD(rgb, rng_m, intr, f"{path.stem}_v{i % self.variants}", depth_is_range=True, water=water)

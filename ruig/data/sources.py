@@ -30,6 +30,10 @@ class RGBD:
     intrinsics: tuple[float, float, float, float]  # fx, fy, cx, cy (pixels)
     name: str
     depth_is_range: bool = False
+    #: Where the frame shows open water, (H, W) float32 in [0, 1] (underwater photographs:
+    #: SUIM's mask where one is given, else :func:`ruig.data.photos.open_water_mask`); None
+    #: for frames without open water (in-air photographs, RGB-D rooms).
+    water: np.ndarray | None = None
 
 
 def read_rgb(path: Path) -> np.ndarray:

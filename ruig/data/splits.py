@@ -23,8 +23,8 @@ def mix_sources(photo_dirs=(), rgbd_dirs=(), embedded: int = 0, variants: int = 
                 underwater_dirs=(), open_water: bool = False):
     """(train, val, test) of a mix: photographs with depth priors (:mod:`ruig.data.photos`),
     RGB-D folders and ``embedded`` procedural scenes. ``underwater_dirs``: clean photographs
-    taken underwater, with the same priors and, with ``open_water``, their open water sent to
-    the far range (:func:`ruig.data.photos.open_water_mask`). Every ``val_every``-th
+    taken underwater, with the same priors and their open water (``RGBD.water``) and, with
+    ``open_water``, that water sent to the far range (:func:`ruig.data.photos.open_water_mask`). Every ``val_every``-th
     photograph of each kind and RGB-D frame (in sorted order, starting at the last) is held
     out for validation and test.
     ``rgbd_intrinsics``: ``{file-name prefix: (fx, fy, cx, cy)}`` for RGB-D frames of other
@@ -34,15 +34,15 @@ def mix_sources(photo_dirs=(), rgbd_dirs=(), embedded: int = 0, variants: int = 
     if not photo_dirs and not underwater_dirs and not rgbd_dirs and not embedded:
         raise InvalidParameterError("data source 'mix' needs photo_dirs, underwater_dirs, rgbd_dirs or embedded > 0")
     train, val = [], []
-    for dirs, water in ((photo_dirs, False), (underwater_dirs, bool(open_water))):
+    for dirs, under, water in ((photo_dirs, False, False), (underwater_dirs, True, bool(open_water))):
         if not dirs:
             continue
         files = list_photos(dirs)
         held = set(range(len(files) - 1, -1, -val_every))
         train.append(PhotoScenes(files=[f for i, f in enumerate(files) if i not in held], variants=variants,
-                                 max_side=max_side, open_water=water))
+                                 max_side=max_side, open_water=water, underwater=under))
         val.append(PhotoScenes(files=[files[i] for i in sorted(held)], variants=1, max_side=max_side, seed=1,
-                               open_water=water))
+                               open_water=water, underwater=under))
     for d in rgbd_dirs:
         src = RGBDFolder(Path(d), by_prefix=rgbd_intrinsics)
         held = set(range(len(src) - 1, -1, -val_every)) if len(src) > 1 else set()

@@ -5,7 +5,7 @@
 shared among threads (:mod:`ruig.threads`). The reference is
 :meth:`AffineRestorer.apply_coefficients` followed by 8-bit rounding; the two agree within one
 level (the encode table's cells; ``tests/test_restorer.py``). Where the library was not built,
-the same function runs that torch reference (:func:`ruig.nn.affine.apply_transforms`), after
+the same function runs that torch reference (:func:`ruig.nn.transforms.apply_transforms`), after
 one warning.
 """
 
@@ -20,7 +20,7 @@ import torch
 
 from ruig import native
 from ruig.errors import InvalidParameterError
-from ruig.nn.affine import apply_transforms, u8_to_tensor
+from ruig.nn.transforms import apply_transforms, u8_to_tensor
 from ruig.render.functional import ENCODE_TABLE_SIZE, _decode_table, _encode_table
 from ruig.threads import in_parallel, parallel_parts, spans
 

@@ -1,0 +1,200 @@
+"""Real colour without references (ruig.real_colour, scripts/real_colour.py), the good-inputs
+split of ruig-evaluate, and the subject-balanced targets."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from ruig.real_colour import (
+    HAZY_DARK,
+    class_masks,
+    clean_statistics,
+    colour_report,
+    dark_channel,
+    degraded_photos,
+    held_out,
+    water_kind,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_class_masks_decode_suim_colours_and_threshold_at_128():
+    colours = [(0, 0, 0), (0, 0, 255), (0, 255, 0), (0, 255, 255), (255, 0, 0), (255, 0, 255), (255, 255, 0),
+               (255, 255, 255)]
+    names = ["BW", "HD", "PF", "WR", "RO", "RI", "FV", "SR"]
+    mask = np.array([colours], np.uint8)  # (1, 8, 3)
+    masks = class_masks(mask)
+    for i, name in enumerate(names):
+        assert masks[name].sum() == 1 and masks[name][0, i], name
+    near = class_masks(np.array([[[127, 128, 20]]], np.uint8))  # a blurred edge pixel: green
+    assert near["PF"][0, 0] and not near["BW"][0, 0]
+
+
+def test_held_out_is_a_fixed_fifth_by_name():
+    names = [f"suim_f_r_{i}.jpg" for i in range(2000)]
+    share = np.mean([held_out(n) for n in names])
+    assert 0.17 < share < 0.23
+    assert [held_out(n) for n in names[:50]] == [held_out(n.replace(".jpg", ".png")) for n in names[:50]]
+    assert held_out("a/b/x.jpg") == held_out("x.jpg")
+
+
+def test_dark_channel_and_water_kind():
+    x = torch.full((3, 40, 40), 0.6)
+    x[0, 20, 20] = 0.0  # one dark pixel darkens its 15 px patch and nothing beyond
+    d = dark_channel(x)
+    assert float(d[20, 20]) == 0.0 and float(d[13, 13]) == 0.0 and float(d[12, 20]) == pytest.approx(0.6)
+    import kornia
+
+    def kind(rgb):
+        return water_kind(kornia.color.rgb_to_lab(torch.tensor(rgb).view(1, 3, 1, 1).expand(1, 3, 4, 4))[0])
+
+    assert kind([0.2, 0.6, 0.3]) == "green"
+    assert kind([0.1, 0.3, 0.8]) == "blue"
+    assert kind([0.1, 0.6, 0.6]) == "teal"
+    assert kind([0.8, 0.3, 0.2]) == "warm"
+
+
+def _scene(subject, water, size=(48, 64), noise=0.0, seed=0):
+    """A photograph: the left half ``subject`` (fish, FV), the right half ``water`` (BW), and its mask."""
+    h, w = size
+    img = np.zeros((h, w, 3), np.float32)
+    img[:, : w // 2] = subject
+    img[:, w // 2 :] = water
+    if noise:
+        img = img + np.random.default_rng(seed).normal(0, noise, img.shape).astype(np.float32)
+    mask = np.zeros((h, w, 3), np.uint8)
+    mask[:, : w // 2] = (255, 255, 0)  # FV
+    return (np.clip(img, 0, 1) * 255).round().astype(np.uint8), mask
+
+
+def _folder(root: Path, scenes) -> Path:
+    (root / "masks").mkdir(parents=True)
+    for i, (img, mask) in enumerate(scenes):
+        Image.fromarray(img).save(root / f"p{i}.png")
+        Image.fromarray(mask).save(root / "masks" / f"p{i}.png")
+    return root
+
+
+def test_colour_report_scores_identity_against_grey_and_lifts_haze(tmp_path):
+    red, blue = (0.8, 0.2, 0.15), (0.05, 0.3, 0.7)
+    clean = clean_statistics(_folder(tmp_path / "clean", [_scene(red, blue), _scene(red, blue)]))
+    assert clean["photos"] == 2 and set(clean["classes"]) == {"FV", "BW"}
+    assert 230 < clean["classes"]["BW"]["hue_deg"] < 300  # blue water
+    hazy = _scene((0.55, 0.5, 0.45), (0.45, 0.55, 0.6), noise=0.03)
+    photos = sorted((_folder(tmp_path / "deg", [_scene(red, blue), hazy])).glob("*.png"))
+
+    def grey(x):  # every colour to its own grey: chroma 0
+        return x.mean(1, keepdim=True).expand_as(x)
+
+    def dehaze(x):  # a levels stretch: darker darks, more spread
+        return ((x - 0.3) / 0.5).clamp(0, 1)
+
+    rep = colour_report({"grey": grey, "dehaze": dehaze}, photos, clean)
+    assert rep["photos"] == 2 and rep["with_masks"] == 2 and rep["hazy"] == 1
+    ident, g, dh = (rep["methods"][m] for m in ("input", "grey", "dehaze"))
+    # the input's fish: the clean red on one photograph, a pale brown on the other
+    assert 0.3 < ident["classes"]["FV"]["chroma_ratio"] < 0.85 and not ident["subjects_pass"]
+    assert g["classes"]["FV"]["chroma_ratio"] < 0.05 and not g["subjects_pass"]
+    assert g["open_water"]["chroma_ratio"] < 0.05 and not g["open_water"]["pass"]
+    assert abs(ident["open_water"]["hue_diff_deg"]) < 40
+    assert ident["hazy"]["dark_lower_share"] == 0 and not ident["hazy"]["pass"]
+    assert dh["hazy"]["dark_lower_share"] == 1 and dh["hazy"]["spread_higher_share"] == 1 and dh["hazy"]["pass"]
+    assert dh["median_darkest_channel"] < ident["median_darkest_channel"]
+    assert HAZY_DARK <= 0.45  # the hazy scene's darkest channel is about 0.45
+
+
+def test_colour_report_passes_a_restorer_that_gives_clean_colours(tmp_path):
+    red, blue = (0.8, 0.2, 0.15), (0.05, 0.3, 0.7)
+    clean = clean_statistics(_folder(tmp_path / "clean", [_scene(red, blue)]))
+    photos = degraded_photos(_folder(tmp_path / "deg", [_scene(red, blue)]), "all")
+    rep = colour_report({}, photos, clean)
+    row = rep["methods"]["input"]
+    assert row["classes"]["FV"]["chroma_ratio"] == pytest.approx(1.0, abs=1e-3) and row["subjects_pass"]
+    assert row["open_water"]["chroma_ratio"] == pytest.approx(1.0, abs=1e-3) and row["open_water"]["pass"]
+
+
+def test_real_colour_script_one_line_for_a_missing_folder(tmp_path):
+    out = subprocess.run([sys.executable, str(REPO / "scripts" / "real_colour.py"), "--degraded", str(tmp_path / "no"),
+                          "--ckpt", "none"], capture_output=True, text=True)
+    assert out.returncode != 0
+    assert out.stderr.strip().count("\n") == 0 and "no such folder" in out.stderr and str(tmp_path / "no") in out.stderr
+
+
+def test_held_out_fifth_of_real_degraded_and_clean_open_water(shared_dir):
+    folder = shared_dir / "data" / "real_degraded"
+    held, train = degraded_photos(folder, "held_out"), degraded_photos(folder, "train")
+    assert not {p.name for p in held} & {p.name for p in train}
+    assert 0.15 < len(held) / (len(held) + len(train)) < 0.25
+    assert all(held_out(p.name) for p in held)
+
+
+def test_gain_vs_input_good_inputs_split():
+    from ruig.evaluate import gain_vs_input
+
+    def row(inp, out):
+        return {"methods": {"input": {"PSNR": inp}, "net": {"PSNR": out}}}
+
+    rows = [row(15, 18), row(16, 20), row(22, 21), row(25, 25.5), row(18, 17), {"methods": {"input": {}, "net": {}}}]
+    g = gain_vs_input(rows)["net"]
+    assert g["all"]["n"] == 5 and g["all"]["mean_gain_db"] == pytest.approx((3 + 4 - 1 + 0.5 - 1) / 5)
+    assert g["all"]["below_input_share"] == pytest.approx(0.4) and g["all"]["worst_gain_db"] == -1
+    assert g["good_inputs"]["n"] == 2 and g["good_inputs"]["mean_gain_db"] == pytest.approx(-0.25)
+    assert g["good_inputs"]["below_input_share"] == pytest.approx(0.5)
+    assert g["all"]["p10_gain_db"] == pytest.approx(-1.0)
+
+
+def test_subject_balance_keeps_open_water_blue():
+    from ruig.data.dataset import Augment, prepare_clean
+    from ruig.data.sources import RGBD
+
+    rgb = np.zeros((64, 64, 3), np.uint8)
+    rgb[:, :32] = (150, 120, 100)  # a warm subject
+    rgb[:, 32:] = (20, 90, 200)  # blue open water
+    water = np.zeros((64, 64), np.float32)
+    water[:, 32:] = 1
+    depth = np.full((64, 64), 2.0, np.float32)
+
+    def target(scope, w):
+        frame = RGBD(rgb, depth, (50.0, 50.0, 31.5, 31.5), "t", depth_is_range=True, water=w)
+        aug = Augment(load_size=None, crop_size=64, flip=False, grey_balance=(1.0, 1.0), grey_balance_scope=scope)
+        return prepare_clean(frame, aug, None)[0].float()
+
+    frame, subject = target("frame", water), target("subject", water)
+    # the frame's balance greys the water; the subject's keeps it far bluer than red
+    blue_subject = float(subject[2, :, 40:].mean() - subject[0, :, 40:].mean())
+    blue_frame = float(frame[2, :, 40:].mean() - frame[0, :, 40:].mean())
+    assert blue_subject > 170 and blue_frame < 140, (blue_subject, blue_frame)
+    sub = subject[:, :, :24].mean(dim=(1, 2))  # the subject itself balanced to grey
+    assert float(sub.max() - sub.min()) < 3
+    assert torch.equal(target("subject", None), frame)  # no water mask: the frame's balance
+
+
+def test_suim_water_mask_beside_a_photograph(tmp_path):
+    from ruig.data.photos import PhotoScenes, suim_water_mask
+
+    img, mask = _scene((0.8, 0.2, 0.1), (0.1, 0.3, 0.7), size=(40, 60))
+    _folder(tmp_path, [(img, mask)])
+    water = suim_water_mask(tmp_path / "p0.png", (20, 30))
+    assert water.shape == (20, 30) and water[:, :15].max() == 0 and water[:, 15:].min() == 1
+    assert suim_water_mask(tmp_path / "other.png", (20, 30)) is None
+    frame = PhotoScenes(files=[tmp_path / "p0.png"], variants=1, max_side=64, underwater=True)[0]
+    assert frame.water.shape == (40, 60) and frame.water[:, 30:].min() == 1
+    assert PhotoScenes(files=[tmp_path / "p0.png"], variants=1, max_side=64)[0].water is None
+
+
+def test_the_affine_kernel_does_not_import_the_network():
+    """One direction: ruig.nn.affine imports the kernel and the transforms; neither imports it."""
+    for name in ("affine_kernel", "transforms"):
+        tree = ast.parse((REPO / "ruig" / "nn" / f"{name}.py").read_text())
+        imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+        imported |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        assert "ruig.nn.affine" not in imported and "ruig.nn" not in imported, name
