@@ -150,12 +150,15 @@ def clean_statistics(folder: Path, long_side: int = 256, progress=None) -> dict:
     if not photos:
         raise InputFileError(Path(folder), "holds no photograph with a SUIM mask in masks/")
     per_class: dict[str, list] = {name: [] for name in SUIM_CODES.values()}
+    darkest = []
     for p in (progress(photos) if progress else photos):
         x, masks = _read(p, long_side)
         lab = kornia.color.rgb_to_lab(x[None])[0]
+        darkest.append(float(x.min(dim=0).values.median()))
         for name, v in _class_values(lab, masks).items():
             per_class[name].append(v)
-    return {"photos": len(photos), "classes": _summarise(per_class)}
+    return {"photos": len(photos), "classes": _summarise(per_class),
+            "median_darkest_channel": float(np.median(darkest))}
 
 
 def degraded_photos(folder: Path, part: str = "held_out") -> list[Path]:
@@ -214,6 +217,7 @@ def colour_report(methods: dict, photos: list[Path], clean: dict, long_side: int
     ref = clean["classes"]
     report = {"photos": len(photos), "with_masks": masked, "hazy": hazy_n,
               "clean_photos": clean["photos"], "clean": {k: ref[k] for k in (*SUBJECT_CLASSES, "BW") if k in ref},
+              "clean_median_darkest_channel": clean.get("median_darkest_channel"),
               "methods": {}}
     for m in methods:
         stats = _summarise(per_class[m])

@@ -198,3 +198,77 @@ def test_the_affine_kernel_does_not_import_the_network():
         imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
         imported |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         assert "ruig.nn.affine" not in imported and "ruig.nn" not in imported, name
+
+
+def test_real_colour_loss_is_zero_at_the_clean_colours_and_charges_grey():
+    import kornia
+
+    from ruig.lit.losses import real_colour
+
+    red, blue = (0.8, 0.2, 0.15), (0.05, 0.3, 0.7)
+    img = torch.zeros(2, 3, 16, 16)
+    img[:, :, :, :8] = torch.tensor(red).view(1, 3, 1, 1)
+    img[:, :, :, 8:] = torch.tensor(blue).view(1, 3, 1, 1)
+    classes = torch.zeros(2, 16, 16, dtype=torch.long)
+    classes[:, :, :8] = 6  # FV
+    lab = kornia.color.rgb_to_lab(img[:1])[0]
+    ref = torch.full((8, 3), float("nan"))
+    ref[6] = torch.tensor([float(lab[1:, 0, 0].norm()), float(lab[1, 0, 0]), float(lab[2, 0, 0])])
+    ref[0] = torch.tensor([float(lab[1:, 0, 15].norm()), float(lab[1, 0, 15]), float(lab[2, 0, 15])])
+    assert float(real_colour(img, classes, ref)) < 1e-4
+    grey = img.mean(1, keepdim=True).expand_as(img).clone().requires_grad_(True)
+    loss = real_colour(grey, classes, ref)
+    expected = (float(ref[6, 0]) + abs(float(ref[0, 1])) + abs(float(ref[0, 2]))) / 2 / 100
+    assert float(loss.detach()) == pytest.approx(expected, rel=0.02)
+    loss.backward()
+    assert grey.grad is not None and float(grey.grad.abs().sum()) > 0
+    ref[6] = float("nan")  # a class the clean photographs do not show is not scored
+    assert float(real_colour(grey.detach(), classes, ref)) == pytest.approx(
+        (abs(float(ref[0, 1])) + abs(float(ref[0, 2]))) / 100, rel=0.02)
+    assert float(real_colour(img, torch.full_like(classes, -1), ref)) == 0.0  # nothing labelled
+
+
+def test_unpaired_photos_crop_with_classes_and_never_the_held_out_fifth(tmp_path):
+    from ruig.data.unpaired import UnpairedPhotos, reference_colours
+
+    red, blue = (0.8, 0.2, 0.15), (0.05, 0.3, 0.7)
+    deg = _folder(tmp_path / "deg", [_scene(red, blue, size=(40, 60)) for _ in range(12)])
+    clean = _folder(tmp_path / "clean", [_scene(red, blue)])
+    held = [p.name for p in sorted(deg.glob("*.png")) if held_out(p.name)]
+    assert held  # p0..p11: some names fall in the held-out fifth
+    photos = UnpairedPhotos([deg], [clean], max_side=64)
+    assert len(photos) == 12 - len(held) and not {p.name for p in photos.files} & set(held)
+    ref = reference_colours((str(clean),))
+    assert torch.isfinite(ref[6]).all() and torch.isfinite(ref[0]).all() and torch.isnan(ref[1]).all()
+    assert 230 < float(np.degrees(np.arctan2(float(ref[0, 2]), float(ref[0, 1])))) % 360 < 300
+    img, cls = photos.crop(torch.Generator().manual_seed(3), 32, 24)
+    assert img.shape == (3, 24, 24) and cls.shape == (24, 24)
+    assert set(cls.unique().tolist()) <= {0, 6}
+    # the class map follows the pixels: fish pixels are the red ones
+    fish = cls == 6
+    assert fish.any() and (~fish).any()
+    assert float(img[0][fish].mean()) > 0.6 and float(img[0][~fish].mean()) < 0.2
+
+
+def test_a_training_batch_carries_real_crops_for_the_real_colour_term(tmp_path):
+    from ruig.data.dataset import Augment, UnderwaterDataset, collate
+    from ruig.data.embedded import EmbeddedScenes
+    from ruig.data.unpaired import UnpairedPhotos
+    from ruig.lit.module import RestorerModule
+
+    red, blue = (0.8, 0.2, 0.15), (0.05, 0.3, 0.7)
+    deg = _folder(tmp_path / "deg", [_scene(red, blue, size=(40, 60)) for _ in range(6)])
+    clean = _folder(tmp_path / "clean", [_scene(red, blue)])
+    ds = UnderwaterDataset(EmbeddedScenes(2, height=64, width=64), augment=Augment(load_size=40, crop_size=32),
+                           unpaired=UnpairedPhotos([deg], [clean], max_side=64))
+    batch = collate([ds[0], ds[1]])
+    assert batch["real"].shape == (2, 3, 32, 32) and batch["real_classes"].shape == (2, 32, 32)
+    module = RestorerModule(net={"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32},
+                            losses={"l1": 1.0, "real_colour": 1.0})
+    assert module.wants_real
+    loss, parts = module.generator_loss(batch)
+    assert "loss_real_colour" in parts and float(parts["loss_real_colour"]) > 0  # the identity keeps the water's cast
+    with pytest.raises(Exception, match="real_colour needs a regression restorer"):
+        RestorerModule(net={"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32},
+                       discriminator={"_target_": "ruig.nn.PatchDiscriminator", "ndf": 8, "n_layers": 1},
+                       losses={"l1": 1.0, "real_colour": 1.0, "gan": 0.1})

@@ -18,5 +18,7 @@ saturation: [1.0, 1.0]    # [low, high]: the clean crop's CIELab chroma scaled b
 batch_size: 1    # per device; the global batch is batch_size x devices x num_nodes
 num_workers: 2
 train_length: null   # samples per epoch (null: one per source frame)
+unpaired_dirs: []     # real degraded photographs for model.losses.real_colour (their training part only)
+unpaired_clean_dirs: []  # clean photographs with SUIM masks in masks/: the colours per class it asks for
 render_on: cpu       # cpu (in the workers) | device (after the batch transfer)
 render_backend: auto  # auto (the CPU kernel where it serves, else the torch stages) | kernel | torch (ruig.render.render)

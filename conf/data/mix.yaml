@@ -22,3 +22,7 @@ source_kwargs:
   variants: 4          # depth-prior draws per photograph
   max_side: 512        # photographs are downscaled to this long side
   val_every: 10        # every 10th photograph / RGB-D frame is held out for validation
+unpaired_dirs:          # real degraded photographs, read only for model.losses.real_colour
+  - ${oc.env:RUIG_SHARED,../shared}/data/real_degraded
+unpaired_clean_dirs:
+  - ${oc.env:RUIG_SHARED,../shared}/data/clean_underwater

@@ -24,6 +24,9 @@ class UnderwaterDataModule(L.LightningDataModule):
     instantiated through its ``_target_``) plus ``sampler``, ``stages`` and ``seed``;
     ``load_size``, ``crop_size``, ``flip``, ``grey_balance``, ``grey_balance_scope``,
     ``stretch``, ``grey_balance_norm``, ``stretch_black`` and ``saturation`` make the :class:`Augment`.
+    ``unpaired_dirs``, ``unpaired_clean_dirs``: real degraded photographs (their training part)
+    and clean ones with SUIM masks, read when the model asks for them (``with_real``, the
+    ``real_colour`` loss; :mod:`ruig.data.unpaired`).
     """
 
     def __init__(self, source: str = "embedded", source_kwargs: dict | None = None,
@@ -31,8 +34,10 @@ class UnderwaterDataModule(L.LightningDataModule):
                  crop_size: int = 256, flip: bool = True, grey_balance=(0.0, 0.0), grey_balance_scope: str = "crop",
                  stretch: float = 0.0, grey_balance_norm: float = 1.0, stretch_black: float | None = None, saturation=(1.0, 1.0), batch_size: int = 4, num_workers: int = 0, seed: int = 0,
                  train_length: int | None = None, render_on: str = "cpu", render_backend: str = "auto", with_veil: bool = False,
-                 with_noiseless: bool = False):
+                 with_noiseless: bool = False, unpaired_dirs=(), unpaired_clean_dirs=(), with_real: bool = False):
         super().__init__()
+        self.unpaired_dirs, self.unpaired_clean_dirs = list(unpaired_dirs or ()), list(unpaired_clean_dirs or ())
+        self.with_real = bool(with_real)
         self.with_veil, self.with_noiseless = bool(with_veil), bool(with_noiseless)
         self.kind, self.source_kwargs = source, dict(source_kwargs or {})
         self.augment = Augment(load_size, crop_size, flip, grey_balance, grey_balance_scope, stretch, grey_balance_norm,
@@ -53,8 +58,15 @@ class UnderwaterDataModule(L.LightningDataModule):
         centre = dataclasses.replace(self.augment, flip=False)
         kw = dict(stages=self.stages, render_now=self.render_on == "cpu", backend=self.render_backend,
                   with_veil=self.with_veil, with_noiseless=self.with_noiseless)
+        unpaired = None
+        if self.with_real:  # model.losses.real_colour: real degraded crops with every sample
+            from ruig.data.unpaired import UnpairedPhotos
+
+            unpaired = UnpairedPhotos(self.unpaired_dirs, self.unpaired_clean_dirs,
+                                      max_side=int(self.source_kwargs.get("max_side", 512)))
+            unpaired.reference()  # the clean colours once, before the workers start
         self.train_set = UnderwaterDataset(train, self.sampler, seed=self.seed, augment=self.augment,
-                                           length=self.train_length, **kw)
+                                           length=self.train_length, unpaired=unpaired, **kw)
         kw["with_noiseless"] = False  # validation scores the restorer on what it is given
         self.val_set = UnderwaterDataset(val, self.sampler, seed=self.seed + 1, augment=centre, fixed_params=True, **kw)
 

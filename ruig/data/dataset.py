@@ -282,14 +282,18 @@ class UnderwaterDataset(Dataset):
     batch transfer (:func:`render_batch`); ``backend`` is the render's
     (:func:`ruig.render.render`). ``with_noiseless``: also ``noiseless``, the same render
     without sensor noise and 8-bit quantisation (:func:`noiseless_stages`), for a loss that
-    does not charge the restorer for the noise it cannot remove.
+    does not charge the restorer for the noise it cannot remove. ``unpaired``
+    (:class:`ruig.data.unpaired.UnpairedPhotos`): also ``real``, a crop of a real degraded
+    photograph of the same size, ``real_classes``, its SUIM class codes, and
+    ``real_reference``, the clean photographs' colours per class.
     """
 
     def __init__(self, source: Sequence[RGBD], sampler: ParameterSampler | None = None, *, seed: int = 0,
                  augment: Augment = Augment(), stages: Stages = Stages(), fixed_params: bool = False,
                  render_now: bool = True, length: int | None = None, backend: str = "auto", with_veil: bool = False,
-                 with_noiseless: bool = False):
+                 with_noiseless: bool = False, unpaired=None):
         self.with_veil, self.with_noiseless = bool(with_veil), bool(with_noiseless)
+        self.unpaired = unpaired  # ruig.data.unpaired.UnpairedPhotos: a real crop with each sample
         self.source, self.sampler = source, sampler or ParameterSampler()
         self.seed, self.augment, self.stages = int(seed), augment, stages
         self.fixed_params, self.render_now, self.backend = fixed_params, render_now, backend
@@ -328,6 +332,10 @@ class UnderwaterDataset(Dataset):
                 item["noiseless"] = out[0]
         if self.with_veil:
             item["veil"] = veil_of(levels[None], range_m[None], [params], self.stages)[0]
+        if self.unpaired is not None:
+            real_gen = generator_for(self.seed + 2, epoch, index)
+            item["real"], item["real_classes"] = self.unpaired.crop(real_gen, self.augment.load_size, levels.shape[-1])
+            item["real_reference"] = self.unpaired.reference()
         return item
 
 
@@ -360,7 +368,8 @@ class EpochSampler(Sampler):
 
 def collate(items: list[dict]) -> dict:
     """Stack a list of samples; ``params`` stays a list of dicts (strings and floats)."""
-    out = {k: torch.stack([it[k] for it in items]) for k in ("clean", "range_m", "degraded", "noiseless", "veil")
+    out = {k: torch.stack([it[k] for it in items])
+           for k in ("clean", "range_m", "degraded", "noiseless", "veil", "real", "real_classes", "real_reference")
            if k in items[0]}
     out["params"] = [it["params"] for it in items]
     out["name"] = [it["name"] for it in items]

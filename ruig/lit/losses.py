@@ -4,8 +4,10 @@ A pixel term is a function ``(restored, clean) -> scalar`` of two (B, 3, H, W) s
 in [0, 1], registered in :data:`PIXEL_TERMS`; adding one is a function here and its name in
 a config. Two terms need more than the two images and are computed by the module
 (:class:`ruig.lit.module.RestorerModule`): ``gan`` (the conditional GAN's generator term,
-which needs ``model.discriminator``) and ``veil`` (an auxiliary head that predicts the
-render's open-water colour, which needs the affine restorer's global branch).
+which needs ``model.discriminator``), ``veil`` (an auxiliary head that predicts the
+render's open-water colour, which needs the affine restorer's global branch) and
+``real_colour`` (:func:`real_colour`, on restored real degraded photographs that come with
+each batch: ``data.unpaired_dirs``).
 """
 
 from __future__ import annotations
@@ -80,7 +82,36 @@ LAB_TERMS = {"lab": _lab_l1, "stats": _stats, "colours": _colours}
 PIXEL_TERMS: dict[str, Callable[[torch.Tensor, torch.Tensor], torch.Tensor]] = {
     "l1": l1, "ssim": ssim, "lab": lab, "stats": stats, "colours": colours}
 #: Terms the module computes itself (see the module docstring).
-MODULE_TERMS = ("gan", "veil")
+MODULE_TERMS = ("gan", "veil", "real_colour")
+
+#: The open water's class code in ``real_classes`` (SUIM's black).
+_OPEN_WATER = 0
+
+
+def real_colour(restored: torch.Tensor, classes: torch.Tensor, reference: torch.Tensor,
+                min_pixels: int = 64) -> torch.Tensor:
+    """The real-colour term on restored real photographs, which have no reference: per SUIM
+    class in the batch (``classes`` (B, H, W), codes 0-7, -1 unlabelled), the mean CIELab
+    chroma of the batch's restored pixels of that class against clean photographs' (the
+    ``reference`` (8, 3) of chroma, a*, b* per class; NaN: not shown), and for open water its
+    mean a*, b* (hue and chroma), over 100; the mean over the classes present (at least
+    ``min_pixels`` pixels). Pooled over the batch, so one photograph may be more or less
+    colourful than the clean mean; a restorer that greys every subject, or turns open water
+    grey, pays. Written by hand: no library scores colours per semantic class."""
+    lab = to_lab(restored)
+    chroma = (lab[:, 1:].pow(2).sum(1) + 1e-6).sqrt()  # (B, H, W)
+    terms = []
+    for k in range(8):
+        m = classes == k
+        if int(m.sum()) < min_pixels or not bool(torch.isfinite(reference[k]).all()):
+            continue
+        if k == _OPEN_WATER:
+            terms.append((lab[:, 1][m].mean() - reference[k, 1]).abs() + (lab[:, 2][m].mean() - reference[k, 2]).abs())
+        else:
+            terms.append((chroma[m].mean() - reference[k, 0]).abs())
+    if not terms:
+        return restored.sum() * 0.0
+    return torch.stack(terms).mean() / 100.0
 
 
 def check_losses(losses: Mapping) -> dict[str, float]:

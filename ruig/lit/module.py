@@ -30,7 +30,7 @@ from torchmetrics.image import PeakSignalNoiseRatio, StructuralSimilarityIndexMe
 
 from ruig.errors import InvalidParameterError, UnknownNameError
 from ruig.lit.checkpoint import CHECKPOINT_KIND
-from ruig.lit.losses import check_losses, pixel_loss
+from ruig.lit.losses import check_losses, pixel_loss, real_colour
 from ruig.nn.registry import RangedNet, build_network, plain_spec
 from ruig.optics.spectra import WATER_TYPES
 
@@ -124,6 +124,8 @@ class RestorerModule(RangedNet, L.LightningModule):
         # render without noise for the loss (batch["noiseless"]), so that the loss does not charge
         # the restorer for amplifying noise it cannot remove: a real photograph's reference is
         # its input transformed, noise and all.
+        if "real_colour" in weights and discriminator is not None:
+            raise InvalidParameterError("model.losses.real_colour needs a regression restorer (no discriminator)")
         if noiseless_loss and (not hasattr(self.net, "apply_coefficients") or discriminator is not None):
             raise InvalidParameterError("model.noiseless_loss needs a restorer that predicts colour transforms "
                                         "(ruig.nn.AffineRestorer) and no discriminator")
@@ -163,6 +165,11 @@ class RestorerModule(RangedNet, L.LightningModule):
         return self.veil_head is not None
 
     @property
+    def wants_real(self) -> bool:
+        """True when training needs real degraded crops with each batch (``batch["real"]``)."""
+        return "real_colour" in self.loss_weights
+
+    @property
     def wants_noiseless(self) -> bool:
         """True when training needs the batches' renders without noise (``batch["noiseless"]``)."""
         return bool(self.hparams.noiseless_loss)
@@ -181,6 +188,14 @@ class RestorerModule(RangedNet, L.LightningModule):
 
     def generator_loss(self, batch: dict) -> tuple[torch.Tensor, dict]:
         """The regression restorer's loss on ``batch`` (no discriminator) and its terms by name."""
+        w = self.loss_weights
+        if self.wants_real:
+            loss, parts = self._generator_loss(batch)
+            parts["loss_real_colour"] = real_colour(self(batch["real"]), batch["real_classes"], batch["real_reference"][0])
+            return loss + w["real_colour"] * parts["loss_real_colour"], parts
+        return self._generator_loss(batch)
+
+    def _generator_loss(self, batch: dict) -> tuple[torch.Tensor, dict]:
         x, y, w = batch["degraded"], batch["clean"], self.loss_weights
         if self.veil_head is None and not self.wants_noiseless:
             return pixel_loss(w, self(x), y)

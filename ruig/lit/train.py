@@ -50,7 +50,8 @@ def build(cfg: DictConfig) -> tuple[UnderwaterDataModule, RestorerModule, L.Trai
         raise
     dm = hydra.utils.instantiate(d, _partial_=True, _convert_="all")(sampler=sampler, stages=stages, seed=cfg.seed,
                                                                      with_veil=model.wants_veil,
-                                                                     with_noiseless=model.wants_noiseless)
+                                                                     with_noiseless=model.wants_noiseless,
+                                                                     with_real=model.wants_real)
     if cfg.data.crop_size % model.downsample_factor:
         raise InvalidParameterError(
             f"data.crop_size {cfg.data.crop_size} is not a multiple of the network's downsample_factor "
