@@ -66,15 +66,16 @@ def page(app):
 
 
 def underwater_photo(path: Path) -> Path:
-    """A procedural scene of the embedded source (textures shipped with scikit-image, no
-    third-party photograph), rendered in Jerlov type II water at a median optical depth of 0.6."""
+    """The embedded Middlebury Motorcycle RGB-D scene (shipped with scikit-image, no
+    third-party photograph), rendered in Jerlov type II water at 5 m vertical depth and a
+    median optical depth of 0.6: a real restoration for the README's screenshot."""
     import torch
 
-    from ruig.data.embedded import procedural
+    from ruig.data.embedded import motorcycle
     from ruig.data.sampling import c_at_550
     from ruig.render import RenderParams, Stages, render
 
-    frame = procedural(5, 360, 480)
+    frame = motorcycle()
     levels = torch.from_numpy(frame.rgb).permute(2, 0, 1)[None]
     rng = torch.from_numpy(frame.depth_m)[None].float()
     rng = rng * 0.6 / (c_at_550("II") * float(rng.nanmedian()))
