@@ -218,7 +218,9 @@ def test_real_colour_loss_is_zero_at_the_clean_colours_and_charges_grey():
     assert float(real_colour(img, classes, ref)) < 1e-4
     grey = img.mean(1, keepdim=True).expand_as(img).clone().requires_grad_(True)
     loss = real_colour(grey, classes, ref)
-    expected = (float(ref[6, 0]) + abs(float(ref[0, 1])) + abs(float(ref[0, 2]))) / 2 / 100
+    grey_lab = kornia.color.rgb_to_lab(grey.detach()[:1])[0]  # a grey's a*, b* are ~0
+    fish = float(ref[6, 0]) + abs(float(ref[6, 1] - grey_lab[1, 0, 0])) + abs(float(ref[6, 2] - grey_lab[2, 0, 0]))
+    expected = (fish + abs(float(ref[0, 1])) + abs(float(ref[0, 2]))) / 2 / 100
     assert float(loss.detach()) == pytest.approx(expected, rel=0.02)
     loss.backward()
     assert grey.grad is not None and float(grey.grad.abs().sum()) > 0

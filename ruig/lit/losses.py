@@ -92,12 +92,14 @@ def real_colour(restored: torch.Tensor, classes: torch.Tensor, reference: torch.
                 min_pixels: int = 64) -> torch.Tensor:
     """The real-colour term on restored real photographs, which have no reference: per SUIM
     class in the batch (``classes`` (B, H, W), codes 0-7, -1 unlabelled), the mean CIELab
-    chroma of the batch's restored pixels of that class against clean photographs' (the
-    ``reference`` (8, 3) of chroma, a*, b* per class; NaN: not shown), and for open water its
-    mean a*, b* (hue and chroma), over 100; the mean over the classes present (at least
-    ``min_pixels`` pixels). Pooled over the batch, so one photograph may be more or less
-    colourful than the clean mean; a restorer that greys every subject, or turns open water
-    grey, pays. Written by hand: no library scores colours per semantic class."""
+    a*, b* of the batch's restored pixels of that class against clean photographs' (the
+    ``reference`` (8, 3) of chroma, a*, b* per class; NaN: not shown), and for every class
+    but open water also their mean chroma against the clean one, over 100; the mean over the
+    classes present (at least ``min_pixels`` pixels). Pooled over the batch, so one
+    photograph may be more or less colourful than the clean mean; a restorer that greys
+    every subject, or turns open water grey, pays, and so does one that keeps the water's
+    cast on the subjects to make them colourful (their mean a*, b* move off the clean
+    photographs'). Written by hand: no library scores colours per semantic class."""
     lab = to_lab(restored)
     chroma = (lab[:, 1:].pow(2).sum(1) + 1e-6).sqrt()  # (B, H, W)
     terms = []
@@ -105,10 +107,10 @@ def real_colour(restored: torch.Tensor, classes: torch.Tensor, reference: torch.
         m = classes == k
         if int(m.sum()) < min_pixels or not bool(torch.isfinite(reference[k]).all()):
             continue
-        if k == _OPEN_WATER:
-            terms.append((lab[:, 1][m].mean() - reference[k, 1]).abs() + (lab[:, 2][m].mean() - reference[k, 2]).abs())
-        else:
-            terms.append((chroma[m].mean() - reference[k, 0]).abs())
+        term = (lab[:, 1][m].mean() - reference[k, 1]).abs() + (lab[:, 2][m].mean() - reference[k, 2]).abs()
+        if k != _OPEN_WATER:
+            term = term + (chroma[m].mean() - reference[k, 0]).abs()
+        terms.append(term)
     if not terms:
         return restored.sum() * 0.0
     return torch.stack(terms).mean() / 100.0
