@@ -270,6 +270,8 @@ def test_a_training_batch_carries_real_crops_for_the_real_colour_term(tmp_path):
     assert module.wants_real
     loss, parts = module.generator_loss(batch)
     assert "loss_real_colour" in parts and float(parts["loss_real_colour"]) > 0  # the identity keeps the water's cast
+    with pytest.raises(Exception, match="real_colour needs data.unpaired_dirs"):
+        UnpairedPhotos([], [clean])
     with pytest.raises(Exception, match="real_colour needs a regression restorer"):
         RestorerModule(net={"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32},
                        discriminator={"_target_": "ruig.nn.PatchDiscriminator", "ndf": 8, "n_layers": 1},

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ruig.errors import InputFileError
+from ruig.errors import InputFileError, InvalidParameterError
 from ruig.real_colour import SUIM_CODES, clean_statistics, degraded_photos, mask_of
 
 #: Class code per SUIM name (the mask's R, G, B bits read as a binary number).
@@ -66,8 +66,8 @@ class UnpairedPhotos:
 
     def __init__(self, dirs: Sequence[str | Path], clean_dirs: Sequence[str | Path], max_side: int = 512):
         if not dirs or not clean_dirs:
-            raise InputFileError(Path(str(dirs or clean_dirs or ".")),
-                                 "the real-colour loss needs data.unpaired_dirs and data.unpaired_clean_dirs")
+            raise InvalidParameterError("model.losses.real_colour needs data.unpaired_dirs (real degraded photographs) "
+                                        "and data.unpaired_clean_dirs (clean ones with SUIM masks in masks/)")
         self.files = [p for d in dirs for p in degraded_photos(Path(d), "train")]
         self.clean_dirs = tuple(str(Path(d)) for d in clean_dirs)
         self.max_side = int(max_side)
