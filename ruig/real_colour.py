@@ -52,10 +52,16 @@ def held_out(name: str, parts: int = 5) -> bool:
     return zlib.crc32(Path(name).stem.encode()) % parts == 0
 
 
+def class_codes(mask_rgb: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 SUIM mask -> (H, W) int8 class codes 0-7 (the R, G, B bits, each channel
+    thresholded at 128, read as a binary number; :data:`SUIM_CODES`)."""
+    bits = (np.asarray(mask_rgb)[..., :3] >= 128).astype(np.int8)
+    return bits[..., 0] * 4 + bits[..., 1] * 2 + bits[..., 2]
+
+
 def class_masks(mask_rgb: np.ndarray) -> dict[str, np.ndarray]:
     """(H, W, 3) uint8 SUIM mask -> {class code: (H, W) bool}; each channel thresholded at 128."""
-    bits = (np.asarray(mask_rgb)[..., :3] >= 128).astype(np.uint8)
-    code = bits[..., 0] * 4 + bits[..., 1] * 2 + bits[..., 2]
+    code = class_codes(mask_rgb)
     return {name: code == (r * 4 + g * 2 + b) for (r, g, b), name in SUIM_CODES.items()}
 
 

@@ -119,14 +119,16 @@ def suim_water_mask(path: Path, shape: tuple[int, int]) -> np.ndarray | None:
     """The open water (SUIM's background waterbody, black in its colour code) of the mask
     ``masks/STEM.png`` beside a photograph, at ``shape`` (nearest), as float32 0 / 1; None
     without a mask, or for one that is not an image."""
-    mask_path = Path(path).parent / "masks" / f"{Path(path).stem}.png"
-    if not mask_path.is_file():
+    from ruig.real_colour import class_codes, mask_of
+
+    mask_path = mask_of(Path(path))
+    if mask_path is None:
         return None
     try:
         mask = read_rgb(mask_path)
     except InputFileError:
         return None
-    water = torch.from_numpy((mask < 128).all(axis=2).astype(np.float32))[None, None]
+    water = torch.from_numpy((class_codes(mask) == 0).astype(np.float32))[None, None]  # BW: black
     return F.interpolate(water, shape, mode="nearest")[0, 0].numpy()
 
 

@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 
 from ruig.errors import InputFileError, InvalidParameterError
-from ruig.real_colour import SUIM_CODES, clean_statistics, degraded_photos, mask_of
+from ruig.real_colour import SUIM_CODES, class_codes, clean_statistics, degraded_photos, mask_of
 
 #: Class code per SUIM name (the mask's R, G, B bits read as a binary number).
 CLASS_INDEX = {name: r * 4 + g * 2 + b for (r, g, b), name in SUIM_CODES.items()}
@@ -36,9 +36,7 @@ def _photo_and_classes(path: str, max_side: int) -> tuple[np.ndarray, np.ndarray
     mpath = mask_of(Path(path))
     if mpath is None:
         return rgb, np.full(rgb.shape[:2], -1, np.int8)
-    mask = read_rgb(mpath)
-    bits = (mask >= 128).astype(np.int8)
-    codes = torch.from_numpy(bits[..., 0] * 4 + bits[..., 1] * 2 + bits[..., 2])[None, None].float()
+    codes = torch.from_numpy(class_codes(read_rgb(mpath)))[None, None].float()
     codes = F.interpolate(codes, rgb.shape[:2], mode="nearest")[0, 0].to(torch.int8).numpy()
     return rgb, codes
 
