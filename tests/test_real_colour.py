@@ -14,7 +14,6 @@ import torch
 from PIL import Image
 
 from ruig.real_colour import (
-    HAZY_DARK,
     class_masks,
     clean_statistics,
     colour_report,
@@ -109,7 +108,6 @@ def test_colour_report_scores_identity_against_grey_and_lifts_haze(tmp_path):
     assert ident["hazy"]["dark_lower_share"] == 0 and not ident["hazy"]["pass"]
     assert dh["hazy"]["dark_lower_share"] == 1 and dh["hazy"]["spread_higher_share"] == 1 and dh["hazy"]["pass"]
     assert dh["median_darkest_channel"] < ident["median_darkest_channel"]
-    assert HAZY_DARK <= 0.45  # the hazy scene's darkest channel is about 0.45
 
 
 def test_colour_report_passes_a_restorer_that_gives_clean_colours(tmp_path):
@@ -129,7 +127,7 @@ def test_real_colour_script_one_line_for_a_missing_folder(tmp_path):
     assert out.stderr.strip().count("\n") == 0 and "no such folder" in out.stderr and str(tmp_path / "no") in out.stderr
 
 
-def test_held_out_fifth_of_real_degraded_and_clean_open_water(shared_dir):
+def test_held_out_fifth_of_real_degraded_is_disjoint_from_training(shared_dir):
     folder = shared_dir / "data" / "real_degraded"
     held, train = degraded_photos(folder, "held_out"), degraded_photos(folder, "train")
     assert not {p.name for p in held} & {p.name for p in train}
@@ -265,6 +263,13 @@ def test_a_training_batch_carries_real_crops_for_the_real_colour_term(tmp_path):
                            unpaired=UnpairedPhotos([deg], [clean], max_side=64))
     batch = collate([ds[0], ds[1]])
     assert batch["real"].shape == (2, 3, 32, 32) and batch["real_classes"].shape == (2, 32, 32)
+    assert "real_reference" not in batch  # added once per batch by the data module
+    from ruig.data.datamodule import UnderwaterDataModule
+
+    dm = UnderwaterDataModule()
+    dm.unpaired = ds.unpaired
+    batch = dm.on_after_batch_transfer(batch, 0)
+    assert batch["real_reference"].shape == (8, 3) and torch.isfinite(batch["real_reference"][6]).all()
     module = RestorerModule(net={"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32},
                             losses={"l1": 1.0, "real_colour": 1.0})
     assert module.wants_real

@@ -48,7 +48,7 @@ class UnderwaterDataModule(L.LightningDataModule):
         if render_on not in ("cpu", "device"):
             raise UnknownNameError("render_on", render_on, ("cpu", "device"))
         self.render_on, self.render_backend = render_on, check_backend(render_backend)
-        self.train_set = self.val_set = None
+        self.train_set = self.val_set = self.unpaired = None
         self.train_sampler = None
 
     def setup(self, stage: str | None = None) -> None:
@@ -65,6 +65,7 @@ class UnderwaterDataModule(L.LightningDataModule):
             unpaired = UnpairedPhotos(self.unpaired_dirs, self.unpaired_clean_dirs,
                                       max_side=int(self.source_kwargs.get("max_side", 512)))
             unpaired.reference()  # the clean colours once, before the workers start
+        self.unpaired = unpaired
         self.train_set = UnderwaterDataset(train, self.sampler, seed=self.seed, augment=self.augment,
                                            length=self.train_length, unpaired=unpaired, **kw)
         kw["with_noiseless"] = False  # validation scores the restorer on what it is given
@@ -80,6 +81,8 @@ class UnderwaterDataModule(L.LightningDataModule):
     def on_after_batch_transfer(self, batch: dict, dataloader_idx: int) -> dict:
         """With ``render_on="device"`` the workers only crop and sample; the same render
         functions run here, on the accelerator, after the batch transfer."""
+        if "real" in batch and self.unpaired is not None:  # one (8, 3) per batch, not per sample
+            batch["real_reference"] = self.unpaired.reference().to(batch["real"].device)
         if self.render_on == "device" and "degraded" not in batch:
             batch["degraded"] = render_batch(batch, self.stages, self.render_backend)
             if self.with_noiseless:

@@ -284,8 +284,9 @@ class UnderwaterDataset(Dataset):
     without sensor noise and 8-bit quantisation (:func:`noiseless_stages`), for a loss that
     does not charge the restorer for the noise it cannot remove. ``unpaired``
     (:class:`ruig.data.unpaired.UnpairedPhotos`): also ``real``, a crop of a real degraded
-    photograph of the same size, ``real_classes``, its SUIM class codes, and
-    ``real_reference``, the clean photographs' colours per class.
+    photograph of the same size, and ``real_classes``, its SUIM class codes (the clean
+    photographs' colours per class join the batch once, in the data module's
+    ``on_after_batch_transfer``).
     """
 
     def __init__(self, source: Sequence[RGBD], sampler: ParameterSampler | None = None, *, seed: int = 0,
@@ -335,7 +336,6 @@ class UnderwaterDataset(Dataset):
         if self.unpaired is not None:
             real_gen = generator_for(self.seed + 2, epoch, index)
             item["real"], item["real_classes"] = self.unpaired.crop(real_gen, self.augment.load_size, levels.shape[-1])
-            item["real_reference"] = self.unpaired.reference()
         return item
 
 
@@ -369,7 +369,7 @@ class EpochSampler(Sampler):
 def collate(items: list[dict]) -> dict:
     """Stack a list of samples; ``params`` stays a list of dicts (strings and floats)."""
     out = {k: torch.stack([it[k] for it in items])
-           for k in ("clean", "range_m", "degraded", "noiseless", "veil", "real", "real_classes", "real_reference")
+           for k in ("clean", "range_m", "degraded", "noiseless", "veil", "real", "real_classes")
            if k in items[0]}
     out["params"] = [it["params"] for it in items]
     out["name"] = [it["name"] for it in items]

@@ -191,7 +191,7 @@ class RestorerModule(RangedNet, L.LightningModule):
         w = self.loss_weights
         if self.wants_real:
             loss, parts = self._generator_loss(batch)
-            parts["loss_real_colour"] = real_colour(self(batch["real"]), batch["real_classes"], batch["real_reference"][0])
+            parts["loss_real_colour"] = real_colour(self(batch["real"]), batch["real_classes"], batch["real_reference"])
             return loss + w["real_colour"] * parts["loss_real_colour"], parts
         return self._generator_loss(batch)
 
