@@ -67,20 +67,12 @@ def page(app):
 
 def underwater_photo(path: Path) -> Path:
     """The embedded Middlebury Motorcycle RGB-D scene (shipped with scikit-image, no
-    third-party photograph), rendered in Jerlov type II water at 5 m vertical depth and a
-    median optical depth of 0.6: a real restoration for the README's screenshot."""
-    import torch
+    third-party photograph) rendered in Jerlov type II water at 5 m vertical depth
+    (``scripts/embedded_restoration.py``): a real restoration for the README's screenshot."""
+    from conftest import load_script
 
-    from ruig.data.embedded import motorcycle
-    from ruig.data.sampling import c_at_550
-    from ruig.render import RenderParams, Stages, render
-
-    frame = motorcycle()
-    levels = torch.from_numpy(frame.rgb).permute(2, 0, 1)[None]
-    rng = torch.from_numpy(frame.depth_m)[None].float()
-    rng = rng * 0.6 / (c_at_550("II") * float(rng.nanmedian()))
-    img = render(levels, rng, RenderParams.plain(["II"], [5.0]), Stages(white_balance=False, noise=False))[0]
-    Image.fromarray((img.permute(1, 2, 0).numpy() * 255 + 0.5).astype(np.uint8)).save(path)
+    _, img = load_script("embedded_restoration").rendered("II", 5.0)
+    Image.fromarray((img[0].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)).save(path)
     return path
 
 
