@@ -118,15 +118,20 @@ def water_kind(lab: torch.Tensor) -> str:
     return "warm"
 
 
-def _class_values(lab: torch.Tensor, masks: dict[str, np.ndarray]) -> dict[str, tuple[float, float, float]]:
-    """Per class with enough pixels: (mean chroma, mean a*, mean b*)."""
+def _class_values(lab: torch.Tensor, masks: dict[str, np.ndarray]) -> dict[str, tuple[float, ...]]:
+    """Per class with enough pixels: (mean chroma, mean a*, mean b*), then the same three of
+    each pixel's a*, b* taken from the photograph's mean a*, b* (cast-free: the class's colour
+    against the rest of the photograph, whatever cast the whole keeps)."""
     out = {}
     chroma = lab[1:].norm(dim=0)
+    rel = lab[1:] - lab[1:].mean(dim=(1, 2), keepdim=True)
+    chroma_rel = rel.norm(dim=0)
     for name, m in masks.items():
         mt = torch.from_numpy(m)
         if int(mt.sum()) < MIN_CLASS_PIXELS:
             continue
-        out[name] = (float(chroma[mt].mean()), float(lab[1][mt].mean()), float(lab[2][mt].mean()))
+        out[name] = (float(chroma[mt].mean()), float(lab[1][mt].mean()), float(lab[2][mt].mean()),
+                     float(chroma_rel[mt].mean()), float(rel[0][mt].mean()), float(rel[1][mt].mean()))
     return out
 
 
@@ -135,13 +140,16 @@ def hue_deg(a: float, b: float) -> float:
 
 
 def _summarise(per_class: dict[str, list]) -> dict:
-    """{class: [(chroma, a, b), ...]} -> {class: {n, chroma, a, b, hue_deg}} (means over photographs)."""
+    """{class: [(chroma, a, b, chroma_rel, a_rel, b_rel), ...]} -> {class: {n, chroma, a, b,
+    hue_deg, chroma_rel, a_rel, b_rel}} (means over photographs; ``*_rel``: cast-free, see
+    :func:`_class_values`)."""
     out = {}
     for name, vals in per_class.items():
         if not vals:
             continue
-        c, a, b = (float(np.mean([v[i] for v in vals])) for i in range(3))
-        out[name] = {"n": len(vals), "chroma": c, "a": a, "b": b, "hue_deg": hue_deg(a, b)}
+        c, a, b, cr, ar, br = (float(np.mean([v[i] for v in vals])) for i in range(6))
+        out[name] = {"n": len(vals), "chroma": c, "a": a, "b": b, "hue_deg": hue_deg(a, b),
+                     "chroma_rel": cr, "a_rel": ar, "b_rel": br}
     return out
 
 
@@ -232,7 +240,8 @@ def colour_report(methods: dict, photos: list[Path], clean: dict, long_side: int
         for name in SUBJECT_CLASSES:
             if name in stats and name in ref:
                 r = stats[name]["chroma"] / ref[name]["chroma"]
-                row["classes"][name] = {"n": stats[name]["n"], "chroma": stats[name]["chroma"], "chroma_ratio": r}
+                row["classes"][name] = {"n": stats[name]["n"], "chroma": stats[name]["chroma"], "chroma_ratio": r,
+                                        "chroma_rel_ratio": stats[name]["chroma_rel"] / ref[name]["chroma_rel"]}
                 ok &= CHROMA_RANGE[0] <= r <= CHROMA_RANGE[1]
         row["subjects_pass"] = bool(ok)
         if "BW" in stats and "BW" in ref:

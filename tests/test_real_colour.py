@@ -269,7 +269,7 @@ def test_a_training_batch_carries_real_crops_for_the_real_colour_term(tmp_path):
     dm = UnderwaterDataModule()
     dm.unpaired = ds.unpaired
     batch = dm.on_after_batch_transfer(batch, 0)
-    assert batch["real_reference"].shape == (8, 3) and torch.isfinite(batch["real_reference"][6]).all()
+    assert batch["real_reference"].shape == (8, 6) and torch.isfinite(batch["real_reference"][6]).all()
     module = RestorerModule(net={"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32},
                             losses={"l1": 1.0, "real_colour": 1.0})
     assert module.wants_real

@@ -43,17 +43,18 @@ def _photo_and_classes(path: str, max_side: int) -> tuple[np.ndarray, np.ndarray
 
 @lru_cache(maxsize=8)
 def reference_colours(clean_dirs: tuple[str, ...], long_side: int = 256) -> torch.Tensor:
-    """(8, 3): per class code, the clean photographs' mean chroma, a* and b*
-    (:func:`ruig.real_colour.clean_statistics`, pooled over ``clean_dirs``, weighted by
-    photographs); NaN for a class they do not show."""
-    out = torch.full((8, 3), float("nan"))
+    """(8, 6): per class code, the clean photographs' mean chroma, a* and b*, then the same
+    three cast-free (each pixel's a*, b* from its photograph's mean;
+    :func:`ruig.real_colour.clean_statistics`), pooled over ``clean_dirs``, weighted by
+    photographs; NaN for a class they do not show."""
+    out = torch.full((8, 6), float("nan"))
     sums: dict[str, list] = {}
     for d in clean_dirs:
         for name, v in clean_statistics(Path(d), long_side)["classes"].items():
-            sums.setdefault(name, []).append((v["n"], v["chroma"], v["a"], v["b"]))
+            sums.setdefault(name, []).append((v["n"], v["chroma"], v["a"], v["b"], v["chroma_rel"], v["a_rel"], v["b_rel"]))
     for name, rows in sums.items():
         n = sum(r[0] for r in rows)
-        out[CLASS_INDEX[name]] = torch.tensor([sum(r[0] * r[i] for r in rows) / n for i in (1, 2, 3)])
+        out[CLASS_INDEX[name]] = torch.tensor([sum(r[0] * r[i] for r in rows) / n for i in range(1, 7)])
     return out
 
 

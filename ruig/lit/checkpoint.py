@@ -9,13 +9,11 @@ Files written before the network became its own setting (``ruig_kind``
 
 from __future__ import annotations
 
-import pickle
-import zipfile
 from pathlib import Path
 
 import torch
 
-from ruig.errors import InputFileError, InvalidParameterError
+from ruig.errors import InputFileError, InvalidParameterError, RUIGError
 from ruig.nn.registry import Restorer, build_network
 
 #: The ``ruig_kind`` a training checkpoint carries (:class:`ruig.lit.module.RestorerModule`).
@@ -32,8 +30,18 @@ def read_checkpoint(path: str | Path, map_location="cpu") -> dict:
     if not path.is_file():
         raise InputFileError(path, "no such checkpoint file")
     try:
+        with path.open("rb") as f:
+            head = f.read(4)
+    except OSError as err:
+        raise InputFileError(path, f"cannot be read ({err.strerror or err})") from None
+    # torch.save writes a zip archive (or, before torch 1.6, a pickle: protocol 2+ starts
+    # with 0x80); anything else is refused before the unpickler sees it, whose errors on
+    # arbitrary bytes are KeyError, IndexError and the like.
+    if not head.startswith(b"PK\x03\x04") and not head[:1] == b"\x80":
+        raise InputFileError(path, "not a PyTorch checkpoint (neither a zip archive nor a pickle)")
+    try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, zipfile.BadZipFile, ValueError, OSError) as err:
+    except Exception as err:  # noqa: BLE001 - untrusted bytes: any failure of the reader is the file's
         first = str(err).strip().splitlines()[0] if str(err).strip() else err.__class__.__name__
         raise InputFileError(path, f"corrupt or not a PyTorch checkpoint ({first[:160]})") from None
     if not isinstance(ckpt, dict):
@@ -161,7 +169,7 @@ def checkpoint_net(path: Path, ckpt: dict) -> tuple[dict, dict]:
             raise InputFileError(path, "the checkpoint stores no network settings (hyper_parameters.net)")
     else:
         spec, prefix = legacy_net_spec(hp), "generator."
-    state = {k[len(prefix):]: v for k, v in ckpt["state_dict"].items() if k.startswith(prefix)}
+    state = {k[len(prefix):]: v for k, v in ckpt["state_dict"].items() if isinstance(k, str) and k.startswith(prefix)}
     return dict(spec), state
 
 
@@ -169,6 +177,16 @@ def load_restorer(path: str | Path | None = None, map_location="cpu") -> Restore
     """The restorer of a Lightning checkpoint or of exported ``.safetensors`` weights, as a
     :class:`ruig.nn.Restorer` ([0, 1] in and out); ``None`` loads the shipped restorer."""
     path = shipped_weights() if path is None else Path(path)
+    try:
+        return _load_restorer(path, map_location)
+    except RUIGError:
+        raise
+    except Exception as err:  # noqa: BLE001 - a file's bytes steer all of the above: any other fault is the file's
+        raise InputFileError(path, f"not a readable RUIG restorer ({err.__class__.__name__}: "
+                                   f"{str(err).splitlines()[0][:160] if str(err) else ''})") from None
+
+
+def _load_restorer(path: Path, map_location) -> Restorer:
     if path.suffix == ".safetensors":
         if not path.is_file():
             raise InputFileError(path, "no such weights file")

@@ -82,7 +82,9 @@ LAB_TERMS = {"lab": _lab_l1, "stats": _stats, "colours": _colours}
 PIXEL_TERMS: dict[str, Callable[[torch.Tensor, torch.Tensor], torch.Tensor]] = {
     "l1": l1, "ssim": ssim, "lab": lab, "stats": stats, "colours": colours}
 #: Terms the module computes itself (see the module docstring).
-MODULE_TERMS = ("gan", "veil", "real_colour")
+MODULE_TERMS = ("gan", "veil", "real_colour", "real_cast_free")
+#: The terms on restored real degraded crops (``batch["real"]``), by name.
+REAL_TERMS = ("real_colour", "real_cast_free")
 
 #: The open water's class code in ``real_classes`` (SUIM's black).
 _OPEN_WATER = 0
@@ -105,11 +107,40 @@ def real_colour(restored: torch.Tensor, classes: torch.Tensor, reference: torch.
     terms = []
     for k in range(8):
         m = classes == k
-        if int(m.sum()) < min_pixels or not bool(torch.isfinite(reference[k]).all()):
+        if int(m.sum()) < min_pixels or not bool(torch.isfinite(reference[k, :3]).all()):
             continue
         term = (lab[:, 1][m].mean() - reference[k, 1]).abs() + (lab[:, 2][m].mean() - reference[k, 2]).abs()
         if k != _OPEN_WATER:
             term = term + (chroma[m].mean() - reference[k, 0]).abs()
+        terms.append(term)
+    if not terms:
+        return restored.sum() * 0.0
+    return torch.stack(terms).mean() / 100.0
+
+
+def real_cast_free(restored: torch.Tensor, classes: torch.Tensor, reference: torch.Tensor,
+                   min_pixels: int = 64) -> torch.Tensor:
+    """:func:`real_colour` with the cast taken out of the subjects: each restored pixel's
+    a*, b* is taken from its crop's mean a*, b*, and per class but open water the batch's mean
+    of these and their mean length (the cast-free chroma) are pulled to clean photographs'
+    (``reference`` (8, 6), columns 3-5, measured the same way). A restorer that keeps the
+    water's cast pays nothing for the cast and nothing gains by it; one that greys a red fish
+    against its reef pays. Open water keeps :func:`real_colour`'s absolute a*, b* (its hue is
+    the colour to keep). Written by hand, as :func:`real_colour`."""
+    lab = to_lab(restored)
+    rel = lab[:, 1:] - lab[:, 1:].mean(dim=(2, 3), keepdim=True)  # (B, 2, H, W)
+    chroma_rel = (rel.pow(2).sum(1) + 1e-6).sqrt()
+    terms = []
+    for k in range(8):
+        m = classes == k
+        cols = slice(0, 3) if k == _OPEN_WATER else slice(3, 6)
+        if int(m.sum()) < min_pixels or not bool(torch.isfinite(reference[k, cols]).all()):
+            continue
+        if k == _OPEN_WATER:
+            term = (lab[:, 1][m].mean() - reference[k, 1]).abs() + (lab[:, 2][m].mean() - reference[k, 2]).abs()
+        else:
+            term = ((rel[:, 0][m].mean() - reference[k, 4]).abs() + (rel[:, 1][m].mean() - reference[k, 5]).abs()
+                    + (chroma_rel[m].mean() - reference[k, 3]).abs())
         terms.append(term)
     if not terms:
         return restored.sum() * 0.0

@@ -30,7 +30,7 @@ from torchmetrics.image import PeakSignalNoiseRatio, StructuralSimilarityIndexMe
 
 from ruig.errors import InvalidParameterError, UnknownNameError
 from ruig.lit.checkpoint import CHECKPOINT_KIND
-from ruig.lit.losses import check_losses, pixel_loss, real_colour
+from ruig.lit.losses import REAL_TERMS, check_losses, pixel_loss, real_cast_free, real_colour
 from ruig.nn.registry import RangedNet, build_network, plain_spec
 from ruig.optics.spectra import WATER_TYPES
 
@@ -124,8 +124,9 @@ class RestorerModule(RangedNet, L.LightningModule):
         # render without noise for the loss (batch["noiseless"]), so that the loss does not charge
         # the restorer for amplifying noise it cannot remove: a real photograph's reference is
         # its input transformed, noise and all.
-        if "real_colour" in weights and discriminator is not None:
-            raise InvalidParameterError("model.losses.real_colour needs a regression restorer (no discriminator)")
+        for name in REAL_TERMS:
+            if name in weights and discriminator is not None:
+                raise InvalidParameterError(f"model.losses.{name} needs a regression restorer (no discriminator)")
         if noiseless_loss and (not hasattr(self.net, "apply_coefficients") or discriminator is not None):
             raise InvalidParameterError("model.noiseless_loss needs a restorer that predicts colour transforms "
                                         "(ruig.nn.AffineRestorer) and no discriminator")
@@ -167,7 +168,7 @@ class RestorerModule(RangedNet, L.LightningModule):
     @property
     def wants_real(self) -> bool:
         """True when training needs real degraded crops with each batch (``batch["real"]``)."""
-        return "real_colour" in self.loss_weights
+        return any(name in self.loss_weights for name in REAL_TERMS)
 
     @property
     def wants_noiseless(self) -> bool:
@@ -191,8 +192,12 @@ class RestorerModule(RangedNet, L.LightningModule):
         w = self.loss_weights
         if self.wants_real:
             loss, parts = self._generator_loss(batch)
-            parts["loss_real_colour"] = real_colour(self(batch["real"]), batch["real_classes"], batch["real_reference"])
-            return loss + w["real_colour"] * parts["loss_real_colour"], parts
+            restored = self(batch["real"])
+            for name, term in (("real_colour", real_colour), ("real_cast_free", real_cast_free)):
+                if name in w:
+                    parts[f"loss_{name}"] = term(restored, batch["real_classes"], batch["real_reference"])
+                    loss = loss + w[name] * parts[f"loss_{name}"]
+            return loss, parts
         return self._generator_loss(batch)
 
     def _generator_loss(self, batch: dict) -> tuple[torch.Tensor, dict]:
