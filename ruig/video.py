@@ -121,9 +121,14 @@ def probe(path: Path) -> VideoInfo:
         elif not frames and container.duration:
             frames = round(container.duration / 1e6 * float(rate))
         rotation = 0.0
-        for frame in container.decode(stream):
-            rotation = float(frame.rotation or 0)
-            break
+        try:
+            for frame in container.decode(stream):
+                rotation = float(frame.rotation or 0)
+                break
+        except _av().FFmpegError as err:
+            raise InputFileError(path, f"its first frame is not decodable ({_problem(err)})") from None
+        if not stream.codec_context.width or not stream.codec_context.height:
+            raise InputFileError(path, "its video stream states no frame size")
         return VideoInfo(path, stream.codec_context.width, stream.codec_context.height, Fraction(rate), int(frames or 0),
                          rotation, bool(container.streams.audio), stream.codec_context.name)
 

@@ -444,6 +444,7 @@ def make_handler(session: Session, host: str, port: int):
 
     class Handler(BaseHTTPRequestHandler):
         server_version = "ruig-app"
+        default_request_version = "HTTP/1.0"  # a garbled request line gets a status line too, not HTTP/0.9's bare body
         timeout = 120  # a client that stops sending holds its thread no longer than this
 
         def log_message(self, fmt, *args):  # quiet: one line per restore is printed instead

@@ -160,7 +160,13 @@ def _intrinsics(values, what: str) -> tuple[float, float, float, float]:
 def read_intrinsics(path: Path) -> dict[str, tuple[float, float, float, float]]:
     """``prefix,fx,fy,cx,cy`` lines (``#`` comments) -> {prefix: (fx, fy, cx, cy)}."""
     out = {}
-    for n, line in enumerate(Path(path).read_text().splitlines(), 1):
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise InputFileError(path, f"not a text file of prefix,fx,fy,cx,cy lines (byte {err.start} is not UTF-8)") from None
+    except OSError as err:
+        raise InputFileError(path, f"cannot be read ({err.strerror or err})") from None
+    for n, line in enumerate(text.splitlines(), 1):
         line = line.split("#", 1)[0].strip()
         if not line:
             continue
@@ -169,9 +175,14 @@ def read_intrinsics(path: Path) -> dict[str, tuple[float, float, float, float]]:
             if len(parts) != 5 or not parts[0]:
                 raise ValueError("expected prefix,fx,fy,cx,cy")
             out[parts[0]] = _intrinsics(parts[1:], "values")
-        except ValueError as err:
+        except (ValueError, InvalidParameterError) as err:
             raise InputFileError(path, f"line {n}: {err}") from None
     return out
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip()
+    return text.splitlines()[0][:160] if text else err.__class__.__name__
 
 
 class NYUDepthV2(Sequence):
@@ -194,13 +205,16 @@ class NYUDepthV2(Sequence):
             raise InputFileError(self.path, "no such file")
         if not h5py.is_hdf5(self.path):
             raise InputFileError(self.path, "not a MATLAB v7.3 (HDF5) NYU .mat file")
-        with h5py.File(self.path, "r") as f:
-            for key in ("images", depth_field):
-                if key not in f:
-                    raise InputFileError(self.path, f"has no '{key}' dataset; not the NYU labeled set")
-            n = f["images"].shape[0]
-            if f["images"].shape[1:] != (3, 640, 480) or f[depth_field].shape != (n, 640, 480):
-                raise InputFileError(self.path, f"unexpected layout {f['images'].shape} / {f[depth_field].shape}")
+        try:
+            with h5py.File(self.path, "r") as f:
+                for key in ("images", depth_field):
+                    if key not in f or not isinstance(f[key], h5py.Dataset):
+                        raise InputFileError(self.path, f"has no '{key}' dataset; not the NYU labeled set")
+                n = f["images"].shape[0] if f["images"].ndim else 0
+                if f["images"].shape[1:] != (3, 640, 480) or f[depth_field].shape != (n, 640, 480):
+                    raise InputFileError(self.path, f"unexpected layout {f['images'].shape} / {f[depth_field].shape}")
+        except (OSError, KeyError, ValueError, TypeError, RuntimeError) as err:  # h5py's errors on a corrupt file
+            raise InputFileError(self.path, f"corrupt HDF5 file ({_first_line(err)})") from None
         self.depth_field, self.intrinsics = depth_field, tuple(intrinsics)
         if split is None:
             self.indices = list(range(n))
@@ -237,7 +251,14 @@ class NYUDepthV2(Sequence):
         return len(self.indices)
 
     def __getitem__(self, i: int) -> RGBD:
-        f, k = self._h5(), self.indices[i]
-        rgb = np.ascontiguousarray(f["images"][k].T)  # (H, W, 3)
-        depth = clean_depth(np.ascontiguousarray(f[self.depth_field][k].T), f"{self.path}[{self.depth_field}][{k}]")
+        k = self.indices[i]
+        try:
+            f = self._h5()
+            rgb = np.ascontiguousarray(f["images"][k].T)  # (H, W, 3)
+            raw = np.ascontiguousarray(f[self.depth_field][k].T)
+        except (OSError, KeyError, ValueError, TypeError, RuntimeError) as err:  # a corrupt chunk of frame k
+            raise InputFileError(self.path, f"frame {k} cannot be read ({_first_line(err)})") from None
+        if rgb.dtype != np.uint8:
+            raise InputFileError(self.path, f"images must be uint8, got {rgb.dtype}")
+        depth = clean_depth(raw, f"{self.path}[{self.depth_field}][{k}]")
         return RGBD(rgb, depth, self.intrinsics, f"nyu_{k:05d}")

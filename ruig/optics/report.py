@@ -29,6 +29,8 @@ def parse_water_types(value) -> tuple[str, ...]:
         if value in _GROUPS:
             return _GROUPS[value]
         return (check_water_type(value),)
+    if isinstance(value, (int, float, bool)) or value is None or not hasattr(value, "__iter__"):
+        return (check_water_type(str(value)),)  # a lone number or null: an unknown name, said so
     names = tuple(str(v) for v in value)
     if not names:
         raise UnknownNameError("water type", "[]", (*_GROUPS, *WATER_TYPES))
