@@ -228,6 +228,45 @@ def test_real_colour_loss_is_zero_at_the_clean_colours_and_charges_grey():
     assert float(real_colour(img, torch.full_like(classes, -1), ref)) == 0.0  # nothing labelled
 
 
+def test_cast_free_real_colour_ignores_a_global_cast_and_charges_grey(tmp_path):
+    """real_cast_free scores each subject's colour against its own photograph's mean: the
+    clean photographs' reference (measured by clean_statistics) is met by the same scene, a
+    cast over the whole image costs it far less than it costs the absolute form, and grey
+    costs it in full."""
+    from ruig.data.unpaired import reference_colours
+    from ruig.lit.losses import real_cast_free, real_colour
+
+    red, blue = (0.7, 0.35, 0.3), (0.25, 0.45, 0.6)  # within the sRGB gamut after the cast below
+    clean = _folder(tmp_path / "clean", [_scene(red, blue, size=(16, 16))])
+    ref = reference_colours((str(clean),))
+    assert ref.shape == (8, 6) and torch.isfinite(ref[6]).all() and torch.isfinite(ref[0, :3]).all()
+    img = torch.zeros(2, 3, 16, 16)
+    img[:, :, :, :8] = torch.tensor(red).view(1, 3, 1, 1)
+    img[:, :, :, 8:] = torch.tensor(blue).view(1, 3, 1, 1)
+    fish = torch.full((2, 16, 16), -1, dtype=torch.long)
+    fish[:, :, :8] = 6  # only the fish labelled: the subjects' term alone
+    assert float(real_cast_free(img, fish, ref)) < 0.01
+    import kornia
+
+    lab = kornia.color.rgb_to_lab(img)
+    lab[:, 1] -= 6.0  # a teal cast: every pixel's a*, b* shifted alike
+    lab[:, 2] -= 4.0
+    cast = kornia.color.lab_to_rgb(lab, clip=False)
+    assert float(cast.min()) >= 0 and float(cast.max()) <= 1  # in gamut: the shift is exact
+    free, absolute = float(real_cast_free(cast, fish, ref)), float(real_colour(cast, fish, ref[:, :3]))
+    assert absolute > 0.05 and free < 0.01
+    grey = img.mean(1, keepdim=True).expand_as(img).clone().requires_grad_(True)
+    loss = real_cast_free(grey, fish, ref)
+    expected = (float(ref[6, 3]) + abs(float(ref[6, 4])) + abs(float(ref[6, 5]))) / 100  # grey: every a*, b* near 0
+    assert float(loss.detach()) == pytest.approx(expected, rel=0.05)
+    loss.backward()
+    assert float(grey.grad.abs().sum()) > 0
+    water = torch.full((2, 16, 16), -1, dtype=torch.long)
+    water[:, :, 8:] = 0  # open water keeps the absolute a*, b*: a grey sea costs
+    assert float(real_cast_free(grey.detach(), water, ref)) == pytest.approx(
+        float(real_colour(grey.detach(), water, ref[:, :3])), rel=1e-5)
+
+
 def test_unpaired_photos_crop_with_classes_and_never_the_held_out_fifth(tmp_path):
     from ruig.data.unpaired import UnpairedPhotos, reference_colours
 
