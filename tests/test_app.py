@@ -384,6 +384,35 @@ def test_sigterm_removes_every_upload_and_result(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_the_page_shows_its_place_in_the_queue(page, app, tmp_path, monkeypatch):
+    """Two restores ahead of it (one running, one waiting): the page says it is number 2 in
+    the queue, then shows its result when they are done."""
+    from ruig.cli import restore as restore_cli
+
+    url, session = app
+    gate = threading.Event()
+    real = restore_cli.restore_photo
+
+    def slow(*args, **kwargs):
+        assert gate.wait(60)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(restore_cli, "restore_photo", slow)
+    try:
+        ahead = [upload(url, png_bytes(), f"ahead{i}.png")[1]["job"] for i in range(2)]
+        photo = tmp_path / "mine.png"
+        photo.write_bytes(png_bytes((32, 24), (20, 90, 100)))
+        page.set_input_files("#file", str(photo))
+        page.click("#restore")
+        page.wait_for_function("document.getElementById('status').textContent.includes('in the queue')", timeout=30_000)
+        assert page.inner_text("#status") == "mine.png: waiting, number 2 in the queue"
+    finally:
+        gate.set()
+    page.wait_for_selector("#download", state="visible", timeout=120_000)
+    assert page.inner_text("#status").startswith("done: mine.png")
+    assert all(finished(url, j)["state"] == "done" for j in ahead)
+
+
 def test_bad_checkpoint_refused_in_one_line(tmp_path):
     from ruig.errors import RUIGError
 
