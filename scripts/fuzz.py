@@ -448,7 +448,7 @@ def _config_values(st):
         st.integers(-10**12, 10**12), st.sampled_from((0, 1, -1, 2**31, 65536)),
         st.floats(allow_nan=True, allow_infinity=True), st.booleans(), st.none(),
         st.text(alphabet=st.characters(codec="utf-8", exclude_categories=("Cs",)), max_size=12),
-        st.sampled_from(("all", "ocean", "I", "9C", "X", "", "/etc/passwd", "..", "nikon_d90", "png", "torch", "cpu",
+        st.sampled_from(("all", "ocean", "I", "9C", "X", "", "notes.txt", "in.png", "missing.ckpt", "nikon_d90", "png", "torch", "cpu",
                          "cuda", "ultrafast", "[1,2]", "[]", "null", "${oops}", "a,b", "1e400", "-0.0")))
     return st.one_of(scalar, st.lists(scalar, max_size=3))
 
@@ -530,9 +530,17 @@ def _check_config(ctx: Context, example) -> None:
             "evaluate": [f"output_dir={work / 'o'}", "synthetic.limit=1", "synthetic.water_types=[II]",
                          "synthetic.depths_m=[5]", "baselines=[]", "ckpt_path=none"],
             "app": ["port=0", "open_browser=false"]}[program]
+    (work / "notes.txt").write_text("name:x:0:0:account:/home:/bin/sh\n")
     keys = {k for k, _ in pairs}
+    pairs = [(k, _confined(v) if k in PATH_KEYS else v) for k, v in pairs]
     overrides = [o for o in base if o.split("=", 1)[0] not in keys] + [f"{k}={_hydra_value(v)}" for k, v in pairs]
+    before = tree(work)
     code, err = _run_program(program, overrides, work)
+    after = tree(work)
+    changed = [n for n in before if after.get(n) != before[n]]
+    outside = [n for n in set(after) - set(before) if not n.startswith("o/") and not n.startswith(_output_names(pairs))]
+    if changed or outside:
+        raise Finding(f"ruig-{program} {' '.join(overrides)}: changed {changed}, wrote outside its output {outside}")
     lines = [ln for ln in err.strip().splitlines() if ln.strip()]
     if "Traceback" in err:
         raise Finding(f"ruig-{program} {' '.join(overrides)}: traceback: {err.strip().splitlines()[-1][:200]}")
@@ -543,6 +551,22 @@ def _check_config(ctx: Context, example) -> None:
     if code not in (1, 2) or len(lines) != 1 or not lines[0].startswith(f"ruig-{program}: error: "):
         raise Finding(f"ruig-{program} {' '.join(overrides)}: exit {code}, stderr {err.strip()[:300]!r}")
     del np
+
+
+#: Settings that name files: fuzzed values stay inside the example's folder (a program
+#: writes where its user tells it to; the fuzzer must not tell it to write elsewhere).
+PATH_KEYS = ("csv_name", "output", "output_dir", "input", "source_path", "ckpt_path")
+
+
+def _confined(v):
+    if isinstance(v, str) and (v.startswith(("/", "~", "$")) or ".." in v or "\\" in v or ":" in v):
+        return "p_" + "".join(c if c.isalnum() or c in "._-" else "_" for c in v)
+    return v
+
+
+def _output_names(pairs) -> tuple[str, ...]:
+    """The paths (relative to the example's folder) that the fuzzed settings named as outputs."""
+    return tuple(str(v) for k, v in pairs if k in ("output", "output_dir", "csv_name") and isinstance(v, str) and v) or ("\0",)
 
 
 def _check_train_config(pairs) -> None:
