@@ -509,3 +509,21 @@ def test_relative_exposure_keeps_each_scenes_brightness():
     items = [UnderwaterDataset(scenes, ParameterSampler(relative), augment=Augment(None, 96, False), stages=stages,
                                fixed_params=True)[i] for i in (0, 1)]
     assert grey(items[0]["degraded"]) < 0.5 * grey(items[1]["degraded"])
+
+
+def test_mild_water_draws_shallow_clear_samples_and_changes_nothing_when_off():
+    from ruig.data.sampling import ParameterSampler, SamplerConfig, c_at_550
+
+    base = ParameterSampler(SamplerConfig())
+    off = ParameterSampler(SamplerConfig(mild_prob=0.0))
+    assert all(base.sample(3, 1, i, 2.5) == off.sample(3, 1, i, 2.5) for i in range(20))
+    mild = ParameterSampler(SamplerConfig(mild_prob=1.0, mild_depth_m=(0.5, 2.0), mild_optical_depth=(0.02, 0.1)))
+    for i in range(50):
+        p = mild.sample(0, 0, i, 2.5)
+        tau = p["range_scale"] * c_at_550(p["water"]) * 2.5  # the optical depth c(550) r of the median range
+        assert 0.5 <= p["depth_m"] <= 2.0 and 0.02 - 1e-9 <= tau <= 0.1 + 1e-9, p
+    share = ParameterSampler(SamplerConfig(mild_prob=0.3))
+    n = sum(share.sample(0, 0, i, 2.5)["depth_m"] != base.sample(0, 0, i, 2.5)["depth_m"] for i in range(400))
+    assert 80 <= n <= 160  # about 30 %
+    with pytest.raises(Exception, match="mild_prob must be a probability"):
+        SamplerConfig(mild_prob=1.5)

@@ -63,6 +63,12 @@ class SamplerConfig:
     # The share of the sensor noise's variance common to a pixel's three channels (noise in
     # lightness rather than colour, as a camera's chroma denoising leaves it); (0, 0): none.
     noise_shared: tuple[float, float] = field(default=(0.0, 0.0), metadata=OPTIONAL)
+    # Mild water: with probability mild_prob a sample's vertical depth is drawn from
+    # mild_depth_m and its optical depth (log-uniform) from mild_optical_depth instead, so
+    # that a restorer also learns to leave alone what needs little (shallow, clear, close).
+    mild_prob: float = 0.0
+    mild_depth_m: tuple[float, float] = (0.5, 3.0)
+    mild_optical_depth: tuple[float, float] = (0.02, 0.15)
 
     @cached_property
     def omitted_keys(self) -> frozenset[str]:
@@ -118,8 +124,11 @@ class SamplerConfig:
             if getattr(self, name)[1] > 1.0:
                 raise InvalidParameterError(f"{name} must be [lo, hi] within [0, 1] ({what}), "
                                             f"got {list(getattr(self, name))}")
-        if self.lamp_prob > 1.0:
-            raise InvalidParameterError(f"lamp_prob must be a probability in [0, 1], got {self.lamp_prob!r}")
+        for name in ("lamp_prob", "mild_prob"):
+            if getattr(self, name) > 1.0:
+                raise InvalidParameterError(f"{name} must be a probability in [0, 1], got {getattr(self, name)!r}")
+        if not 0 < self.mild_optical_depth[0]:
+            raise InvalidParameterError(f"mild_optical_depth must be 0 < lo <= hi, got {self.mild_optical_depth}")
         if self.optical_depth is not None and not 0 < self.optical_depth[0]:
             raise InvalidParameterError(f"optical_depth must be 0 < lo <= hi, got {self.optical_depth}")
 
@@ -269,5 +278,12 @@ class ParameterSampler:
         share = self._uniform(gen, *cfg.lamp_share)
         draws["lamp_share"] = share if float(torch.rand((), generator=gen, dtype=torch.float64)) < cfg.lamp_prob else 0.0
         draws["noise_shared"] = self._uniform(gen, *cfg.noise_shared)  # last: it moves no other draw
+        if cfg.mild_prob > 0 and float(torch.rand((), generator=gen, dtype=torch.float64)) < cfg.mild_prob:
+            # drawn after all the others (and only when asked for), so mild_prob=0 draws as before
+            lo, hi = cfg.mild_depth_m[0], max(cfg.mild_depth_m[0], min(cfg.mild_depth_m[1], limit))
+            draws["depth_m"] = self._uniform(gen, lo, hi)
+            if cfg.optical_depth is not None:
+                a, b = (math.log(v) for v in cfg.mild_optical_depth)
+                draws["range_scale"] = math.exp(self._uniform(gen, a, b)) / (c_at_550(water) * max(median_range_m, 1e-3))
         omitted = cfg.omitted_keys
         return {k: v for k, v in draws.items() if k not in omitted} if omitted else draws
