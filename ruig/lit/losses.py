@@ -119,20 +119,33 @@ def real_colour(restored: torch.Tensor, classes: torch.Tensor, reference: torch.
 
 
 def real_cast_free(restored: torch.Tensor, classes: torch.Tensor, reference: torch.Tensor,
-                   min_pixels: int = 64) -> torch.Tensor:
+                   degraded: torch.Tensor | None = None, min_pixels: int = 64,
+                   water_chroma_min: float = 0.6) -> torch.Tensor:
     """:func:`real_colour` with the cast taken out of the subjects: each restored pixel's
     a*, b* is taken from its crop's mean a*, b*, and per class but open water the batch's mean
     of these and their mean length (the cast-free chroma) are pulled to clean photographs'
     (``reference`` (8, 6), columns 3-5, measured the same way). A restorer that keeps the
-    water's cast pays nothing for the cast and nothing gains by it; one that greys a red fish
-    against its reef pays. Open water keeps :func:`real_colour`'s absolute a*, b* (its hue is
-    the colour to keep). Written by hand, as :func:`real_colour`."""
+    water's cast pays nothing for the cast and gains nothing by it; one that greys a red fish
+    against its reef pays.
+
+    Open water keeps its own hue: with ``degraded`` (the crops before restoration), each
+    crop's restored open-water mean a*, b* is scored against the input's, by its departure
+    across the input's hue (Lab units) and by how far its chroma along that hue falls below
+    ``water_chroma_min`` of the input's. A blue sea stays blue, a green one green, neither
+    turns grey, and none is pulled to clean photographs' average water, which is bluer than
+    a green sea. Without ``degraded``: :func:`real_colour`'s absolute a*, b*.
+    Written by hand, as :func:`real_colour`."""
     lab = to_lab(restored)
     rel = lab[:, 1:] - lab[:, 1:].mean(dim=(2, 3), keepdim=True)  # (B, 2, H, W)
     chroma_rel = (rel.pow(2).sum(1) + 1e-6).sqrt()
     terms = []
     for k in range(8):
         m = classes == k
+        if k == _OPEN_WATER and degraded is not None:
+            term = _water_hue_kept(lab, to_lab(degraded), m, min_pixels, water_chroma_min)
+            if term is not None:
+                terms.append(term)
+            continue
         cols = slice(0, 3) if k == _OPEN_WATER else slice(3, 6)
         if int(m.sum()) < min_pixels or not bool(torch.isfinite(reference[k, cols]).all()):
             continue
@@ -145,6 +158,28 @@ def real_cast_free(restored: torch.Tensor, classes: torch.Tensor, reference: tor
     if not terms:
         return restored.sum() * 0.0
     return torch.stack(terms).mean() / 100.0
+
+
+def _water_hue_kept(lab: torch.Tensor, lab_in: torch.Tensor, water: torch.Tensor, min_pixels: int,
+                    chroma_min: float) -> torch.Tensor | None:
+    """Per crop with enough open water: the restored water's mean a*, b* (u) against the
+    input's (v): |u x v/|v|| (off the input's hue) + relu(chroma_min |v| - u . v/|v|)
+    (too little colour along it); the mean over such crops, None without any."""
+    out = []
+    for b in range(lab.shape[0]):
+        m = water[b]
+        if int(m.sum()) < min_pixels:
+            continue
+        u = lab[b, 1:][:, m].mean(dim=1)
+        v = lab_in[b, 1:][:, m].mean(dim=1).detach()
+        n = v.norm()
+        if float(n) < 2.0:  # grey water in the input: no hue to keep
+            continue
+        d = v / n
+        across = (u[0] * d[1] - u[1] * d[0]).abs()
+        along = u @ d
+        out.append(across + torch.relu(chroma_min * n - along))
+    return torch.stack(out).mean() if out else None
 
 
 def check_losses(losses: Mapping) -> dict[str, float]:

@@ -193,10 +193,13 @@ class RestorerModule(RangedNet, L.LightningModule):
         if self.wants_real:
             loss, parts = self._generator_loss(batch)
             restored = self(batch["real"])
-            for name, term in (("real_colour", real_colour), ("real_cast_free", real_cast_free)):
-                if name in w:
-                    parts[f"loss_{name}"] = term(restored, batch["real_classes"], batch["real_reference"])
-                    loss = loss + w[name] * parts[f"loss_{name}"]
+            if "real_colour" in w:
+                parts["loss_real_colour"] = real_colour(restored, batch["real_classes"], batch["real_reference"])
+                loss = loss + w["real_colour"] * parts["loss_real_colour"]
+            if "real_cast_free" in w:  # open water scored against the crop's own water (its input)
+                parts["loss_real_cast_free"] = real_cast_free(restored, batch["real_classes"], batch["real_reference"],
+                                                              degraded=batch["real"])
+                loss = loss + w["real_cast_free"] * parts["loss_real_cast_free"]
             return loss, parts
         return self._generator_loss(batch)
 
