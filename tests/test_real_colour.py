@@ -267,6 +267,35 @@ def test_cast_free_real_colour_ignores_a_global_cast_and_charges_grey(tmp_path):
         float(real_colour(grey.detach(), water, ref[:, :3])), rel=1e-5)
 
 
+def test_cast_free_open_water_keeps_its_own_hue():
+    """With the crops' inputs, open water is scored against its own input: kept as it is, or
+    paler down to 0.6 of its chroma, costs nothing; grey costs 0.6 of its chroma; a teal sea
+    turned clean photographs' deep blue costs its departure across the teal hue."""
+    import kornia
+
+    from ruig.lit.losses import real_cast_free
+
+    def flat(rgb):
+        return torch.tensor(rgb).view(1, 3, 1, 1).expand(1, 3, 16, 16).clone()
+
+    teal = flat((0.1, 0.45, 0.42))
+    water = torch.zeros(1, 16, 16, dtype=torch.long)  # all open water
+    ref = torch.full((8, 6), float("nan"))
+    ab = kornia.color.rgb_to_lab(teal)[0, 1:, 0, 0]
+    assert float(real_cast_free(teal, water, ref, degraded=teal)) < 1e-4
+    lab = kornia.color.rgb_to_lab(teal)
+    lab[:, 1:] *= 0.7  # paler along the same hue: allowed
+    assert float(real_cast_free(kornia.color.lab_to_rgb(lab), water, ref, degraded=teal)) < 1e-3
+    grey = teal.mean(1, keepdim=True).expand_as(teal)
+    assert float(real_cast_free(grey, water, ref, degraded=teal)) == pytest.approx(0.6 * float(ab.norm()) / 100, rel=0.05)
+    blue = flat((0.1, 0.25, 0.6))
+    bab = kornia.color.rgb_to_lab(blue)[0, 1:, 0, 0]
+    d = ab / ab.norm()
+    across = abs(float(bab[0] * d[1] - bab[1] * d[0]))
+    assert across > 10 and float(real_cast_free(blue, water, ref, degraded=teal)) >= across / 100 * 0.99
+    assert float(real_cast_free(grey, water, ref, degraded=grey)) == 0.0  # grey input water: no hue to keep
+
+
 def test_unpaired_photos_crop_with_classes_and_never_the_held_out_fifth(tmp_path):
     from ruig.data.unpaired import UnpairedPhotos, reference_colours
 
