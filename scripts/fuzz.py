@@ -255,10 +255,10 @@ class Context:
         self.n = 0
 
     def scratch(self) -> Path:
+        """A fresh folder for one example; the previous example's is removed (disk use stays flat)."""
+        shutil.rmtree(self.root / f"ex{self.n}", ignore_errors=True)
         self.n += 1
         d = self.root / f"ex{self.n}"
-        if d.exists():
-            shutil.rmtree(d)
         d.mkdir()
         return d
 
@@ -772,6 +772,11 @@ def bounded(names=None, root: Path | None = None) -> dict[str, Outcome]:
             ctx.close()
 
 
+#: Examples per round of the long run: the clock is looked at between rounds (and before
+#: each example), so a run ends within a round of its time.
+ROUND = 40
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--minutes", type=float, default=5.0, help="time for all targets together")
@@ -792,9 +797,9 @@ def main(argv=None) -> int:
             for n in names:
                 end = time.monotonic() + per_target
                 rnd = 0
-                while time.monotonic() < end:
+                while time.monotonic() < end:  # rounds of a few examples, each with a fresh seed
                     seed = args.seed + rnd if args.seed is not None else int.from_bytes(os.urandom(4), "little")
-                    run_target(ctx, TARGETS[n], 10_000, seed=seed, deadline_s=end - time.monotonic(),
+                    run_target(ctx, TARGETS[n], ROUND, seed=seed, deadline_s=end - time.monotonic(),
                                outcome=outcomes[n])
                     rnd += 1
         finally:
