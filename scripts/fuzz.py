@@ -790,6 +790,7 @@ def main(argv=None) -> int:
                  else "fuzz: error: --minutes must be > 0 and --targets name at least one")
     shared = (SHARED / "data").is_dir()
     per_target = args.minutes * 60 / len(names)
+    report_to, sys.stdout = sys.stdout, open(os.devnull, "w")  # the programs' own lines (ruig-app's among them) go nowhere
     outcomes = {n: Outcome() for n in names}
     with tempfile.TemporaryDirectory(prefix="ruig-fuzz-") as tmp:
         ctx = Context(Path(tmp), shared=shared)
@@ -808,6 +809,8 @@ def main(argv=None) -> int:
               "targets": {n: {"examples": o.examples, "seconds": round(o.seconds, 1),
                               "failures": sorted(set(o.failures))} for n, o in outcomes.items()}}
     report["failures"] = sum(len(v["failures"]) for v in report["targets"].values())
+    sys.stdout.close()
+    sys.stdout = report_to
     print(json.dumps(report, indent=2))
     return 1 if report["failures"] else 0
 
