@@ -633,7 +633,7 @@ def _check_http(ctx: Context, example) -> None:
                 answer = b""
         if answer and not answer.startswith(b"HTTP/"):
             raise Finding(f"raw request answered with {answer[:40]!r}")
-        if b" 500 " in answer.split(b"\r\n", 1)[0]:
+        if answer.split(b"\r\n", 1)[0].split(b" ")[1:2] == [b"500"]:
             raise Finding(f"raw request {example[1][:60]!r}: 500")
     else:
         _, method, path, host, origin, length, name, model, body = example

@@ -63,3 +63,39 @@ def test_the_long_run_refuses_an_unknown_target():
                          capture_output=True, text=True)
     assert out.returncode != 0 and out.stderr.strip() == \
         f"fuzz: error: unknown target 'nope' (known: {', '.join(fuzz.TARGETS)})"
+
+
+def test_found_by_fuzzing_weights_with_nan_are_refused(tmp_path):
+    import torch
+
+    from ruig.errors import RUIGError
+    from ruig.lit.checkpoint import load_restorer, save_weights
+    from ruig.nn.registry import Restorer, build_network
+
+    spec = {"_target_": "ruig.nn.AffineRestorer", "width": 4, "work_size": 32}
+    net = build_network(spec, "net")
+    with torch.no_grad():
+        next(iter(net.parameters())).view(-1)[0] = float("nan")
+    save_weights(Restorer(net, spec), tmp_path / "nan.safetensors")
+    with pytest.raises(RUIGError, match=r"nan.safetensors: weights hold NaN or infinite values \("):
+        load_restorer(tmp_path / "nan.safetensors")
+
+
+def test_found_by_fuzzing_an_unresolvable_setting_is_one_line(tmp_path):
+    from conftest import run_cli
+
+    out = run_cli("ruig-optics", "depth_m=${nope}", f"output_dir={tmp_path / 'o'}")
+    assert out.returncode == 2 and out.stderr.strip() == "ruig-optics: error: setting depth_m: Interpolation key 'nope' not found"
+    assert not (tmp_path / "o").exists()
+
+
+def test_found_by_fuzzing_more_cases_stay_one_line(tmp_path):
+    from ruig.data.sources import RGBDFolder
+    from ruig.errors import RUIGError
+    from ruig.optics.report import parse_water_types
+
+    (tmp_path / "intrinsics.csv").write_bytes(b"\x89PNG\r\n")
+    with pytest.raises(RUIGError, match=r"intrinsics.csv: not a text file"):
+        RGBDFolder(tmp_path)
+    with pytest.raises(RUIGError, match="unknown water type '0'"):
+        parse_water_types(0)

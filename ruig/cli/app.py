@@ -44,6 +44,15 @@ def report_user_errors(prog: str, required: tuple[str, ...] = ()) -> Callable:
             except RUIGError as err:
                 print(f"{prog}: error: {err}", file=sys.stderr)
                 sys.exit(2)
+            except Exception as err:  # noqa: BLE001 - only OmegaConf's: a setting that cannot be resolved
+                from omegaconf.errors import OmegaConfBaseException
+
+                if not isinstance(err, OmegaConfBaseException):
+                    raise
+                key = getattr(err, "full_key", None)
+                text = str(err).strip().splitlines()[0] if str(err).strip() else err.__class__.__name__
+                print(f"{prog}: error: {'setting ' + str(key) + ': ' if key else ''}{text}", file=sys.stderr)
+                sys.exit(2)
 
         return run
 

@@ -150,6 +150,9 @@ def _restorer(path: Path, spec: dict, state: dict) -> Restorer:
         k = diff[0]
         raise InputFileError(path, f"weights do not fit the stored architecture ({k}: stored "
                                    f"{have.get(k, 'absent')}, the settings give {want.get(k, 'absent')})")
+    bad = next((k for k, v in state.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())), None)
+    if bad is not None:
+        raise InputFileError(path, f"weights hold NaN or infinite values ({bad}); the file is corrupt or training diverged")
     net = build_network(spec, "the stored network")
     try:
         net.load_state_dict(state, strict=True)
