@@ -64,6 +64,13 @@ def _vm(pid: int, key: str) -> float:
 
 def _client(port: int, path: Path, out: Path, record: dict) -> None:
     """Upload ``path`` (retrying while the app is busy), poll its job, download the result."""
+    try:
+        _upload(port, path, out, record)
+    except Exception as err:  # noqa: BLE001 - reported as this upload's failure
+        record["error"] = f"{err.__class__.__name__}: {err}"
+
+
+def _upload(port: int, path: Path, out: Path, record: dict) -> None:
     retries, start = 0, time.perf_counter()
     while True:
         with path.open("rb") as f:  # http.client streams a file object

@@ -305,6 +305,37 @@ def test_restores_wait_in_a_bounded_queue_with_their_position(monkeypatch):
     assert not session.folder.exists()
 
 
+def test_a_busy_app_answers_503_that_the_client_can_read(monkeypatch):
+    """Over the queue, the upload is read and dropped and the client reads a 503 with its
+    line (not a reset connection); a burst of connections at once is accepted."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ruig.cli import restore as restore_cli
+
+    gate = threading.Event()
+    real = restore_cli.restore_photo
+    monkeypatch.setattr(restore_cli, "restore_photo", lambda *a, **k: (gate.wait(60), real(*a, **k)))
+    server, session = serve(AppConfig(port=0, open_browser=False, queue_size=1))
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    url = f"http://127.0.0.1:{server.server_address[1]}/"
+    try:
+        big = png_bytes((400, 300))
+        assert upload(url, big, "first.png")[0] == 202  # running (waits for the gate)
+        import time
+
+        time.sleep(0.3)
+        assert upload(url, big, "second.png")[0] == 202  # waiting: the queue is full
+        status, out = upload(url, os.urandom(4 << 20), "third.png")  # more than a socket buffer holds
+        assert status == 503 and out["error"].startswith("busy: 1 restores are waiting (queue_size=1)")
+        with ThreadPoolExecutor(40) as pool:  # 40 connections at once: none reset
+            assert set(pool.map(lambda _: request(url)[0], range(40))) == {200}
+    finally:
+        gate.set()
+        server.shutdown()
+        server.server_close()
+        session.close()
+
+
 def test_results_are_removed_after_a_time_and_over_the_quota(monkeypatch):
     import io
     import time

@@ -469,6 +469,20 @@ def make_handler(session: Session, host: str, port: int):
                 self.close_connection = True
             self._send(status, json.dumps(obj).encode(), "application/json", {"Connection": "close"} if close else None)
 
+        def _drain(self, length: int) -> bool:
+            """Read and drop a request body of ``length`` bytes (no memory kept); False when the
+            client stops sending first."""
+            left = length
+            try:
+                while left > 0:
+                    chunk = self.rfile.read(min(left, 1 << 20))
+                    if not chunk:
+                        return False
+                    left -= len(chunk)
+            except OSError:
+                return False
+            return True
+
         def _host_ok(self) -> bool:
             h = (self.headers.get("Host") or "").strip().lower()
             if h in hosts or (_wildcard(host) and _ip_literal(h) and h.rsplit(":", 1)[-1] == str(port)):
@@ -528,13 +542,14 @@ def make_handler(session: Session, host: str, port: int):
             model = unquote(self.headers.get("X-Model", ""))
             try:
                 session.reserve(length)
-            except Busy as err:
-                return self._json(err.status, {"error": str(err)}, close=True)
+            except Busy as err:  # the body is read and dropped, so that the client reads the answer
+                return self._json(err.status, {"error": str(err)}, close=not self._drain(length))
             try:
                 job = session.receive(name, model, self.rfile, length)
             except RUIGError as err:
                 print(f"ruig-app: {err}")
-                return self._json(HTTPStatus.BAD_REQUEST, {"error": _public(str(err), session.folder)}, close=True)
+                drained = self._drain(length) if not isinstance(err, InputFileError) or "upload ended" not in str(err) else False
+                return self._json(HTTPStatus.BAD_REQUEST, {"error": _public(str(err), session.folder)}, close=not drained)
             except (OSError, ValueError) as err:  # the client went away, or the disk is full
                 print(f"ruig-app: upload of {name!r} failed: {err.__class__.__name__}: {err}")
                 return self._json(HTTPStatus.BAD_REQUEST, {"error": f"the upload failed ({err.__class__.__name__})"},
@@ -553,6 +568,14 @@ def _public(message: str, folder: Path) -> str:
     return re.sub(re.escape(str(folder)) + r"/[0-9a-f]{32}/(out/)?", "", message)
 
 
+class _Server(ThreadingHTTPServer):
+    """The standard threading server with room for many connections at once (the default
+    backlog of 5 resets the sixth of a burst of uploads and polls)."""
+
+    request_queue_size = 128
+    daemon_threads = True
+
+
 def serve(cfg: AppConfig) -> tuple[ThreadingHTTPServer, Session]:
     """The server (not yet serving) and its session; port 0 picks a free port."""
     if not 0 <= cfg.port <= 65535 or cfg.max_upload_mb < 1:
@@ -562,7 +585,7 @@ def serve(cfg: AppConfig) -> tuple[ThreadingHTTPServer, Session]:
                                     f"{cfg.queue_size}, {cfg.workers}, {cfg.disk_quota_mb}, {cfg.keep_minutes}")
     restorers = Restorers(cfg.ckpt_path)  # a bad ckpt_path fails here, in one line, before the page opens
     try:
-        server = ThreadingHTTPServer((cfg.host, cfg.port), BaseHTTPRequestHandler)
+        server = _Server((cfg.host, cfg.port), BaseHTTPRequestHandler)
     except OSError as err:
         raise InvalidParameterError(f"cannot listen on {cfg.host}:{cfg.port} ({err.strerror or err})") from None
     session = Session(restorers, cfg.max_upload_mb * 2**20, cfg.queue_size, cfg.workers,
