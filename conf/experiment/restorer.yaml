@@ -27,6 +27,11 @@
 # video light). On the LSUI pairs (two seeds) chroma_vs_reference went from 0.91/0.87 to
 # 0.90/0.94, PSNR from 20.99/20.69 to 21.22/21.07 dB and CIEDE2000 from 11.54/11.40 to
 # 11.17/11.58; per scene CIEDE2000 rose from 12.14/12.27 to 12.35/12.51 (all under 13).
+# A fifth of the renders are mild water (physics.mild_prob=0.2: vertical depth 0.5-3 m,
+# median optical depth 0.02-0.15), so that it also learns to leave alone what needs little.
+# On the LSUI pairs (seed 0) 21.24 dB / CIEDE2000 11.15 against 21.22 / 11.17, and on the
+# held-out fifth of real_degraded every class's chroma, open water's chroma and the darkest
+# channel move towards clean photographs' (docs/experiments.md, "Real colour").
 defaults:
   - override /data: mix
   - override /model: affine
@@ -55,6 +60,8 @@ callbacks:
   ema:
     _target_: lightning.pytorch.callbacks.EMAWeightAveraging
     decay: 0.99
+physics:
+  mild_prob: 0.2               # the share of mild water (ruig.data.sampling.SamplerConfig)
 trainer:
   max_epochs: 1000
   log_every_n_steps: 20
