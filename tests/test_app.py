@@ -435,7 +435,11 @@ def test_the_page_shows_its_place_in_the_queue(page, app, tmp_path, monkeypatch)
         photo.write_bytes(png_bytes((32, 24), (20, 90, 100)))
         page.set_input_files("#file", str(photo))
         page.click("#restore")
-        page.wait_for_function("document.getElementById('status').textContent.includes('in the queue')", timeout=30_000)
+        import time
+
+        end = time.monotonic() + 30  # polled here: the page's CSP forbids the eval that wait_for_function uses
+        while "in the queue" not in page.inner_text("#status") and time.monotonic() < end:
+            time.sleep(0.05)
         assert page.inner_text("#status") == "mine.png: waiting, number 2 in the queue"
     finally:
         gate.set()
