@@ -254,10 +254,9 @@ def test_a_folder_of_checkpoints_offers_each_and_skips_a_bad_one(tmp_path):
         Restorers(str(tmp_path / "empty"))
 
 
-def _blocking_session(monkeypatch, **kw):
-    """A session whose restores wait for ``gate`` (a threading.Event) to be set."""
+def _gate_restores(monkeypatch) -> threading.Event:
+    """Photo restores wait until the returned event is set (then restore as usual)."""
     from ruig.cli import restore as restore_cli
-    from ruig.cli.webapp import Restorers, Session
 
     gate = threading.Event()
     real = restore_cli.restore_photo
@@ -267,6 +266,14 @@ def _blocking_session(monkeypatch, **kw):
         return real(*args, **kwargs)
 
     monkeypatch.setattr(restore_cli, "restore_photo", slow)
+    return gate
+
+
+def _blocking_session(monkeypatch, **kw):
+    """A session whose restores wait for ``gate`` (a threading.Event) to be set."""
+    from ruig.cli.webapp import Restorers, Session
+
+    gate = _gate_restores(monkeypatch)
     return Session(Restorers(None), 2**20, **kw), gate
 
 
@@ -310,11 +317,7 @@ def test_a_busy_app_answers_503_that_the_client_can_read(monkeypatch):
     line (not a reset connection); a burst of connections at once is accepted."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from ruig.cli import restore as restore_cli
-
-    gate = threading.Event()
-    real = restore_cli.restore_photo
-    monkeypatch.setattr(restore_cli, "restore_photo", lambda *a, **k: (gate.wait(60), real(*a, **k)))
+    gate = _gate_restores(monkeypatch)
     server, session = serve(AppConfig(port=0, open_browser=False, queue_size=1))
     threading.Thread(target=server.serve_forever, daemon=True).start()
     url = f"http://127.0.0.1:{server.server_address[1]}/"
@@ -418,17 +421,8 @@ def test_sigterm_removes_every_upload_and_result(tmp_path):
 def test_the_page_shows_its_place_in_the_queue(page, app, tmp_path, monkeypatch):
     """Two restores ahead of it (one running, one waiting): the page says it is number 2 in
     the queue, then shows its result when they are done."""
-    from ruig.cli import restore as restore_cli
-
     url, session = app
-    gate = threading.Event()
-    real = restore_cli.restore_photo
-
-    def slow(*args, **kwargs):
-        assert gate.wait(60)
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(restore_cli, "restore_photo", slow)
+    gate = _gate_restores(monkeypatch)
     try:
         ahead = [upload(url, png_bytes(), f"ahead{i}.png")[1]["job"] for i in range(2)]
         photo = tmp_path / "mine.png"
