@@ -28,6 +28,8 @@ import time
 from pathlib import Path
 from urllib.parse import quote
 
+from ruig.native import cpu_name
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("RUIG_SHARED", REPO.parent / "shared"))
 
@@ -173,7 +175,7 @@ def main(argv=None) -> int:
                           "ruig_restore_peak": round(cli_peak, 1), "app_peak_vs_ruig_restore": round(peak / cli_peak, 2)},
             "exit_code": proc.returncode,
             "left_on_disk": left,
-            "cpu": _cpu(),
+            "cpu": f"{cpu_name()} ({os.cpu_count()} cores)",
         }
         report["pass"] = bool(report["answered_done"] == len(names) and report["equal_to_ruig_restore"] == len(names)
                               and not left and proc.returncode == 0)
@@ -181,16 +183,6 @@ def main(argv=None) -> int:
         return 0 if report["pass"] else 1
     finally:
         shutil.rmtree(work, ignore_errors=True)
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip() + f" ({os.cpu_count()} cores)"
-    except OSError:
-        pass
-    return "unknown"
 
 
 if __name__ == "__main__":

@@ -805,11 +805,9 @@ def main(argv=None) -> int:
                     rnd += 1
         finally:
             ctx.close()
-    import platform
+    from ruig.native import cpu_name
 
-    cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
-                if ln.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").is_file() else platform.processor()
-    report = {"minutes": args.minutes, "seeds_from_shared_data": shared, "cpu": f"{cpu} ({os.cpu_count()} cores)",
+    report = {"minutes": args.minutes, "seeds_from_shared_data": shared, "cpu": f"{cpu_name()} ({os.cpu_count()} cores)",
               "targets": {n: {"examples": o.examples, "seconds": round(o.seconds, 1),
                               "failures": sorted(set(o.failures))} for n, o in outcomes.items()}}
     report["failures"] = sum(len(v["failures"]) for v in report["targets"].values())
